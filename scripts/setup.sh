@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Create .venv if missing and install the pinned dependencies and every workspace package
+# (editable). Idempotent: prints nothing and takes well under a second when nothing changed.
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+VENV="$ROOT/.venv"
+STAMP="$VENV/.sem_setup_stamp"
+cd "$ROOT"
+
+PACKAGES=(src/sem_core src/sem_ros src/sem_camera_node src/robot_driver_node
+          src/autofocus_node src/visual_servo_node src/calibration_node)
+EXTRAS=${SEM_SETUP_EXTRAS:-}   # e.g. "fibsem": optional extras of requirements-<name>.txt
+
+fingerprint() {
+  {
+    cat requirements.txt
+    for e in $EXTRAS; do cat "requirements-$e.txt"; done
+    for p in "${PACKAGES[@]}"; do cat "$p/setup.py" "$p/setup.cfg" "$p/package.xml"; done
+  } | sha256sum | cut -d' ' -f1
+}
+
+want=$(fingerprint)
+if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
+  exit 0
+fi
+
+# pip complains about every package missing from the local mirror directories; not an error.
+quiet_pip() {
+  "$VENV/bin/python" -m pip "$@" 2> >(grep -v -e 'is ignored: it is neither a file nor a directory' \
+    -e 'BuildBackendWarning' -e 'Editable installation' >&2)
+}
+
+if [ ! -x "$VENV/bin/python" ]; then
+  PY=${PYTHON:-}
+  if [ -z "$PY" ]; then
+    for cand in python3.11 python3; do
+      if command -v "$cand" >/dev/null 2>&1; then PY=$cand; break; fi
+    done
+  fi
+  ver=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  if [ "$ver" != "3.11" ]; then
+    echo "setup: Python 3.11 is needed (the ROS 2 Jazzy wheels are built for it); $PY is $ver" >&2
+    exit 2
+  fi
+  echo "setup: creating $VENV with $PY"
+  "$PY" -m venv "$VENV"
+fi
+
+echo "setup: installing pinned dependencies (requirements.txt${EXTRAS:+ + $EXTRAS})"
+reqs=(-r requirements.txt)
+for e in $EXTRAS; do reqs+=(-r "requirements-$e.txt"); done
+quiet_pip install -q --disable-pip-version-check "${reqs[@]}"
+echo "setup: installing the workspace packages (editable)"
+editable=()
+for p in "${PACKAGES[@]}"; do editable+=(-e "$p"); done
+quiet_pip install -q --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 "${editable[@]}"
+echo "$want" > "$STAMP"
+echo "setup: done"

@@ -1,0 +1,84 @@
+"""The one conversion between sensor_msgs/Image fields and numpy arrays.
+
+Works on any object with the fields of sensor_msgs/Image (an rclpy message, a rosbags message
+or a plain namespace), so that nodes, replay tools and offline analysis share it without ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['ENCODINGS', 'ImageError', 'ImageFields', 'array_to_fields', 'image_to_array']
+
+# encoding -> (dtype, channels)
+ENCODINGS: dict[str, tuple[np.dtype, int]] = {
+    'mono8': (np.dtype(np.uint8), 1),
+    '8UC1': (np.dtype(np.uint8), 1),
+    'mono16': (np.dtype(np.uint16), 1),
+    '16UC1': (np.dtype(np.uint16), 1),
+    '32FC1': (np.dtype(np.float32), 1),
+    '64FC1': (np.dtype(np.float64), 1),
+}
+
+
+class ImageError(ValueError):
+    """An image message that cannot be read as the array it claims to be."""
+
+
+@dataclass(frozen=True)
+class ImageFields:
+    """The data fields of a sensor_msgs/Image (header excluded)."""
+
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: bytes
+
+
+def image_to_array(msg, encodings: tuple[str, ...] | None = None) -> np.ndarray:
+    """Return the image as a (height, width) array; raises ImageError with the reason.
+
+    ``encodings`` restricts what the caller accepts (e.g. only ``('mono8', 'mono16')``).
+    The array is a view on the message buffer where possible; copy it before mutating.
+    """
+    enc = msg.encoding
+    if enc not in ENCODINGS or (encodings is not None and enc not in encodings):
+        allowed = ', '.join(encodings or ENCODINGS)
+        raise ImageError(f'unsupported encoding {enc!r} (accepted: {allowed})')
+    dtype, channels = ENCODINGS[enc]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if height <= 0 or width <= 0:
+        raise ImageError(f'empty image {width}x{height}')
+    row = width * channels * dtype.itemsize
+    if step < row:
+        raise ImageError(f'step {step} shorter than a row of {row} bytes')
+    buf = msg.data
+    if isinstance(buf, np.ndarray):
+        buf = buf.tobytes() if buf.dtype != np.uint8 else buf
+    size = len(buf)
+    if size != step * height:
+        raise ImageError(f'data has {size} bytes, expected step*height = {step * height}')
+    raw = np.frombuffer(buf, dtype=np.uint8).reshape(height, step)[:, :row]
+    dt = dtype.newbyteorder('>' if msg.is_bigendian else '<')
+    arr = raw.view(dt) if raw.flags.c_contiguous else np.ascontiguousarray(raw).view(dt)
+    arr = arr.reshape(height, width)
+    return arr.astype(dtype, copy=False) if dt != dtype else arr
+
+
+def array_to_fields(arr: np.ndarray, encoding: str) -> ImageFields:
+    """Pack a 2-D array into Image fields of ``encoding`` (values must fit the dtype)."""
+    if encoding not in ENCODINGS:
+        raise ImageError(f'unsupported encoding {encoding!r}')
+    dtype, _ = ENCODINGS[encoding]
+    arr = np.asarray(arr)
+    if arr.ndim != 2:
+        raise ImageError(f'expected a 2-D array, got shape {arr.shape}')
+    if arr.dtype != dtype:
+        raise ImageError(f'{encoding} needs dtype {dtype}, got {arr.dtype}')
+    data = np.ascontiguousarray(arr, dtype=dtype.newbyteorder('<')).tobytes()
+    h, w = arr.shape
+    return ImageFields(h, w, encoding, 0, w * dtype.itemsize, data)

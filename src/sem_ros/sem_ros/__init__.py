@@ -1,0 +1,1 @@
+"""ROS 2 glue shared by every node of the SEM micro-robotics graph."""

@@ -1,0 +1,83 @@
+"""``sem_experiment NAME [options]``: experiments on the simulated graph (scripts/experiment.sh).
+
+Every experiment writes into ``runs/<timestamp>-NAME/`` (or ``--out``): its bag, the log of
+every process, ``summary.json`` and, where it has one, a report. It prints its progress as it
+goes and exits non-zero, saying why, when a stage fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+
+from sem_ros.graph import find_root
+
+__all__ = ['EXPERIMENTS', 'ExperimentFailed', 'main', 'write_summary']
+
+# name -> (module, one-line description)
+EXPERIMENTS: dict[str, tuple[str, str]] = {
+    'graph': ('sem_ros.experiments.graph_check',
+              'start every node and the recorder, record the graph, list what was recorded'),
+}
+
+
+class ExperimentFailed(Exception):
+    """A stage failed; the message says which and why."""
+
+
+def write_summary(out: Path, summary: dict) -> Path:
+    path = out / 'summary.json'
+    path.write_text(json.dumps(summary, indent=2, sort_keys=True) + '\n')
+    return path
+
+
+def say(text: str) -> None:
+    print(f'[{time.strftime("%H:%M:%S")}] {text}', flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in ('--list', '-l'):
+        for name, (_, text) in EXPERIMENTS.items():
+            print(f'{name:12s} {text}')
+        return 0
+    if not argv or argv[0] not in EXPERIMENTS:
+        known = ', '.join(EXPERIMENTS)
+        got = argv[0] if argv else '(none)'
+        print(f'sem_experiment: unknown experiment {got}; known: {known}', file=sys.stderr)
+        return 2
+    name = argv[0]
+    module = importlib.import_module(EXPERIMENTS[name][0])
+    parser = argparse.ArgumentParser(prog=f'experiment.sh {name}',
+                                     description=EXPERIMENTS[name][1])
+    parser.add_argument('--out', type=Path, default=None,
+                        help='output directory (default runs/<timestamp>-NAME)')
+    module.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    out = args.out or find_root() / 'runs' / f'{time.strftime("%Y%m%d-%H%M%S")}-{name}'
+    if out.exists() and any(out.iterdir()):
+        print(f'sem_experiment: output {out} exists and is not empty', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    say(f'experiment {name}: output in {out}')
+    try:
+        summary = module.run(args, out, say)
+    except ExperimentFailed as exc:
+        say(f'FAILED: {exc}')
+        write_summary(out, {'experiment': name, 'ok': False, 'error': str(exc)})
+        return 1
+    except KeyboardInterrupt:
+        say('interrupted; every process was stopped')
+        write_summary(out, {'experiment': name, 'ok': False, 'error': 'interrupted'})
+        return 130
+    summary = {'experiment': name, 'ok': True, **summary}
+    say(f'summary: {write_summary(out, summary)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

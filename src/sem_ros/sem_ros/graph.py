@@ -1,0 +1,240 @@
+"""Run a graph of node processes and observe it over ROS: used by experiments and tests.
+
+``Graph`` starts nodes through ``scripts/run_node.sh`` (the one way to start a node) in their
+own process groups, on a ROS_DOMAIN_ID reserved for this run and with localhost discovery, and
+stops every one of them when it is closed. ``GraphProbe`` is an rclpy node spinning in a
+background thread of the calling process, with helpers that wait for a topic, a message, a
+service or a status instead of sleeping fixed times.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from sem_core.domain import reserve_domain_id
+from sem_core.processes import ManagedProcess, ProcessGroup, StopResult
+
+__all__ = ['Graph', 'GraphProbe', 'Inbox', 'WaitTimeout', 'find_root', 'graph_env']
+
+
+class WaitTimeout(AssertionError):
+    """What was waited for did not happen in time (an AssertionError, for pytest)."""
+
+
+def find_root() -> Path:
+    """The repository root: $SEM_ROOT, else the first parent holding scripts/run_node.sh."""
+    if os.environ.get('SEM_ROOT'):
+        return Path(os.environ['SEM_ROOT']).resolve()
+    for start in (Path.cwd(), Path(__file__).resolve()):
+        for d in (start, *start.parents):
+            if (d / 'scripts' / 'run_node.sh').is_file():
+                return d
+    raise FileNotFoundError('cannot find the repository (scripts/run_node.sh); set SEM_ROOT')
+
+
+def graph_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:
+    env = dict(os.environ if base is None else base)
+    env.update({
+        'ROS_DOMAIN_ID': str(domain_id),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),
+        'PYTHONUNBUFFERED': '1',
+        'RCUTILS_COLORIZED_OUTPUT': '0',
+        'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+    })
+    return env
+
+
+class Inbox:
+    """Messages received on one subscription, with their reception times.
+
+    ``times``: time.monotonic() when the callback ran; ``received_ns``: the middleware's own
+    reception stamp (system time, ns), free of the executor's scheduling delays.
+    """
+
+    def __init__(self):
+        self.messages: list[Any] = []
+        self.times: list[float] = []
+        self.received_ns: list[int] = []
+        self._cond = threading.Condition()
+
+    def _put(self, msg: Any, info: dict) -> None:
+        with self._cond:
+            self.messages.append(msg)
+            self.times.append(time.monotonic())
+            self.received_ns.append(int(info.get('received_timestamp', 0)))
+            self._cond.notify_all()
+
+    def __len__(self) -> int:
+        return len(self.messages)
+
+    @property
+    def last(self) -> Any:
+        return self.messages[-1] if self.messages else None
+
+    def wait(self, predicate: Callable[[Any], bool] = lambda m: True, timeout: float = 10.0,
+             what: str = 'a message', since: int = 0) -> Any:
+        """First message (index >= ``since``) satisfying ``predicate``; WaitTimeout if none."""
+        t_end = time.monotonic() + timeout
+        i = since
+        with self._cond:
+            while True:
+                while i < len(self.messages):
+                    if predicate(self.messages[i]):
+                        return self.messages[i]
+                    i += 1
+                left = t_end - time.monotonic()
+                if left <= 0:
+                    raise WaitTimeout(f'no {what} within {timeout:.1f} s '
+                                      f'({len(self.messages)} messages seen)')
+                self._cond.wait(left)
+
+    def wait_count(self, count: int, timeout: float = 10.0) -> None:
+        t_end = time.monotonic() + timeout
+        with self._cond:
+            while len(self.messages) < count:
+                left = t_end - time.monotonic()
+                if left <= 0:
+                    raise WaitTimeout(f'{len(self.messages)} of {count} messages '
+                                      f'within {timeout:.1f} s')
+                self._cond.wait(left)
+
+
+class GraphProbe:
+    """An rclpy node in its own context, spun in a background thread."""
+
+    def __init__(self, domain_id: int, name: str = 'sem_probe'):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node(name, context=self.context)
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self._lock = threading.Lock()
+        self._pubs: dict[str, Any] = {}
+        self.errors: list[str] = []
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, name=f'{name}-spin', daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        # Entities are created under the same lock: rclpy's executor must not rebuild its wait
+        # set while another thread adds a subscription or client to the node.
+        while self._running and self.context.ok():
+            with self._lock:
+                try:
+                    self._executor.spin_once(timeout_sec=0.01)
+                except Exception as exc:
+                    if not self._running:
+                        return
+                    self.errors.append(repr(exc))
+            time.sleep(0)
+
+    def subscribe(self, topic: str, msg_type, qos: QoSProfile | int | None = None,
+                  latched: bool = False) -> Inbox:
+        inbox = Inbox()
+        if qos is None:
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                             else DurabilityPolicy.VOLATILE)
+        with self._lock:
+            self.node.create_subscription(msg_type, topic, inbox._put, qos)
+        return inbox
+
+    def publisher(self, topic: str, msg_type, qos: QoSProfile | int = 10):
+        with self._lock:
+            if topic not in self._pubs:
+                self._pubs[topic] = self.node.create_publisher(msg_type, topic, qos)
+            return self._pubs[topic]
+
+    def publish(self, topic: str, msg) -> None:
+        self.publisher(topic, type(msg)).publish(msg)
+
+    def wait_for_topic(self, topic: str, timeout: float = 10.0, publishers: int = 1) -> None:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if self.node.count_publishers(topic) >= publishers:
+                return
+            time.sleep(0.05)
+        raise WaitTimeout(f'topic {topic} has no publisher within {timeout:.1f} s')
+
+    def wait_for_subscriber(self, topic: str, timeout: float = 10.0) -> None:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if self.node.count_subscribers(topic) >= 1:
+                return
+            time.sleep(0.05)
+        raise WaitTimeout(f'topic {topic} has no subscriber within {timeout:.1f} s')
+
+    def client(self, name: str, srv_type, timeout: float = 10.0):
+        with self._lock:
+            client = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise WaitTimeout(f'service {name} not available within {timeout:.1f} s')
+        return client
+
+    def call(self, name: str, srv_type, request=None, timeout: float = 10.0):
+        client = self.client(name, srv_type, timeout)
+        future = client.call_async(request if request is not None else srv_type.Request())
+        t_end = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > t_end:
+                raise WaitTimeout(f'service {name} did not answer within {timeout:.1f} s')
+            time.sleep(0.005)
+        return future.result()
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+class Graph:
+    """Node processes of one run, plus a probe, on one reserved domain."""
+
+    def __init__(self, log_dir: str | os.PathLike, domain_id: int | None = None,
+                 root: Path | None = None, probe: bool = True):
+        self.root = root or find_root()
+        self.domain_id = domain_id if domain_id is not None else reserve_domain_id()
+        self.env = graph_env(self.domain_id)
+        self.env['SEM_ROOT'] = str(self.root)
+        self.processes = ProcessGroup(log_dir, self.env, cwd=self.root)
+        self.probe = GraphProbe(self.domain_id) if probe else None
+
+    def start_node(self, package: str, *ros_args: str, name: str | None = None,
+                   env: dict[str, str] | None = None) -> ManagedProcess:
+        argv = [str(self.root / 'scripts' / 'run_node.sh'), package, *ros_args]
+        return self.processes.start(name or package, argv, env)
+
+    def start_script(self, script: str, *args: str, name: str | None = None) -> ManagedProcess:
+        argv = [str(self.root / 'scripts' / script), *args]
+        return self.processes.start(name or Path(script).stem, argv)
+
+    def logs(self) -> dict[str, str]:
+        return {p.log_path.name: p.log_text() for p in self.processes.processes}
+
+    def close(self) -> dict[str, StopResult]:
+        results = self.processes.stop_all()
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
+        return results
+
+    def __enter__(self) -> Graph:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

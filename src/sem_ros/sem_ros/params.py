@@ -1,0 +1,106 @@
+"""Parameters declared with descriptors (description, range, choices) and read once.
+
+rclpy enforces numeric ranges itself on every later ``set_parameters``; choices of string
+parameters and any cross-check a node registers are enforced by one on-set callback, so that an
+out-of-range update is rejected through the callback's result and changes nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from sem_ros.runner import StartupError
+
+__all__ = ['Parameters']
+
+Validator = Callable[[Any], str | None]   # returns the reason for refusal, or None
+
+
+class Parameters:
+    """Declares a node's parameters and keeps their current values as attributes."""
+
+    def __init__(self, node: Node):
+        self._node = node
+        self._validators: dict[str, list[Validator]] = {}
+        self._listeners: list[Callable[[dict[str, Any]], None]] = []
+        self.values: dict[str, Any] = {}
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._after_set)
+
+    def declare(self, name: str, default: Any, description: str, *,
+                lo: float | None = None, hi: float | None = None, step: float = 0.0,
+                choices: Sequence[str] | None = None, read_only: bool = False,
+                validate: Validator | None = None) -> Any:
+        """Declare ``name`` and return its value (from the params file, else ``default``)."""
+        desc = ParameterDescriptor(name=name, description=description, read_only=read_only)
+        if lo is not None or hi is not None:
+            if isinstance(default, bool) or not isinstance(default, (int, float)):
+                raise TypeError(f'range given for non-numeric parameter {name}')
+            if isinstance(default, int):
+                desc.integer_range = [IntegerRange(
+                    from_value=int(lo if lo is not None else -2**62),
+                    to_value=int(hi if hi is not None else 2**62), step=int(step))]
+            else:
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(lo if lo is not None else -1e300),
+                    to_value=float(hi if hi is not None else 1e300), step=float(step))]
+        if choices is not None:
+            desc.additional_constraints = 'one of: ' + ', '.join(choices)
+            self._validators.setdefault(name, []).append(_choice_validator(name, choices))
+        if validate is not None:
+            self._validators.setdefault(name, []).append(validate)
+        value = self._node.declare_parameter(name, default, desc).value
+        for check in self._validators.get(name, []):
+            reason = check(value)
+            if reason is not None:
+                raise StartupError(f'parameter {name}={value!r}: {reason}')
+        self.values[name] = value
+        return value
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def add_validator(self, name: str, validate: Validator) -> None:
+        self._validators.setdefault(name, []).append(validate)
+
+    def on_change(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        """``listener`` gets {name: new value} after every accepted update."""
+        self._listeners.append(listener)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            for check in self._validators.get(p.name, []):
+                reason = check(p.value)
+                if reason is not None:
+                    msg = f'refused {p.name}={p.value!r}: {reason}'
+                    self._node.get_logger().error(msg)
+                    return SetParametersResult(successful=False, reason=msg)
+        return SetParametersResult(successful=True)
+
+    def _after_set(self, params: list[Parameter]) -> None:
+        changed = {p.name: p.value for p in params if p.name in self.values}
+        self.values.update(changed)
+        if changed:
+            for listener in self._listeners:
+                listener(changed)
+
+
+def _choice_validator(name: str, choices: Sequence[str]) -> Validator:
+    allowed = tuple(choices)
+
+    def check(value: Any) -> str | None:
+        if value not in allowed:
+            return f'unknown {name} {value!r}; valid: {", ".join(allowed)}'
+        return None
+
+    return check

@@ -1,0 +1,48 @@
+"""``/<namespace>/status`` as diagnostic_msgs/DiagnosticStatus, one publisher per node."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
+
+__all__ = ['StatusPublisher']
+
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+
+
+class StatusPublisher:
+    """Publishes the node's state (``message``) and key figures (``values``)."""
+
+    def __init__(self, node: Node, topic: str, hardware_id: str = ''):
+        # Transient local: a late subscriber (a test, a recorder) sees the last state at once.
+        qos = QoSProfile(depth=10, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        self._pub = node.create_publisher(DiagnosticStatus, topic, qos)
+        self._name = node.get_fully_qualified_name()
+        self._hardware_id = hardware_id
+        self.message = 'idle'
+        self.level = 'ok'
+        self.values: dict[str, Any] = {}
+
+    def publish(self, message: str | None = None, level: str | None = None,
+                **values: Any) -> None:
+        if message is not None:
+            self.message = message
+        if level is not None:
+            self.level = level
+        self.values.update(values)
+        msg = DiagnosticStatus(level=LEVELS[self.level], name=self._name,
+                               message=self.message, hardware_id=self._hardware_id)
+        msg.values = [KeyValue(key=k, value=_fmt(v)) for k, v in self.values.items()]
+        self._pub.publish(msg)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return ','.join(_fmt(v) for v in value)
+    return str(value)

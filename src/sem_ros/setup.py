@@ -1,0 +1,27 @@
+from setuptools import find_packages, setup
+
+package_name = 'sem_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='SEM robotics developers',
+    maintainer_email='dev@sem-robotics.invalid',
+    description='ROS 2 glue: node runner, status, clock, rosbag2 recorder and player.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sem_record = sem_ros.recorder:main',
+            'sem_replay = sem_ros.player:main',
+            'sem_clock = sem_ros.clock:main',
+            'sem_experiment = sem_ros.experiments:main',
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""Helper programs and data shared by the tests."""

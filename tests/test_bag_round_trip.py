@@ -1,0 +1,145 @@
+"""Record real ROS traffic with scripts/record.sh, read it back, replay it (scripts/replay.sh)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import bag_content as bc
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64
+
+from sem_core.bag import BagReader, deserialize
+
+ROOT = Path(__file__).resolve().parents[1]
+COUNT = 210                      # messages per topic
+TYPES = {bc.IMAGE: Image, bc.JOINTS: JointState, bc.VALUE: Float64}
+
+pytestmark = pytest.mark.graph
+
+
+def wait_file(path: Path, proc, timeout: float) -> None:
+    t_end = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.running(), f'{proc.name} exited early:\n{proc.log_text()}'
+        assert time.monotonic() < t_end, f'{path.name} not written within {timeout} s'
+        time.sleep(0.05)
+
+
+def index_of(topic: str, msg) -> int:
+    if topic == bc.VALUE:
+        return round((msg.data - 0.125) / 0.25)
+    return int(msg.header.stamp.sec)
+
+
+def check_value(topic: str, msg, i: int) -> None:
+    if topic == bc.IMAGE:
+        assert (msg.height, msg.width, msg.step) == (bc.SIZE, bc.SIZE, bc.SIZE)
+        assert msg.encoding == 'mono8'
+        assert msg.header.frame_id == 'sem_image'
+        np.testing.assert_array_equal(np.frombuffer(bytes(msg.data), np.uint8), bc.image_data(i))
+    elif topic == bc.JOINTS:
+        pos, vel = bc.joint_values(i)
+        assert list(msg.name) == bc.NAMES
+        assert list(msg.position) == pos and list(msg.velocity) == vel
+    else:
+        assert msg.data == bc.value(i)
+
+
+def spacing_errors(bag_msgs, received):
+    """Per consecutive pair of the recorded stream: (recorded gap, replayed gap) in s."""
+    rx = {}
+    for topic, inbox in received.items():
+        for msg, t in zip(inbox.messages, inbox.received_ns, strict=True):
+            rx[(topic, index_of(topic, msg))] = t * 1e-9
+    keys = [(m.topic, idx) for m, idx in bag_msgs]
+    stamps = [m.stamp_ns * 1e-9 for m, _ in bag_msgs]
+    pairs = []
+    for k in range(1, len(keys)):
+        pairs.append((stamps[k] - stamps[k - 1], rx[keys[k]] - rx[keys[k - 1]]))
+    return pairs
+
+
+def test_record_read_replay(graph, tmp_path, venv_python):
+    bag_dir = tmp_path / 'bag'
+    manifest = tmp_path / 'sent.json'
+    recorder = graph.start_script('record.sh', str(bag_dir), *bc.TOPICS, name='recorder')
+    publisher = graph.processes.start(
+        'publisher', [venv_python, str(ROOT / 'tests/helpers/bag_publisher.py'),
+                      str(COUNT), str(manifest)])
+    wait_file(manifest, publisher, timeout=90)
+    recorder.signal(signal.SIGINT)
+    assert recorder.wait(10) == 0, recorder.log_text()
+    publisher.stop()
+    assert (bag_dir / 'metadata.yaml').is_file()
+
+    sent = json.loads(manifest.read_text())
+    assert len(sent) == 3 * COUNT
+
+    # What rclpy announces for these types, to compare with what the bag says.
+    for topic, cls in TYPES.items():
+        graph.probe.publisher(f'/hash_probe{topic}', cls)
+    time.sleep(0.2)
+    announced = {t: str(graph.probe.node.get_publishers_info_by_topic(f'/hash_probe{t}')[0]
+                        .topic_type_hash) for t in TYPES}
+
+    with BagReader(bag_dir) as reader:
+        summary = {t.name: t for t in reader.topics()}
+        assert set(summary) == set(bc.TOPICS)
+        for topic, msgtype in bc.TOPICS.items():
+            assert summary[topic].msgtype == msgtype
+            assert summary[topic].count == COUNT, f'{topic}: {summary[topic].count} of {COUNT}'
+        assert reader.digests() == announced
+        bag_msgs = []
+        last = {t: -1 for t in bc.TOPICS}
+        for m in reader.messages():
+            via_rosbags = deserialize(m.data, m.msgtype)
+            via_rclpy = deserialize_message(m.data, TYPES[m.topic])
+            i = index_of(m.topic, via_rclpy)
+            assert i == last[m.topic] + 1, f'{m.topic}: message {i} after {last[m.topic]}'
+            last[m.topic] = i
+            check_value(m.topic, via_rosbags, i)
+            check_value(m.topic, via_rclpy, i)
+            bag_msgs.append((m, i))
+
+    # Replay at rate 1 and at rate 2 (remapped, so the two streams never mix).
+    results = {}
+    for rate, prefix in ((1.0, ''), (2.0, '/rate2')):
+        inboxes = {t: graph.probe.subscribe(prefix + t, TYPES[t]) for t in bc.TOPICS}
+        args = [str(bag_dir), '--rate', str(rate), '--wait-for-subscribers', '20']
+        if prefix:
+            args += ['--remap', *[f'{t}:={prefix}{t}' for t in bc.TOPICS]]
+        player = graph.start_script('replay.sh', *args, name=f'player_rate{rate:g}')
+        for inbox in inboxes.values():
+            inbox.wait_count(COUNT, timeout=60)
+        assert player.wait(10) == 0, player.log_text()
+        for topic, inbox in inboxes.items():
+            got = [index_of(topic, m) for m in inbox.messages]
+            assert got == list(range(COUNT)), f'{topic} replayed out of order or with losses'
+            check_value(topic, inbox.messages[0], 0)
+            check_value(topic, inbox.messages[-1], COUNT - 1)
+        results[rate] = spacing_errors(bag_msgs, {t: inboxes[t] for t in bc.TOPICS})
+
+    pairs = results[1.0]
+    within = [abs(rx - rec) <= max(0.1 * rec, 0.002) for rec, rx in pairs]
+    share = sum(within) / len(within)
+    median_err = statistics.median(abs(rx - rec) for rec, rx in pairs)
+    print(f'rate 1: {share:.1%} of {len(pairs)} gaps within 10 % or 2 ms; '
+          f'median |error| {median_err * 1e3:.2f} ms')
+    assert share >= 0.95
+    assert median_err <= 0.001
+
+    pairs2 = results[2.0]
+    span_rec = sum(rec for rec, _ in pairs2)
+    span_rx = sum(rx for _, rx in pairs2)
+    within2 = [abs(rx - rec / 2) <= max(0.1 * rec / 2, 0.002) for rec, rx in pairs2]
+    print(f'rate 2: replayed span / recorded span = {span_rx / span_rec:.3f}; '
+          f'{sum(within2) / len(within2):.1%} of gaps within 10 % or 2 ms of half')
+    assert abs(span_rx / span_rec - 0.5) < 0.025
+    assert sum(within2) / len(within2) >= 0.95
