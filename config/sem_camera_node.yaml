@@ -1,4 +1,22 @@
-# Parameters of sem_camera_node (SI units: m, s, rad, A). Loaded by scripts/run_node.sh.
+# Parameters of sem_camera_node (SI units: m, s, A, rad). Loaded by scripts/run_node.sh.
+# The defaults are the autofocus paper's instrument: aperture 100 µm, WD 9.6 mm, 512×512
+# frames at 180 ns, 100 pA.
 /**:
   ros__parameters:
     use_sim_time: false
+    backend: sim
+    scene: sphere
+    magnification: 8300.0
+    dwell_time: 1.8e-7
+    width: 512
+    height: 512
+    bits: 8
+    beam_current: 1.0e-10
+    aperture: 1.0e-4
+    working_distance: 9.6e-3
+    wd_min: 3.0e-3
+    wd_max: 5.0e-2
+    hysteresis: 5.0e-6
+    drift_rate: 1.0e-9
+    scan_jitter: 5.0e-9
+    robot_base_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

@@ -1,29 +1,386 @@
-"""sem_camera_node: the SEM column (skeleton: parameters and status; frames come next)."""
+"""sem_camera_node: the SEM column as a ROS 2 node (a thin adapter over a backend).
+
+Publishes every frame on ``sem/image`` with its column state on ``sem/state`` (same stamp: the
+middle of the scan) and, for the simulator, the truth on ``sim/sem_truth``. Obeys
+``sem/working_distance_cmd`` and ``sem/focus_step_cmd`` between frames, ``sem/degauss``, and
+renders the robot-held object at ``sim/tcp_pose``. Bad commands are refused with one error
+line and change nothing.
+"""
 
 from __future__ import annotations
 
+import math
 import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
 
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64, Int32
+from std_srvs.srv import Trigger
 
+from sem_camera_node.backends import BackendError, backend_names, create_backend
+from sem_camera_node.backends.sim import SimClock, SimSettings
+from sem_camera_node.scene import SceneError, scene_names
+from sem_core.optics import SCREEN_WIDTH, FocusStepScale
+from sem_core.transforms import Pose
+from sem_ros.conversions import image_msg, stamp_ns
+from sem_ros.graph import find_root
 from sem_ros.params import Parameters
-from sem_ros.runner import run_node
+from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+
+STATE_NAMES = ['working_distance', 'magnification', 'pixel_size', 'dwell_time', 'focus_step',
+               'beam_current', 'aperture']
+TRUTH_NAMES = ['best_focus_wd', 'object_depth', 'object_u', 'object_v', 'lens_wd',
+               'drift_x', 'drift_y']
+# Parameters the scan loop takes over between frames (the rest are fixed at start).
+LIVE = ('magnification', 'dwell_time', 'width', 'height', 'beam_current', 'brightness',
+        'contrast', 'noise', 'hysteresis', 'drift_rate', 'scan_jitter', 'collection',
+        'line_flyback', 'bits')
+
+
+class RosSimClock(SimClock):
+    """The node's ROS clock (system or /clock time) for the simulator; wakes on stop."""
+
+    def __init__(self, node: Node, stop: threading.Event):
+        self._clock = node.get_clock()
+        self._context = node.context
+        self._stop = stop
+        self._tick = Duration(nanoseconds=50_000_000)
+
+    def now(self) -> float:
+        return self._clock.now().nanoseconds * 1e-9
+
+    def sleep_until(self, t: float) -> bool:
+        target = Time(nanoseconds=int(t * 1e9), clock_type=self._clock.clock_type)
+        while not self._stop.is_set():
+            if self._clock.now() >= target:
+                return True
+            # Wake at least every 50 ms of ROS time, so a stop is seen promptly.
+            step = min(target, self._clock.now() + self._tick)
+            try:
+                self._clock.sleep_until(step, self._context)
+            except Exception:
+                return False
+        return False
+
+
+class TcpPoses:
+    """Recent /sim/tcp_pose messages; the pose at a time, interpolated, or extrapolated up
+    to ``horizon`` s beyond the newest one from the last two (position only)."""
+
+    horizon = 0.2
+
+    def __init__(self):
+        self._buf: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=600)
+        self._lock = threading.Lock()
+
+    def add(self, t: float, p: np.ndarray, q: np.ndarray) -> None:
+        with self._lock:
+            self._buf.append((t, p, q))
+
+    def at(self, t: float) -> Pose | None:
+        with self._lock:
+            buf = list(self._buf)
+        if not buf:
+            return None
+        if t >= buf[-1][0] or len(buf) == 1:
+            t1, p1, q1 = buf[-1]
+            if len(buf) > 1 and buf[-2][0] < t1:
+                t0, p0, _ = buf[-2]
+                p1 = p1 + (p1 - p0) / (t1 - t0) * min(t - t1, self.horizon)
+            return Pose.from_quat(p1, q1)
+        if t <= buf[0][0]:
+            return Pose.from_quat(buf[0][1], buf[0][2])
+        times = [b[0] for b in buf]
+        i = int(np.searchsorted(times, t))
+        (t0, p0, q0), (t1, p1, q1) = buf[i - 1], buf[i]
+        f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        if np.dot(q0, q1) < 0:
+            q1 = -q1
+        q = (1 - f) * q0 + f * q1
+        return Pose.from_quat((1 - f) * p0 + f * p1, q / np.linalg.norm(q))
 
 
 class SemCameraNode(Node):
     def __init__(self):
         super().__init__('sem_camera_node')
-        p = Parameters(self)
-        p.declare('backend', 'sim', 'microscope backend', choices=['sim'])
+        self.params = p = Parameters(self)
+        root = find_root()
+        backend = p.declare('backend', 'sim', 'microscope backend', choices=backend_names(),
+                            read_only=True)
+        scenes_dir = Path(p.declare('scenes_dir', '', 'directory of scene files '
+                                    '(default: config/scenes of the repository)',
+                                    read_only=True) or root / 'config' / 'scenes')
+        scenes = scene_names(scenes_dir)
+        scene = p.declare('scene', 'sphere', 'simulated scene (config/scenes/<name>.yaml)',
+                          choices=scenes, read_only=True)
+        scene_args = p.declare('scene_args', '', 'scene arguments, "name=value;…" '
+                               '(e.g. inclination=0.7887 for the inclined scene)',
+                               read_only=True)
         p.declare('magnification', 8300.0, 'magnification [-]', lo=10.0, hi=1e6)
-        p.declare('dwell_time', 180e-9, 'pixel dwell time [s]', lo=10e-9, hi=1e-3)
+        p.declare('dwell_time', 180e-9, 'pixel dwell time [s]', lo=25e-9, hi=1e-3)
         p.declare('width', 512, 'frame width [px]', lo=16, hi=4096)
         p.declare('height', 512, 'frame height [px]', lo=16, hi=4096)
-        p.declare('wd_min', 3e-3, 'lens-safety floor of the working distance [m]', lo=0.0, hi=0.1)
-        p.declare('wd_max', 50e-3, 'largest working distance [m]', lo=0.0, hi=0.1)
-        self.status = StatusPublisher(self, 'sem/status')
-        self.create_timer(1.0, lambda: self.status.publish('idle', backend=p['backend']))
+        p.declare('bits', 8, 'bits per pixel: 8 (mono8) or 16 (mono16)', lo=8, hi=16, step=8)
+        p.declare('beam_current', 100e-12, 'probe current [A]', lo=1e-13, hi=1e-6)
+        p.declare('aperture', 100e-6, 'objective aperture diameter [m]', lo=1e-6, hi=1e-3,
+                  read_only=True)
+        wd0 = p.declare('working_distance', 9.6e-3, 'working distance at start [m]',
+                        lo=1e-4, hi=0.1, read_only=True)
+        p.declare('wd_min', 3e-3, 'lens-safety floor of the working distance [m]',
+                  lo=0.0, hi=0.1, validate=self._check_wd_min)
+        p.declare('wd_max', 50e-3, 'largest working distance [m]', lo=0.0, hi=0.1,
+                  validate=self._check_wd_max)
+        p.declare('screen_width', SCREEN_WIDTH, 'screen width defining the magnification [m]',
+                  lo=1e-3, hi=10.0, read_only=True)
+        p.declare('probe_diameter', 8e-9, 'in-focus probe diameter [m]', lo=0.0, hi=1e-6,
+                  read_only=True)
+        p.declare('brightness', 0.1, 'detector offset [fraction of full scale]', lo=-1.0, hi=1.0)
+        p.declare('contrast', 0.3, 'detector gain [full scale per unit yield]', lo=0.0, hi=10.0)
+        p.declare('collection', 0.5, 'fraction of emitted electrons detected', lo=1e-3, hi=1.0)
+        p.declare('line_flyback', 20e-6, 'line flyback time [s]', lo=0.0, hi=1e-2)
+        p.declare('hysteresis', 5e-6, 'objective-lens hysteresis play [m] (0: off)',
+                  lo=0.0, hi=1e-3)
+        p.declare('drift_rate', 1e-9, 'r.m.s. image drift speed [m/s] (0: off)', lo=0.0, hi=1e-5)
+        p.declare('scan_jitter', 5e-9, 'r.m.s. scan-line jitter [m] (0: off)', lo=0.0, hi=1e-5)
+        p.declare('noise', True, 'shot noise on (false: noise-free frames)')
+        p.declare('seed', 0, 'random seed of the simulator', read_only=True)
+        base = p.declare('robot_base_pose', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                         'robot base in the SEM frame [x, y, z (m), roll, pitch, yaw (rad)]',
+                         read_only=True, validate=_six_finite)
+        self.publish_truth = p.declare('publish_truth', True, 'publish /sim/sem_truth (sim only)')
+        self.frame_id = p.declare('frame_id', 'sem_image', 'header.frame_id of images',
+                                  read_only=True)
+        self.focus_scale = FocusStepScale()
+
+        self.stop = threading.Event()
+        self.tcp = TcpPoses()
+        try:
+            if backend == 'sim':
+                args = dict(kv.split('=', 1) for kv in scene_args.split(';') if '=' in kv)
+                settings = SimSettings(
+                    scene_file=scenes_dir / f'{scene}.yaml', scene_args=args,
+                    magnification=p['magnification'], working_distance=wd0,
+                    beam_current=p['beam_current'], aperture=p['aperture'],
+                    probe_diameter=p['probe_diameter'], screen_width=p['screen_width'],
+                    seed=p['seed'], robot_base=Pose.from_xyz_rpy(base[:3], base[3:]),
+                    focus_scale=self.focus_scale)
+                self._apply_live(settings, p.values)
+                self.backend = create_backend('sim', settings=settings,
+                                              clock=RosSimClock(self, self.stop),
+                                              tcp_pose=self.tcp.at)
+            else:
+                self.backend = create_backend(backend, width=p['width'], height=p['height'])
+        except (BackendError, SceneError) as exc:
+            raise StartupError(str(exc)) from None
+        self.caps = self.backend.capabilities()
+        self.sim_settings = settings if backend == 'sim' else None
+        if not self.params['wd_min'] <= wd0 <= self.params['wd_max']:
+            raise StartupError(f'working_distance {wd0} m outside [wd_min, wd_max] = '
+                               f'[{p["wd_min"]}, {p["wd_max"]}] m')
+
+        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_image = self.create_publisher(Image, 'sem/image', qos)
+        self.pub_state = self.create_publisher(JointState, 'sem/state', qos)
+        self.pub_truth = (self.create_publisher(JointState, 'sim/sem_truth', qos)
+                          if self.caps.truth else None)
+        self.status = StatusPublisher(self, 'sem/status', hardware_id=self.caps.name)
+        self.create_subscription(Float64, 'sem/working_distance_cmd', self._on_wd, 10)
+        self.create_subscription(Int32, 'sem/focus_step_cmd', self._on_step, 10)
+        self.create_subscription(PoseStamped, 'sim/tcp_pose', self._on_tcp, 50)
+        self.create_service(Trigger, 'sem/degauss', self._on_degauss)
+        self.params.on_change(self._on_params)
+
+        self._lock = threading.Lock()
+        self._pending_wd: float | None = None
+        self._pending_params: dict = {}
+        self._degauss = False
+        self._last_step: int | None = None
+        self.frames = 0
+        self.refused = 0
+        self.status.publish('starting', backend=self.caps.name, scene=scene)
+        self.get_logger().info(f'{self.caps.name} SEM: scene {scene}, ×{p["magnification"]:g}, '
+                               f'{p["width"]}×{p["height"]} px, WD {wd0 * 1e3:.3f} mm')
+        self._thread = threading.Thread(target=self._scan_loop, name='scan', daemon=True)
+        self._thread.start()
+
+    # -- validation ----------------------------------------------------------------------
+
+    def _check_wd_min(self, value) -> str | None:
+        hi = self.params.values.get('wd_max')
+        if hi is not None and value >= hi:
+            return f'wd_min must stay below wd_max = {hi} m'
+        return None
+
+    def _check_wd_max(self, value) -> str | None:
+        lo = self.params.values.get('wd_min')
+        if lo is not None and value <= lo:
+            return f'wd_max must stay above wd_min = {lo} m'
+        return None
+
+    def _refuse(self, what: str) -> None:
+        self.refused += 1
+        self.get_logger().error(what)
+        self.status.publish(refused=self.refused)
+
+    # -- commands ------------------------------------------------------------------------
+
+    def _wd_limits(self) -> tuple[float, float]:
+        return self.params['wd_min'], self.params['wd_max']
+
+    def _on_wd(self, msg: Float64) -> None:
+        wd = msg.data
+        lo, hi = self._wd_limits()
+        if not math.isfinite(wd) or not lo <= wd <= hi:
+            self._refuse(f'refused working distance {wd!r} m: outside [wd_min, wd_max] = '
+                         f'[{lo}, {hi}] m; the working distance stays where it is')
+            return
+        with self._lock:
+            self._pending_wd = wd
+            self._last_step = None
+
+    def _on_step(self, msg: Int32) -> None:
+        step = msg.data
+        scale = self.focus_scale
+        if not 0 <= step <= scale.steps:
+            self._refuse(f'refused focus step {step}: outside [0, {scale.steps}]')
+            return
+        wd = scale.wd(step)
+        lo, hi = self._wd_limits()
+        if not lo <= wd <= hi:
+            self._refuse(f'refused focus step {step}: its working distance {wd} m is outside '
+                         f'[wd_min, wd_max] = [{lo}, {hi}] m')
+            return
+        with self._lock:
+            self._pending_wd = wd
+            self._last_step = step
+
+    def _on_tcp(self, msg: PoseStamped) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        pos = np.array([p.x, p.y, p.z])
+        quat = np.array([o.x, o.y, o.z, o.w])
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))
+                and np.linalg.norm(quat) > 1e-6):
+            self._refuse('refused /sim/tcp_pose with a non-finite position or quaternion')
+            return
+        self.tcp.add(stamp_ns(msg.header.stamp) * 1e-9, pos, quat / np.linalg.norm(quat))
+
+    def _on_degauss(self, request, response):
+        if not self.caps.degauss:
+            response.success, response.message = False, f'{self.caps.name}: no degauss'
+            return response
+        with self._lock:
+            self._degauss = True
+        response.success, response.message = True, 'lens degaussed before the next frame'
+        return response
+
+    def _on_params(self, changed: dict) -> None:
+        with self._lock:
+            self._pending_params.update({k: v for k, v in changed.items() if k in LIVE})
+        if 'wd_min' in changed or 'wd_max' in changed:
+            lo, hi = self._wd_limits()
+            wd = self.backend.working_distance()
+            if not lo <= wd <= hi:
+                clamped = min(max(wd, lo), hi)
+                self.get_logger().warning(f'working distance {wd} m outside the new limits; '
+                                          f'moving to {clamped} m')
+                with self._lock:
+                    self._pending_wd = clamped
+
+    @staticmethod
+    def _apply_live(settings: SimSettings, values: dict) -> None:
+        for key in ('beam_current', 'brightness', 'contrast', 'noise', 'hysteresis',
+                    'drift_rate', 'scan_jitter', 'collection', 'line_flyback', 'bits'):
+            if key in values:
+                setattr(settings, key, values[key])
+
+    # -- scanning ------------------------------------------------------------------------
+
+    def _between_frames(self) -> None:
+        with self._lock:
+            wd, self._pending_wd = self._pending_wd, None
+            changed, self._pending_params = self._pending_params, {}
+            degauss, self._degauss = self._degauss, False
+        try:
+            if wd is not None:
+                self.backend.set_working_distance(wd)
+            if degauss:
+                self.backend.degauss()
+            if 'magnification' in changed:
+                self.backend.set_magnification(changed['magnification'])
+        except BackendError as exc:
+            self._refuse(f'microscope refused: {exc}')
+        if self.sim_settings is not None and changed:
+            self._apply_live(self.sim_settings, changed)
+
+    def _scan_loop(self) -> None:
+        log = self.get_logger()
+        while not self.stop.is_set():
+            self._between_frames()
+            p = self.params.values
+            try:
+                acq = self.backend.acquire(p['width'], p['height'], p['dwell_time'])
+            except BackendError as exc:
+                if self.stop.is_set():
+                    break
+                log.error(f'acquisition failed: {exc}', throttle_duration_sec=5.0)
+                self.status.publish(f'failed: {exc}', level='error')
+                time.sleep(0.5)
+                continue
+            except Exception as exc:
+                if self.stop.is_set():
+                    break
+                log.error(f'acquisition error: {exc!r}', throttle_duration_sec=5.0)
+                time.sleep(0.5)
+                continue
+            if self.stop.is_set():
+                break
+            self._publish(acq)
+
+    def _publish(self, acq) -> None:
+        stamp = Time(nanoseconds=int(round(acq.stamp * 1e9))).to_msg()
+        encoding = 'mono16' if acq.image.dtype == np.uint16 else 'mono8'
+        self.pub_image.publish(image_msg(acq.image, encoding, stamp, self.frame_id))
+        s = acq.state
+        step = float(self._last_step) if self._last_step is not None else s.focus_step
+        state = JointState(name=STATE_NAMES, position=[
+            s.working_distance, s.magnification, s.pixel_size, s.dwell_time, step,
+            s.beam_current, s.aperture])
+        state.header.stamp = stamp
+        state.header.frame_id = self.frame_id
+        self.pub_state.publish(state)
+        if self.pub_truth is not None and acq.truth is not None and self.params['publish_truth']:
+            truth = JointState(name=TRUTH_NAMES,
+                               position=[float(acq.truth[k]) for k in TRUTH_NAMES])
+            truth.header = state.header
+            self.pub_truth.publish(truth)
+        self.frames += 1
+        self.status.publish('scanning', frames=self.frames, frame_period=acq.period,
+                            working_distance=s.working_distance,
+                            magnification=s.magnification, pixel_size=s.pixel_size,
+                            dwell_time=s.dwell_time, refused=self.refused,
+                            render_ms=1e3 * sum(acq.timings.values()))
+
+    def shutdown(self) -> None:
+        self.stop.set()
+        self.backend.abort()
+        self._thread.join(timeout=1.5)
+        self.backend.close()
+
+
+def _six_finite(value) -> str | None:
+    if len(value) != 6 or not all(math.isfinite(v) for v in value):
+        return 'needs 6 finite numbers [x, y, z, roll, pitch, yaw]'
+    return None
 
 
 def main() -> int:

@@ -1,0 +1,209 @@
+"""The simulated SEM column (ROS-free): scene, lens, scan timing and imperfections.
+
+Time comes from an injected clock (the node's ROS clock, so the simulation honours
+``use_sim_time`` and runs at the /clock real-time factor). A frame takes
+height × (width × dwell + line flyback); the scene is rendered with the robot's TCP pose at the
+middle of the scan (predicted from its latest poses, since rendering runs during the scan) and
+the frame is returned no earlier than the end of the scan.
+
+Imperfections (each sized realistically by default, each can be switched off with 0):
+- objective-lens hysteresis: the lens' real focal plane lags the commanded working distance
+  by up to half the ``hysteresis`` play, depending on the direction of approach (a dead band,
+  like backlash); ``degauss`` puts the lens back on the commanded value;
+- slow image drift: an Ornstein–Uhlenbeck velocity of r.m.s. ``drift_rate`` (correlation 60 s);
+- scan-line jitter: every line shifted along x by a normal offset of r.m.s. ``scan_jitter``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sem_camera_node.backends.base import (
+    Acquisition,
+    BackendError,
+    Capabilities,
+    ColumnState,
+    SemBackend,
+)
+from sem_camera_node.render import Renderer, View
+from sem_camera_node.scene import Scene, load_scene
+from sem_core.optics import FocusStepScale, pixel_size, primaries_per_pixel
+from sem_core.transforms import Pose
+
+__all__ = ['SimBackend', 'SimClock', 'SimSettings']
+
+DRIFT_CORRELATION = 60.0   # s
+
+
+class SimClock:
+    """What the simulator needs of a clock: seconds now, and a sleep until a time."""
+
+    def now(self) -> float:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def sleep_until(self, t: float) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass
+class SimSettings:
+    scene_file: Path
+    scene_args: dict[str, str] = field(default_factory=dict)
+    magnification: float = 8300.0
+    working_distance: float = 9.6e-3
+    beam_current: float = 100e-12
+    aperture: float = 100e-6
+    probe_diameter: float = 8e-9
+    screen_width: float = 0.29
+    collection: float = 0.5
+    brightness: float = 0.1
+    contrast: float = 0.3
+    bits: int = 8
+    line_flyback: float = 20e-6
+    hysteresis: float = 5e-6
+    drift_rate: float = 1e-9
+    scan_jitter: float = 5e-9
+    edge_width: float = 0.5e-6
+    noise: bool = True
+    blur: bool = True
+    seed: int = 0
+    robot_base: Pose = field(default_factory=Pose.identity)   # SEM <- robot base
+    focus_scale: FocusStepScale = field(default_factory=FocusStepScale)
+
+
+class SimBackend(SemBackend):
+    def __init__(self, settings: SimSettings, clock: SimClock,
+                 tcp_pose: Callable[[float], Pose | None] | None = None):
+        self.s = settings
+        self.clock = clock
+        self.tcp_pose = tcp_pose or (lambda t: None)
+        self.scene: Scene = load_scene(settings.scene_file, settings.scene_args)
+        self.renderer = Renderer(self.scene, settings.seed)
+        self.rng = np.random.default_rng(settings.seed + 1)
+        self._lock = threading.Lock()
+        self._commanded = float(settings.working_distance)
+        self._lens = float(settings.working_distance)
+        self._magnification = float(settings.magnification)
+        self._drift = np.zeros(2)
+        self._drift_v = np.zeros(2)
+        self._t_last: float | None = None
+        self._t_end: float | None = None
+        self._aborted = False
+
+    # -- column ------------------------------------------------------------------------
+
+    def capabilities(self) -> Capabilities:
+        return Capabilities('sim', simulated=True, degauss=True, truth=True, bits=(8, 16))
+
+    def working_distance(self) -> float:
+        return self._commanded
+
+    def lens_working_distance(self) -> float:
+        """Where the lens really focuses (hysteresis included); simulation truth."""
+        return self._lens
+
+    def set_working_distance(self, wd: float) -> None:
+        if not (math.isfinite(wd) and wd > 0):
+            raise BackendError(f'working distance {wd!r} is not a positive finite number')
+        with self._lock:
+            half = self.s.hysteresis / 2
+            if wd > self._lens + half:
+                self._lens = wd - half
+            elif wd < self._lens - half:
+                self._lens = wd + half
+            self._commanded = wd
+
+    def degauss(self) -> None:
+        with self._lock:
+            self._lens = self._commanded
+
+    def magnification(self) -> float:
+        return self._magnification
+
+    def set_magnification(self, magnification: float) -> None:
+        if not (math.isfinite(magnification) and magnification > 0):
+            raise BackendError(f'magnification {magnification!r} is not positive and finite')
+        self._magnification = float(magnification)
+
+    def abort(self) -> None:
+        self._aborted = True
+
+    # -- scanning ----------------------------------------------------------------------
+
+    def frame_period(self, width: int, height: int, dwell_time: float) -> float:
+        return height * (width * dwell_time + self.s.line_flyback)
+
+    def acquire(self, width: int, height: int, dwell_time: float) -> Acquisition:
+        self._aborted = False
+        # The next scan starts when the last one ended, unless we are late (rendering slower
+        # than scanning): then it starts now, and frames come slower.
+        t0 = self.clock.now()
+        period = self.frame_period(width, height, dwell_time)
+        if self._t_end is not None and t0 - self._t_end < 0.5 * period:
+            t0 = self._t_end
+        mid = t0 + period / 2
+        # Rendering runs while the frame is "scanned", with the robot's pose at mid-scan as
+        # predicted from its latest poses (the pose provider extrapolates).
+        with self._lock:
+            lens, commanded, mag = self._lens, self._commanded, self._magnification
+        self._advance_drift(mid)
+        px = pixel_size(mag, width, self.s.screen_width)
+        frames = {'sem': Pose.identity(), 'tcp': self._tcp_in_sem(mid)}
+        jitter = (self.rng.normal(0.0, self.s.scan_jitter, height)
+                  if self.s.scan_jitter > 0 else None)
+        n = primaries_per_pixel(self.s.beam_current, dwell_time)
+        view = View(width, height, px, lens, lens, self.s.aperture, self.s.probe_diameter, n,
+                    self.s.collection, self.s.brightness, self.s.contrast, self.s.bits,
+                    (float(self._drift[0]), float(self._drift[1])), jitter, frames,
+                    self.s.edge_width, self.s.noise, self.s.blur)
+        frame = self.renderer.render(view)
+        truth = self._truth(view, frames)
+        self._t_end = t0 + period
+        self.clock.sleep_until(self._t_end)
+        if self._aborted:
+            raise BackendError('scan aborted')
+        state = ColumnState(commanded, mag, px, dwell_time, self.s.focus_scale.step(commanded),
+                            self.s.beam_current, self.s.aperture)
+        return Acquisition(frame.image, state, mid, period, truth, frame.timings)
+
+    def _tcp_in_sem(self, t: float) -> Pose:
+        tcp = self.tcp_pose(t)
+        return self.scene.default_tcp_pose if tcp is None else self.s.robot_base @ tcp
+
+    def _advance_drift(self, t: float) -> None:
+        if self._t_last is None or self.s.drift_rate <= 0:
+            self._t_last = t
+            return
+        dt = max(0.0, t - self._t_last)
+        self._t_last = t
+        a = math.exp(-dt / DRIFT_CORRELATION)
+        self._drift += self._drift_v * dt
+        self._drift_v = a * self._drift_v + math.sqrt(1 - a * a) * self.rng.normal(
+            0.0, self.s.drift_rate, 2)
+
+    def reference_point(self, frames: dict[str, Pose]) -> np.ndarray:
+        """The truth point in the SEM frame: the TCP, or a named object's origin."""
+        if self.scene.reference == 'tcp':
+            return frames['tcp'].p
+        obj = next(o for o in self.scene.objects if o.name == self.scene.reference)
+        return (frames[obj.attach] @ obj.pose).p
+
+    def _truth(self, view: View, frames: dict[str, Pose]) -> dict[str, float]:
+        p = self.reference_point(frames)
+        cx, cy = (view.width - 1) / 2, (view.height - 1) / 2
+        best = self.renderer.surface_depth(float(p[0]), float(p[1]), frames)
+        return {
+            'best_focus_wd': best,
+            'object_depth': float(p[2]),
+            'object_u': float((p[0] + view.shift[0]) / view.pixel_size + cx),
+            'object_v': float((p[1] + view.shift[1]) / view.pixel_size + cy),
+            'lens_wd': float(view.focus_z),
+            'drift_x': float(view.shift[0]),
+            'drift_y': float(view.shift[1]),
+        }

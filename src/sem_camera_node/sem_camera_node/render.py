@@ -1,0 +1,399 @@
+"""SEM image formation: projection, signal, depth-dependent defocus, shot noise, detector.
+
+1. Projection: parallel rays along the beam through every pixel (with the frame's image shift
+   and per-line scan jitter); the first surface hit gives depth, normal, material, texture.
+2. Signal: detected-electron yield per primary = material yield × sec(tilt)^n (secant law)
+   × (1 + texture) × (1 + edge gain where the interaction volume meets an edge).
+3. Defocus: every pixel is blurred by a Gaussian beam spot whose σ follows its own depth,
+   σ² = (probe/4)² + (θ|z − focal plane| / 2)², θ = A / 2W. The per-pixel blur is a blend of a
+   stack of uniformly blurred images at σ levels √2 apart (large σ on a downsampled image).
+4. Noise: detected electrons are Poisson with mean n · collection · signal, n = I τ / e
+   (exact draws where the mean is below 20, the matching normal law above).
+5. Detector: grey = full scale × (brightness + contrast × detected / (n · collection)),
+   clipped, 8 or 16 bit. The video chain averages over the dwell, so the mean grey level does
+   not depend on dwell time or current while the noise does (SNR ∝ √(I τ)).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.special import ndtri
+
+from sem_camera_node.scene import Scene
+from sem_core.optics import semi_angle
+from sem_core.transforms import Pose
+
+__all__ = ['Frame', 'Renderer', 'View']
+
+BACKGROUND_YIELD = 0.02       # nothing hit: the chamber far below
+BACKGROUND_DEPTH = 0.05       # m: depth given to rays that hit nothing (far below)
+SECANT_CAP = 6.0             # largest sec(tilt) of the yield (grazing incidence)
+EXACT_POISSON_BELOW = 20.0    # mean detected electrons under which draws are exact
+# Standard-normal quantiles of 65536 equiprobable bins: a normal draw from two random bytes.
+_NORMAL_LUT = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+
+
+@dataclass
+class View:
+    """Everything the column contributes to one frame (SI units)."""
+
+    width: int
+    height: int
+    pixel_size: float
+    focus_z: float                   # effective focal plane [m] (the lens' real WD)
+    working_distance: float          # for the beam semi-angle [m]
+    aperture: float
+    probe_diameter: float
+    primaries: float                 # primary electrons per pixel, I τ / e
+    collection: float = 0.5
+    brightness: float = 0.1
+    contrast: float = 0.3
+    bits: int = 8
+    shift: tuple[float, float] = (0.0, 0.0)   # image shift (drift) [m]
+    line_jitter: np.ndarray | None = None     # per-row x offset [m]
+    frames: dict[str, Pose] = field(default_factory=lambda: {'sem': Pose.identity()})
+    edge_width: float = 0.5e-6       # decay length of the edge effect [m]
+    noise: bool = True
+    blur: bool = True
+    want_depth: bool = False          # also return the per-pixel depth map
+
+
+@dataclass
+class Frame:
+    image: np.ndarray      # uint8 or uint16
+    depth: np.ndarray | None   # depth of the first surface per pixel [m] (inf: none)
+    signal: np.ndarray     # float32 blurred yield before noise
+    timings: dict[str, float]
+
+
+@dataclass
+class _GBuffer:
+    """First-surface buffers over the frame plus ``margin`` pixels on each side."""
+
+    key: tuple
+    margin: int
+    z_ref: float
+    dz: np.ndarray
+    cos_tilt: np.ndarray
+    tex: np.ndarray
+    ident: np.ndarray       # global material id (0: nothing hit)
+    owner: np.ndarray       # object index + 1 (edges between objects)
+    yld: np.ndarray | None
+
+    def copy(self) -> _GBuffer:
+        return _GBuffer(self.key, self.margin, self.z_ref, self.dz.copy(), self.cos_tilt.copy(),
+                        self.tex.copy(), self.ident.copy(), self.owner.copy(),
+                        None if self.yld is None else self.yld.copy())
+
+
+class Renderer:
+    def __init__(self, scene: Scene, seed: int = 0):
+        self.scene = scene
+        self.rng = np.random.default_rng(seed)
+        self._static: _GBuffer | None = None
+        # One material table for the scene; id 0 is the chamber background.
+        rows = [[BACKGROUND_YIELD, 1.0, 0.0, 0.0]]
+        self._offsets = []
+        for obj in scene.objects:
+            self._offsets.append(len(rows))
+            rows += [[m.yield_, m.secant_exponent, m.texture_amplitude, m.edge_gain]
+                     for m in obj.materials]
+        if len(rows) > 255:
+            raise ValueError('too many materials in one scene (at most 254)')
+        self._table = np.array(rows, np.float32)
+
+    # -- public -----------------------------------------------------------------------
+
+    def render(self, view: View) -> Frame:
+        t0 = time.perf_counter()
+        g = self._gbuffer(view)
+        t1 = time.perf_counter()
+        signal = self._defocus(g.yld, g.dz, view, g.z_ref) if view.blur else g.yld
+        signal = self._scan_shift(signal, view, g.margin, cv2.INTER_LINEAR)
+        t2 = time.perf_counter()
+        image = self._detect(signal, view)
+        t3 = time.perf_counter()
+        depth = None
+        if view.want_depth:
+            dz = self._scan_shift(g.dz, view, g.margin, cv2.INTER_NEAREST)
+            ident = self._scan_shift(g.ident, view, g.margin, cv2.INTER_NEAREST)
+            depth = np.where(ident > 0, dz.astype(np.float64) + g.z_ref, np.inf)
+        return Frame(image, depth, signal,
+                     {'projection': t1 - t0, 'blur': t2 - t1, 'noise': t3 - t2})
+
+    def surface_depth(self, x: float, y: float, frames: dict[str, Pose]) -> float:
+        """Depth of the first surface on the ray through SEM point (x, y) (inf: none)."""
+        xs, ys = np.array([x]), np.array([y])
+        best = math.inf
+        for obj in self.scene.objects:
+            T = frames[obj.attach] @ obj.pose
+            hit = obj.intersect(xs, ys, T, 1e-9, T.p[2])
+            if hit is not None and hit.mask[0, 0]:
+                best = min(best, float(hit.dz[0, 0]) + T.p[2])
+        return best
+
+    # -- 1 and 2: projection and signal ------------------------------------------------
+
+    def _gbuffer(self, v: View) -> _GBuffer:
+        """Depth and yield of the first surfaces, over the frame plus a margin, unshifted.
+
+        Objects fixed in the SEM frame are ray-cast once per view geometry and cached; the
+        robot-held ones are cast every frame inside their own window and merged in.
+        """
+        px = v.pixel_size
+        need = (max(abs(v.shift[0]), abs(v.shift[1]))
+                + (0.0 if v.line_jitter is None else float(np.max(np.abs(v.line_jitter)))))
+        margin = 8 + int(math.ceil(need / px))
+        key = (v.width, v.height, px, v.edge_width)
+        st = self._static
+        if st is None or st.key != key or st.margin < margin:
+            st = self._static = self._cast(v, margin + 8, [o for o in self.scene.objects
+                                                          if o.attach == 'sem'], None, key)
+        dynamic = [o for o in self.scene.objects if o.attach != 'sem']
+        if not dynamic:
+            return st
+        return self._cast(v, st.margin, dynamic, st, key)
+
+    def _cast(self, v: View, margin: int, objects, base: _GBuffer | None, key) -> _GBuffer:
+        px = v.pixel_size
+        h, w = v.height + 2 * margin, v.width + 2 * margin
+        cx, cy = (w - 1) / 2, (h - 1) / 2
+        xs = (np.arange(w) - cx) * px
+        ys = (np.arange(h) - cy) * px
+        if base is None:
+            z_ref = float(v.focus_z)
+            g = _GBuffer(key, margin, z_ref, np.full((h, w), BACKGROUND_DEPTH, np.float32),
+                         np.ones((h, w), np.float32), np.zeros((h, w), np.float32),
+                         np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8), None)
+        else:
+            g = base.copy()
+        dirty = []
+        for obj in objects:
+            k = self.scene.objects.index(obj)
+            T = v.frames[obj.attach] @ obj.pose
+            win = self._window(obj, T, px, w, h, cx, cy)
+            if win is None:
+                continue
+            rs, cs = win
+            hit = obj.intersect(xs[cs], ys[rs], T, px, g.z_ref)
+            if hit is None:
+                continue
+            zwin = g.dz[rs, cs]
+            closer = hit.mask & (hit.dz < zwin)
+            if not closer.any():
+                continue
+            np.copyto(zwin, hit.dz, where=closer)
+            np.copyto(g.cos_tilt[rs, cs], hit.cos_tilt, where=closer)
+            np.copyto(g.tex[rs, cs], hit.tex, where=closer)
+            b = self._offsets[k]
+            mat = b if hit.material is None else hit.material + np.uint8(b)
+            np.copyto(g.ident[rs, cs], mat, where=closer)
+            np.copyto(g.owner[rs, cs], np.uint8(k + 1), where=closer)
+            dirty.append(win)
+        if base is None:
+            g.yld = self._yield(g, (slice(0, h), slice(0, w)), v)
+            return g
+        # Recompute the yield where robot-held objects landed (their edges reach a bit out).
+        pad = int(math.ceil(6 * max(v.edge_width / px, 0.5))) + 2
+        for rs, cs in dirty:
+            r0, r1 = max(rs.start - pad, 0), min(rs.stop + pad, h)
+            c0, c1 = max(cs.start - pad, 0), min(cs.stop + pad, w)
+            region = (slice(r0, r1), slice(c0, c1))
+            g.yld[region] = self._yield(g, region, v)
+        return g
+
+    def _yield(self, g: _GBuffer, region, v: View) -> np.ndarray:
+        t = self._table
+        ident = g.ident[region]
+        # yield · sec^n = yield · exp(-n · ln cos); at grazing incidence the escape volume
+        # saturates, so the secant is capped at SECANT_CAP.
+        log_cos = np.log(np.maximum(g.cos_tilt[region], np.float32(1.0 / SECANT_CAP)))
+        yld = t[:, 0].take(ident) * np.exp(-t[:, 1].take(ident) * log_cos)
+        yld *= 1.0 + t[:, 2].take(ident) * g.tex[region]
+        edges = self._edge_map(ident, g.owner[region], g.dz[region], v)
+        if edges is not None:
+            yld *= 1.0 + t[:, 3].take(ident) * edges
+        return np.maximum(yld, np.float32(0.0))
+
+    @staticmethod
+    def _window(obj, T: Pose, px: float, w: int, h: int, cx: float, cy: float):
+        sil = obj.silhouette(T)
+        if sil is None:
+            return slice(0, h), slice(0, w)
+        x0, x1, y0, y1 = sil
+        u0 = max(math.floor(x0 / px + cx) - 1, 0)
+        u1 = min(math.ceil(x1 / px + cx) + 2, w)
+        v0 = max(math.floor(y0 / px + cy) - 1, 0)
+        v1 = min(math.ceil(y1 / px + cy) + 2, h)
+        if u0 >= u1 or v0 >= v1:
+            return None
+        return slice(v0, v1), slice(u0, u1)
+
+    @staticmethod
+    def _scan_shift(img: np.ndarray, v: View, margin: int, interpolation: int) -> np.ndarray:
+        """Crop the margin, moving the image by the drift and each line by its jitter."""
+        px = v.pixel_size
+        du = np.full(v.height, v.shift[0] / px)
+        if v.line_jitter is not None:
+            du = du + np.asarray(v.line_jitter) / px
+        dv = v.shift[1] / px
+        if not np.any(du) and dv == 0.0:
+            return img[margin:margin + v.height, margin:margin + v.width]
+        map_x = (np.arange(v.width, dtype=np.float32)[None, :] + np.float32(margin)
+                 - du.astype(np.float32)[:, None])
+        map_y = np.broadcast_to((np.arange(v.height, dtype=np.float32) + np.float32(margin - dv)
+                                 )[:, None], (v.height, v.width)).astype(np.float32)
+        return cv2.remap(img, map_x, map_y, interpolation, borderMode=cv2.BORDER_REPLICATE)
+
+    @staticmethod
+    def _edge_map(ident, owner, dz, v: View) -> np.ndarray | None:
+        """exp(−distance to the nearest edge / edge width): material, object or depth jumps."""
+        jump = np.float32(3.0 * v.pixel_size)
+        zf = dz
+        key = ident.astype(np.int16) * 256 + owner
+        ex = (np.abs(zf[:, 1:] - zf[:, :-1]) > jump) | (key[:, 1:] != key[:, :-1])
+        ey = (np.abs(zf[1:, :] - zf[:-1, :]) > jump) | (key[1:, :] != key[:-1, :])
+        if not (ex.any() or ey.any()):
+            return None
+        clear = np.full(ident.shape, 255, np.uint8)
+        clear[:, 1:][ex] = 0
+        clear[:, :-1][ex] = 0
+        clear[1:, :][ey] = 0
+        clear[:-1, :][ey] = 0
+        dist = cv2.distanceTransform(clear, cv2.DIST_L2, 3)
+        width_px = max(v.edge_width / v.pixel_size, 0.5)
+        return np.exp(dist * np.float32(-1.0 / width_px))
+
+    # -- 3: depth-dependent defocus ----------------------------------------------------
+
+    @staticmethod
+    def sigma_of(dz_focus, v: View):
+        """Beam-spot σ [px] at depth offset ``dz_focus`` from the focal plane."""
+        theta = semi_angle(v.aperture, v.working_distance)
+        s2 = (v.probe_diameter / 4.0) ** 2 + (theta * dz_focus / 2.0) ** 2
+        return np.sqrt(s2) / v.pixel_size
+
+    def _defocus(self, yld: np.ndarray, dz: np.ndarray, v: View, z_ref: float) -> np.ndarray:
+        """Each surface spreads by the beam spot at its own depth; nearer surfaces occlude.
+
+        Pixels are split between depth layers whose spot σ are 0, 0.5, 0.71, 1, 1.41 … px
+        (separately in front of and behind the focal plane), in the proportion that keeps
+        their own σ² (second moment). Far to near, a layer's colour is hole-filled where
+        nearer layers hide it, blurred with its σ together with its coverage (the layer and
+        everything nearer), and laid over what lies behind it with that blurred coverage as
+        alpha. So an
+        in-focus edge stays sharp over a blurred background, and a defocused edge spreads
+        over what lies behind it, as the converging beam does.
+        """
+        h, w = yld.shape
+        theta = semi_angle(v.aperture, v.working_distance)
+        a4 = np.float32(4.0 * (v.probe_diameter / 4.0 / v.pixel_size) ** 2)
+        b4 = np.float32(4.0 * (theta / 2.0 / v.pixel_size) ** 2)
+        off = dz - np.float32(v.focus_z - z_ref)
+        s4 = off * off
+        s4 *= b4
+        s4 += a4                                  # (2σ)² in px²
+        # Levels: σ_0 = 0, σ_k² = 0.25·2^(k−1) px². A pixel between two levels takes them in
+        # the proportion that gives its own σ² (the blend keeps the spot's second moment).
+        lo = (np.log2(np.maximum(s4, np.float32(1.0))) + np.float32(1.0)).astype(np.int8)
+        lo[s4 < 1.0] = 0
+        frac = s4 / np.exp2(np.maximum(lo - 1, 0).astype(np.float32)) - np.float32(1.0)
+        small = s4 < 1.0
+        frac[small] = s4[small]
+        np.clip(frac, 0.0, 1.0, out=frac)
+        sgn = (off >= 0).astype(np.int8) * 2 - 1
+        k_lo = lo * sgn                           # signed layer keys: < 0 nearer the lens
+        k_hi = (lo + 1) * sgn
+        w_lo = np.float32(1.0) - frac
+        # Which layers exist and where: from a 4× subsampled key map (exact weights in boxes).
+        st = 4
+        sub_lo = k_lo[::st, ::st]
+        sub_hi = np.where(frac[::st, ::st] > 0, k_hi[::st, ::st], np.int8(127))
+        keys = sorted((set(np.unique(sub_lo).tolist()) | set(np.unique(sub_hi).tolist()))
+                      - {127}, reverse=True)
+        one = np.float32(1.0)
+        out = None
+        for key in keys:
+            s = 0.0 if key == 0 else 0.5 * 2 ** ((abs(key) - 1) / 2)
+            if out is None:
+                rs, cs = slice(0, h), slice(0, w)        # the farthest layer fills the frame
+            else:
+                m = (sub_lo == key) | (sub_hi == key)
+                rows = np.flatnonzero(m.any(axis=1))
+                cols = np.flatnonzero(m.any(axis=0))
+                pad = int(math.ceil(3 * s)) + st + 1
+                rs = slice(max(rows[0] * st - pad, 0), min(rows[-1] * st + pad + 1, h))
+                cs = slice(max(cols[0] * st - pad, 0), min(cols[-1] * st + pad + 1, w))
+            klo, khi, fr, wl = k_lo[rs, cs], k_hi[rs, cs], frac[rs, cs], w_lo[rs, cs]
+            own = wl * (klo == key)
+            own += fr * (khi == key)
+            y = yld[rs, cs]
+            cover = wl * (klo <= key)
+            cover += fr * (khi <= key)
+            if float(own.min()) < 0.999:
+                # Hidden or other-depth parts: regularised normalised convolution, which
+                # tends to the layer's mean colour far from any of its pixels (a sharp layer
+                # fills its holes from 2 px around).
+                sf = s if s > 0.0 else 2.0
+                colour = y * own
+                total = float(own.sum())
+                mean = np.float32(float(colour.sum()) / total if total > 0 else 0.0)
+                eps = np.float32(1e-3)
+                fill = (self._gaussian(colour, sf) + eps * mean) / (self._gaussian(own, sf) + eps)
+                fill += (y - fill) * (own > 0)
+                fill *= cover
+            else:
+                fill = y * cover
+            if s == 0.0:
+                if out is None:
+                    out = fill / np.maximum(cover, np.float32(1e-6))
+                else:
+                    out[rs, cs] = fill + (one - cover) * out[rs, cs]
+                continue
+            blurred = self._gaussian(fill, s)
+            alpha = self._gaussian(cover, s)
+            if out is None:
+                out = blurred / np.maximum(alpha, np.float32(1e-6))
+            else:
+                np.minimum(alpha, one, out=alpha)
+                out[rs, cs] = blurred + (one - alpha) * out[rs, cs]
+        return out
+
+    @staticmethod
+    def _gaussian(img: np.ndarray, sigma: float) -> np.ndarray:
+        if sigma <= 0.0:
+            return img
+        if sigma <= 2.0:
+            return cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+        # Blur a downsampled copy: area downsampling by f and bilinear upsampling add about
+        # (f/2)² px² of variance, taken off the blur done at the coarse level.
+        f = 2 ** max(0, math.ceil(math.log2(sigma / 2.0)))
+        h, w = img.shape[:2]
+        small = cv2.resize(img, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+        sc = math.sqrt(max(sigma ** 2 - (f / 2.0) ** 2, 0.25)) / f
+        small = cv2.GaussianBlur(small, (0, 0), sc, borderType=cv2.BORDER_REFLECT)
+        return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+    # -- 4 and 5: shot noise and detector ----------------------------------------------
+
+    def _detect(self, signal: np.ndarray, v: View) -> np.ndarray:
+        scale = np.float32(v.primaries * v.collection)
+        mean = signal * scale
+        if v.noise:
+            z = _NORMAL_LUT[np.frombuffer(self.rng.bytes(2 * mean.size), np.uint16)]
+            counts = np.rint(mean + np.sqrt(mean) * z.reshape(mean.shape))
+            low = mean < EXACT_POISSON_BELOW
+            if low.any():
+                counts[low] = self.rng.poisson(mean[low])
+            np.maximum(counts, 0.0, out=counts)
+        else:
+            counts = mean
+        full = 255.0 if v.bits == 8 else 65535.0
+        grey = np.float32(full * v.brightness) + np.float32(full * v.contrast / scale) * counts
+        grey = np.clip(np.rint(grey), 0, full)
+        return grey.astype(np.uint8 if v.bits == 8 else np.uint16)
