@@ -9,7 +9,7 @@ cd "$ROOT"
 
 PACKAGES=(src/sem_core src/sem_ros src/sem_camera_node src/robot_driver_node
           src/autofocus_node src/visual_servo_node src/calibration_node)
-EXTRAS=${SEM_SETUP_EXTRAS:-}   # e.g. "fibsem": optional extras of requirements-<name>.txt
+EXTRAS=${SEM_SETUP_EXTRAS-fibsem}   # optional extras (requirements-<name>.txt); "" for none
 
 fingerprint() {
   {
@@ -27,7 +27,7 @@ fi
 # pip complains about every package missing from the local mirror directories; not an error.
 quiet_pip() {
   "$VENV/bin/python" -m pip "$@" 2> >(grep -v -e 'is ignored: it is neither a file nor a directory' \
-    -e 'BuildBackendWarning' -e 'Editable installation' >&2)
+    -e 'BuildBackendWarning' -e 'Editable installation' -e 'does not provide the extra' >&2)
 }
 
 if [ ! -x "$VENV/bin/python" ]; then

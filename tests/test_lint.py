@@ -1,4 +1,4 @@
-"""The linter (ruff, settings in pyproject.toml) runs over src/ and tests/ as a test."""
+"""The linter (ruff, settings in pyproject.toml) runs over all Python code as a test."""
 
 import subprocess
 from pathlib import Path
@@ -8,6 +8,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_ruff_clean():
     ruff = ROOT / '.venv' / 'bin' / 'ruff'
-    result = subprocess.run([str(ruff), 'check', '--no-cache', 'src', 'tests'], cwd=ROOT,
-                            capture_output=True, text=True)
+    result = subprocess.run([str(ruff), 'check', '--no-cache', 'src', 'tests', 'benchmarks',
+                             'scripts'], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr

@@ -1,6 +1,6 @@
 # (d) A gold-coated tip-less cantilever held by the robot above a silicon micro-part of
 # 500 × 10 × 20 µm³ (the autofocus paper's depth-control test at ×8300, Fig. 5 and 7). The
-# cantilever's free end is the TCP; it starts 120 µm above the micro-part's top face.
+# cantilever's free end is 2 µm beyond the TCP; it starts 120 µm above the micro-part's top face.
 name: cantilever
 description: tip-less cantilever (robot) above a 500×10×20 µm³ silicon micro-part
 reference: tcp
@@ -10,7 +10,7 @@ objects:
     shape: box
     attach: tcp
     size: [2.0e-6, 20.0e-6, 300.0e-6]
-    pose: {xyz: [0.0, 0.0, -150.0e-6]}
+    pose: {xyz: [0.0, 0.0, -148.0e-6]}
     material: gold
     texture: {period: 50.0e-6, amplitude: 0.35, seed: 41}
   - name: micro_part

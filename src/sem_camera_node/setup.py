@@ -11,6 +11,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
     ],
     install_requires=['setuptools'],
+    extras_require={'fibsem': ['fibsem==0.5.3']},
     zip_safe=True,
     maintainer='SEM robotics developers',
     maintainer_email='dev@sem-robotics.invalid',

@@ -160,6 +160,10 @@ class SemCameraNode(Node):
         self.publish_truth = p.declare('publish_truth', True, 'publish /sim/sem_truth (sim only)')
         self.frame_id = p.declare('frame_id', 'sem_image', 'header.frame_id of images',
                                   read_only=True)
+        manufacturer = p.declare('fibsem_manufacturer', 'Demo', 'fibsem backend: microscope '
+                                 '(Demo, Thermo, Tescan)', read_only=True)
+        ip_address = p.declare('fibsem_ip', '', 'fibsem backend: microscope address',
+                               read_only=True)
         self.focus_scale = FocusStepScale()
 
         self.stop = threading.Event()
@@ -179,7 +183,11 @@ class SemCameraNode(Node):
                                               clock=RosSimClock(self, self.stop),
                                               tcp_pose=self.tcp.at)
             else:
-                self.backend = create_backend(backend, width=p['width'], height=p['height'])
+                self.backend = create_backend(
+                    backend, manufacturer=manufacturer, ip_address=ip_address,
+                    screen_width=p['screen_width'], aperture=p['aperture'],
+                    magnification=p['magnification'])
+                self.backend.set_working_distance(wd0)
         except (BackendError, SceneError) as exc:
             raise StartupError(str(exc)) from None
         self.caps = self.backend.capabilities()

@@ -306,6 +306,13 @@ class Renderer:
         small = s4 < 1.0
         frac[small] = s4[small]
         np.clip(frac, 0.0, 1.0, out=frac)
+        # Snap shares under 5 % to the nearer level (σ² off by at most 5 % of a level step):
+        # an in-focus plane then makes one layer, not two.
+        frac[frac < 0.05] = 0.0
+        up = frac > 0.95
+        if up.any():
+            lo[up] += 1
+            frac[up] = 0.0
         sgn = (off >= 0).astype(np.int8) * 2 - 1
         k_lo = lo * sgn                           # signed layer keys: < 0 nearer the lens
         k_hi = (lo + 1) * sgn
@@ -329,17 +336,28 @@ class Renderer:
                 pad = int(math.ceil(3 * s)) + st + 1
                 rs = slice(max(rows[0] * st - pad, 0), min(rows[-1] * st + pad + 1, h))
                 cs = slice(max(cols[0] * st - pad, 0), min(cols[-1] * st + pad + 1, w))
-            klo, khi, fr, wl = k_lo[rs, cs], k_hi[rs, cs], frac[rs, cs], w_lo[rs, cs]
+            y = yld[rs, cs]
+            # A layer blurred by σ >= 2 px is built on blocks of f × f pixels (f <= σ/2·2):
+            # its weights and colour are smooth at that scale once blurred.
+            f = 1 if s < 2.0 else min(2 ** int(math.log2(s)), 16)
+            if f > 1:
+                bh, bw = y.shape
+                ri = np.minimum(np.arange(-(-bh // f)) * f + f // 2, bh - 1)[:, None]
+                ci = np.minimum(np.arange(-(-bw // f)) * f + f // 2, bw - 1)[None, :]
+                klo, khi = k_lo[rs, cs][ri, ci], k_hi[rs, cs][ri, ci]
+                fr, wl = frac[rs, cs][ri, ci], w_lo[rs, cs][ri, ci]
+                y = _block_mean(y, f)
+            else:
+                klo, khi, fr, wl = k_lo[rs, cs], k_hi[rs, cs], frac[rs, cs], w_lo[rs, cs]
             own = wl * (klo == key)
             own += fr * (khi == key)
-            y = yld[rs, cs]
             cover = wl * (klo <= key)
             cover += fr * (khi <= key)
             if float(own.min()) < 0.999:
                 # Hidden or other-depth parts: regularised normalised convolution, which
                 # tends to the layer's mean colour far from any of its pixels (a sharp layer
                 # fills its holes from 2 px around).
-                sf = s if s > 0.0 else 2.0
+                sf = s / f if s > 0.0 else 2.0
                 colour = y * own
                 total = float(own.sum())
                 mean = np.float32(float(colour.sum()) / total if total > 0 else 0.0)
@@ -355,8 +373,15 @@ class Renderer:
                 else:
                     out[rs, cs] = fill + (one - cover) * out[rs, cs]
                 continue
-            blurred = self._gaussian(fill, s)
-            alpha = self._gaussian(cover, s)
+            if f > 1:
+                # Blur at block scale; bilinear upsampling adds about (f/2)² px² of variance.
+                sc = math.sqrt(max(s * s - (f / 2.0) ** 2, 0.25 * f * f)) / f
+                shape = (rs.stop - rs.start, cs.stop - cs.start)
+                blurred = _upsample(self._gaussian(fill, sc), f, shape)
+                alpha = _upsample(self._gaussian(cover, sc), f, shape)
+            else:
+                blurred = self._gaussian(fill, s)
+                alpha = self._gaussian(cover, s)
             if out is None:
                 out = blurred / np.maximum(alpha, np.float32(1e-6))
             else:
@@ -397,3 +422,19 @@ class Renderer:
         grey = np.float32(full * v.brightness) + np.float32(full * v.contrast / scale) * counts
         grey = np.clip(np.rint(grey), 0, full)
         return grey.astype(np.uint8 if v.bits == 8 else np.uint16)
+
+
+def _block_mean(img: np.ndarray, f: int) -> np.ndarray:
+    """Means over f × f blocks (edge blocks padded by replication)."""
+    h, w = img.shape
+    hb, wb = -(-h // f), -(-w // f)
+    if hb * f != h or wb * f != w:
+        img = np.pad(img, ((0, hb * f - h), (0, wb * f - w)), mode='edge')
+    return img.reshape(hb, f, wb, f).mean(axis=(1, 3), dtype=np.float32)
+
+
+def _upsample(img: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear upsampling of block values back to pixels (block centres aligned)."""
+    h, w = img.shape
+    up = cv2.resize(img, (w * f, h * f), interpolation=cv2.INTER_LINEAR)
+    return up[:shape[0], :shape[1]]

@@ -194,6 +194,15 @@ class GraphProbe:
             time.sleep(0.005)
         return future.result()
 
+    def set_parameters(self, node: str, timeout: float = 10.0, **values):
+        """Set parameters of ``node`` (its fully qualified name); returns the results."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request()
+        request.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        return self.call(f'{node}/set_parameters', SetParameters, request, timeout).results
+
     def close(self) -> None:
         self._running = False
         self._thread.join(timeout=2.0)

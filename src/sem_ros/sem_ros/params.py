@@ -16,6 +16,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -34,6 +35,7 @@ class Parameters:
         self._validators: dict[str, list[Validator]] = {}
         self._listeners: list[Callable[[dict[str, Any]], None]] = []
         self.values: dict[str, Any] = {}
+        self._declaring = False
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._after_set)
 
@@ -59,7 +61,13 @@ class Parameters:
             self._validators.setdefault(name, []).append(_choice_validator(name, choices))
         if validate is not None:
             self._validators.setdefault(name, []).append(validate)
-        value = self._node.declare_parameter(name, default, desc).value
+        self._declaring = True
+        try:
+            value = self._node.declare_parameter(name, default, desc).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            raise StartupError(f'parameter {name}: {_reason(exc)}') from None
+        finally:
+            self._declaring = False
         for check in self._validators.get(name, []):
             reason = check(value)
             if reason is not None:
@@ -83,7 +91,8 @@ class Parameters:
                 reason = check(p.value)
                 if reason is not None:
                     msg = f'refused {p.name}={p.value!r}: {reason}'
-                    self._node.get_logger().error(msg)
+                    if not self._declaring:
+                        self._node.get_logger().error(msg)
                     return SetParametersResult(successful=False, reason=msg)
         return SetParametersResult(successful=True)
 
@@ -93,6 +102,11 @@ class Parameters:
         if changed:
             for listener in self._listeners:
                 listener(changed)
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc)
+    return text.split('Reason: ', 1)[1].rsplit(':', 1)[0] if 'Reason: ' in text else text
 
 
 def _choice_validator(name: str, choices: Sequence[str]) -> Validator:

@@ -13,7 +13,11 @@ import threading
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.signals import SignalHandlerOptions
 
 __all__ = ['StartupError', 'install_stop_handlers', 'run_node']
@@ -36,7 +40,7 @@ def install_stop_handlers() -> threading.Event:
 
 
 def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = None,
-             threads: int = 2) -> int:
+             threads: int = 1) -> int:
     """Create the node with ``factory`` and spin it until a stop signal; returns the exit code.
 
     A node that needs work done after the signal defines ``shutdown()``; it is called while
@@ -53,7 +57,8 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
             name = getattr(factory, '__name__', 'node')
             print(f'[{name}] cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = (SingleThreadedExecutor() if threads <= 1
+                    else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok():

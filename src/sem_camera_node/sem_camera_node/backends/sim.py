@@ -141,11 +141,12 @@ class SimBackend(SemBackend):
 
     def acquire(self, width: int, height: int, dwell_time: float) -> Acquisition:
         self._aborted = False
-        # The next scan starts when the last one ended, unless we are late (rendering slower
-        # than scanning): then it starts now, and frames come slower.
+        # The next scan starts when the last one ended, unless we are more than two frames
+        # late (rendering slower than scanning): then it starts now, and frames come slower.
+        # (Being late by less absorbs a coarse /clock.)
         t0 = self.clock.now()
         period = self.frame_period(width, height, dwell_time)
-        if self._t_end is not None and t0 - self._t_end < 0.5 * period:
+        if self._t_end is not None and t0 - self._t_end < 2.0 * period:
             t0 = self._t_end
         mid = t0 + period / 2
         # Rendering runs while the frame is "scanned", with the robot's pose at mid-scan as

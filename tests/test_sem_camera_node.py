@@ -1,0 +1,186 @@
+"""sem_camera_node over ROS: frame timing in ROS time, state pairing, refusals, start-up errors."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import Log
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64, Int32
+from std_srvs.srv import Trigger
+
+from sem_core.image import image_to_array
+from sem_core.transforms import Pose, rpy_matrix
+from sem_ros.conversions import stamp_ns
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+NODE = '/sem_camera_node'
+
+
+def stamps(inbox) -> list[int]:
+    return [stamp_ns(m.header.stamp) for m in inbox.messages]
+
+
+def state_of(msg: JointState) -> dict[str, float]:
+    return dict(zip(msg.name, msg.position, strict=True))
+
+
+def median_period(inbox, since: int = 0) -> float:
+    t = np.array(stamps(inbox)[since:]) * 1e-9
+    return float(np.median(np.diff(t)))
+
+
+def test_frame_period_in_ros_time(graph):
+    image = graph.probe.subscribe('/sem/image', Image)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    graph.start_node('sem_camera_node', '-p', 'width:=256', '-p', 'height:=256',
+                     '-p', 'dwell_time:=1.8e-7')
+    image.wait_count(15, timeout=60)
+    expected = 256 * (256 * 180e-9 + 20e-6)
+    got = median_period(image, since=2)
+    print(f'180 ns: period {got * 1e3:.3f} ms, expected {expected * 1e3:.3f} ms')
+    assert abs(got / expected - 1) < 0.05
+
+    result = graph.probe.set_parameters(NODE, dwell_time=720e-9)
+    assert result[0].successful, result[0].reason
+    first = state.wait(lambda m: state_of(m)['dwell_time'] == pytest.approx(720e-9),
+                       timeout=20, what='a frame at 720 ns')
+    start = stamps(image).index(stamp_ns(first.header.stamp))
+    image.wait_count(start + 12, timeout=60)
+    expected = 256 * (256 * 720e-9 + 20e-6)
+    got = median_period(image, since=start)
+    print(f'720 ns: period {got * 1e3:.3f} ms, expected {expected * 1e3:.3f} ms')
+    assert abs(got / expected - 1) < 0.05
+
+
+def test_frames_follow_simulated_time(graph):
+    """With use_sim_time and /clock at 2× real time, periods hold in ROS time."""
+    clock = graph.probe.subscribe('/clock', Clock)
+    image = graph.probe.subscribe('/sem/image', Image)
+    graph.processes.start('clock', [str(ROOT / '.venv/bin/sem_clock'), '--ros-args',
+                                    '-p', 'real_time_factor:=2.0'])
+    clock.wait(timeout=30, what='/clock')
+    graph.start_node('sem_camera_node', '-p', 'use_sim_time:=true', '-p', 'width:=128',
+                     '-p', 'height:=128', '-p', 'dwell_time:=4e-6')
+    image.wait_count(3, timeout=60)
+    t_wall = time.monotonic()
+    n0 = len(image)
+    image.wait_count(n0 + 10, timeout=60)
+    wall = time.monotonic() - t_wall
+    expected = 128 * (128 * 4e-6 + 20e-6)
+    got = median_period(image, since=n0)
+    print(f'sim time: period {got * 1e3:.2f} ms (expected {expected * 1e3:.2f}), '
+          f'{wall / (len(image) - n0) * 1e3:.2f} ms of wall time per frame')
+    assert abs(got / expected - 1) < 0.05
+    assert wall / (len(image) - n0) < 0.6 * expected      # faster than real time
+
+
+def test_states_pair_with_images_and_bad_input_changes_nothing(graph):
+    image = graph.probe.subscribe('/sem/image', Image)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    rosout = graph.probe.subscribe('/rosout', Log)
+    proc = graph.start_node('sem_camera_node', '-p', 'width:=128', '-p', 'height:=128')
+    image.wait_count(5, timeout=60)
+    wd_pub = graph.probe.publisher('/sem/working_distance_cmd', Float64)
+    step_pub = graph.probe.publisher('/sem/focus_step_cmd', Int32)
+    graph.probe.wait_for_subscriber('/sem/working_distance_cmd')
+
+    bad_wds = [math.nan, math.inf, -math.inf, 1e-3, 0.2, -9.6e-3]
+    for k, wd in enumerate(bad_wds):
+        n = len(rosout)
+        wd_pub.publish(Float64(data=wd))
+        line = rosout.wait(lambda m: 'refused working distance' in m.msg, since=n, timeout=10,
+                           what=f'refusal of {wd}')
+        assert repr(wd) in line.msg and '0.003' in line.msg and '0.05' in line.msg, line.msg
+        assert line.level == Log.ERROR
+        assert k == len(bad_wds) - 1 or proc.running()
+    for step in (-5, 4001):
+        n = len(rosout)
+        step_pub.publish(Int32(data=step))
+        rosout.wait(lambda m, s=step: f'refused focus step {s}' in m.msg, since=n, timeout=10)
+    n = len(state)
+    state.wait_count(n + 3, timeout=30)
+    assert all(state_of(m)['working_distance'] == 9.6e-3 for m in state.messages)
+
+    bad = graph.probe.set_parameters(NODE, magnification=-5.0)
+    assert not bad[0].successful
+    bad = graph.probe.set_parameters(NODE, wd_min=0.06)
+    assert not bad[0].successful and 'wd_max' in bad[0].reason
+    assert graph.probe.call('/sem/degauss', Trigger).success
+
+    wd_pub.publish(Float64(data=9.65e-3))
+    moved = state.wait(lambda m: state_of(m)['working_distance'] == 9.65e-3, timeout=20)
+    step_pub.publish(Int32(data=1300))
+    state.wait(lambda m: state_of(m)['focus_step'] == 1300.0, timeout=20)
+    assert proc.running()
+
+    # Every image has its state, with the very same stamp, and in order.
+    image_stamps, state_stamps = stamps(image), stamps(state)
+    common = set(image_stamps) & set(state_stamps)
+    assert len(common) >= len(image_stamps) - 2
+    assert image_stamps == sorted(image_stamps)
+    assert stamp_ns(moved.header.stamp) in set(image_stamps)
+    assert state_of(moved)['magnification'] == 8300.0
+
+
+@pytest.mark.parametrize('args,words', [
+    (('-p', 'scene:=nowhere'), ['nowhere', 'sphere', 'steps', 'grid']),
+    (('-p', 'backend:=tescan'), ['tescan', 'sim', 'fibsem']),
+    (('-p', 'scene:=inclined', '-p', 'scene_args:=tilt=3'), ['tilt', 'inclination']),
+])
+def test_bad_start_parameters_fail_with_the_valid_choices(graph, args, words):
+    proc = graph.start_node('sem_camera_node', *args)
+    assert proc.wait(30) == 2, proc.log_text()
+    log = proc.log_text()
+    assert 'Traceback' not in log
+    for w in words:
+        assert w in log, log
+
+
+def test_held_object_follows_tcp_pose_topic(graph):
+    """The grid target, turned by a pose on /sim/tcp_pose, is where /sim/sem_truth says."""
+    image = graph.probe.subscribe('/sem/image', Image)
+    truth = graph.probe.subscribe('/sim/sem_truth', JointState)
+    graph.start_node('sem_camera_node', '-p', 'scene:=grid', '-p', 'magnification:=4850.0',
+                     '-p', 'noise:=false', '-p', 'scan_jitter:=0.0', '-p', 'drift_rate:=0.0')
+    image.wait_count(2, timeout=60)
+    home = Pose.from_xyz_rpy([0.0, 0.0, 9.6e-3], [0.0, -math.pi / 2, math.pi])
+    pose = Pose(rpy_matrix(0.2, -0.25, 0.3) @ home.R, home.p + np.array([6e-6, -4e-6, 2e-6]))
+    q = pose.quat()
+    pub = graph.probe.publisher('/sim/tcp_pose', PoseStamped)
+    msg = PoseStamped()
+    msg.header.frame_id = 'robot_base'
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, pose.p)
+    (msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z,
+     msg.pose.orientation.w) = map(float, q)
+    t_end = time.monotonic() + 20
+    found = None
+    while time.monotonic() < t_end and found is None:
+        msg.header.stamp = graph.probe.node.get_clock().now().to_msg()
+        pub.publish(msg)
+        time.sleep(0.02)
+        for t in truth.messages[-3:]:
+            s = state_of(t)
+            if abs(s['object_u'] - (255.5 + 6e-6 / 1.16796e-7)) < 1.0:
+                found = t
+    assert found is not None, 'the object never moved to the published pose'
+    s = state_of(found)
+    img = next(m for m in image.messages if m.header.stamp == found.header.stamp)
+    arr = image_to_array(img).astype(float)
+    u, v = s['object_u'], s['object_v']
+    gold = arr[round(v) - 1:round(v) + 2, round(u) - 1:round(u) + 2].mean()
+    bright = (arr > 0.5 * (np.median(arr) + gold)).astype(np.uint8)
+    _, labels, _, cents = cv2.connectedComponentsWithStats(bright)
+    k = labels[round(v), round(u)]
+    assert k > 0
+    err = math.hypot(cents[k][0] - u, cents[k][1] - v)
+    print(f'centre dot at {cents[k]}, truth ({u:.2f}, {v:.2f}): {err:.3f} px')
+    assert err <= 0.5
