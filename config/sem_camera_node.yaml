@@ -19,4 +19,7 @@
     hysteresis: 5.0e-6
     drift_rate: 1.0e-9
     scan_jitter: 5.0e-9
-    robot_base_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # The robot base in the SEM frame (x, y, z, roll, pitch, yaw): the robot hangs beside the
+    # column with its rotation stage (j6) horizontal, along the image x axis, and the true
+    # TCP at its home joints on the optical axis at 9.6 mm (config/robot_true.yaml).
+    robot_base_pose: [-8.3753665999056e-3, -6.324634062253367e-3, 10.166971630474017e-3, 0.0, 1.5707963267948966, 0.0]

@@ -150,7 +150,8 @@ def test_held_object_follows_tcp_pose_topic(graph):
     image = graph.probe.subscribe('/sem/image', Image)
     truth = graph.probe.subscribe('/sim/sem_truth', JointState)
     graph.start_node('sem_camera_node', '-p', 'scene:=grid', '-p', 'magnification:=4850.0',
-                     '-p', 'noise:=false', '-p', 'scan_jitter:=0.0', '-p', 'drift_rate:=0.0')
+                     '-p', 'noise:=false', '-p', 'scan_jitter:=0.0', '-p', 'drift_rate:=0.0',
+                     '-p', 'robot_base_pose:=[0.0,0.0,0.0,0.0,0.0,0.0]')
     image.wait_count(2, timeout=60)
     home = Pose.from_xyz_rpy([0.0, 0.0, 9.6e-3], [0.0, -math.pi / 2, math.pi])
     pose = Pose(rpy_matrix(0.2, -0.25, 0.3) @ home.R, home.p + np.array([6e-6, -4e-6, 2e-6]))

@@ -1,24 +1,281 @@
-"""robot_driver_node: the 3P3R micro-robot driver (skeleton: parameters and status)."""
+"""robot_driver_node: the 3P3R micro-robot as a ROS 2 node (a thin adapter over a backend).
+
+ros2_control-style commands (velocity, position, timed trajectory), ``robot/stop`` and
+``robot/enable``; publishes ``joint_states`` at ``publish_rate`` in ROS time (under a coarse
+/clock every period is still published, in a burst, with its own stamp) and, for the
+simulator, the true joint positions (``sim/joint_states``) and the true TCP pose
+(``sim/tcp_pose``). The last command kind received wins; a velocity command older than
+``command_timeout`` stops the robot. Bad commands are refused as a whole with one error line.
+"""
 
 from __future__ import annotations
 
+import math
 import sys
 
+import numpy as np
+from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
 
+from robot_driver_node.backends import JointLimits, RobotError, backend_names, create_backend
+from robot_driver_node.backends.sim import SimRobotConfig
+from robot_driver_node.commands import (
+    CommandError,
+    Trajectory,
+    check_positions,
+    check_velocities,
+)
+from sem_core.kinematics import KinematicModel, ModelError
+from sem_core.transforms import quat_from_matrix
+from sem_ros.conversions import stamp_ns, to_stamp
+from sem_ros.graph import find_root
 from sem_ros.params import Parameters
-from sem_ros.runner import run_node
+from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+
+NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+DEG = math.pi / 180
+
+
+def _six(positive: bool = False):
+    def check(value) -> str | None:
+        if len(value) != 6 or not all(math.isfinite(v) for v in value):
+            return 'needs 6 finite numbers (j1 … j6)'
+        if positive and any(v < 0 for v in value):
+            return 'needs 6 non-negative numbers'
+        return None
+    return check
 
 
 class RobotDriverNode(Node):
     def __init__(self):
         super().__init__('robot_driver_node')
-        p = Parameters(self)
-        p.declare('backend', 'sim', 'robot backend', choices=['sim'])
-        p.declare('command_timeout', 0.2, 'velocity watchdog [s]', lo=0.01, hi=10.0)
-        self.status = StatusPublisher(self, 'robot/status')
-        self.create_timer(1.0, lambda: self.status.publish('idle', backend=p['backend']))
+        self.params = p = Parameters(self)
+        root = find_root()
+        backend = p.declare('backend', 'sim', 'robot backend', choices=backend_names(),
+                            read_only=True)
+        model_file = p.declare('sim_model', '', 'kinematic model the simulated robot really '
+                               'has (default: config/robot_true.yaml)', read_only=True)
+        lower = p.declare('position_min', [-6e-3] * 3 + [-10 * DEG] * 2 + [-math.pi],
+                          'lower strokes [m, rad]', read_only=True, validate=_six())
+        upper = p.declare('position_max', [6e-3] * 3 + [10 * DEG] * 2 + [math.pi],
+                          'upper strokes [m, rad]', read_only=True, validate=_six())
+        continuous = p.declare('continuous', [False] * 5 + [True],
+                               'joints without stroke (the rotation stage)', read_only=True)
+        vmax = p.declare('max_velocity', [1e-3] * 3 + [0.05] * 2 + [0.5],
+                         'velocity limits [m/s, rad/s]', read_only=True, validate=_six(True))
+        amax = p.declare('max_acceleration', [50e-3] * 3 + [2.0] * 2 + [10.0],
+                         'acceleration limits [m/s², rad/s²]', read_only=True,
+                         validate=_six(True))
+        tau = p.declare('time_constant', 5e-3, 'first-order response of the axes [s]',
+                        lo=0.0, hi=1.0, read_only=True)
+        backlash = p.declare('backlash', [2e-6] * 3 + [0.0] * 3,
+                             'play between drive and axis [m, rad]', read_only=True,
+                             validate=_six(True))
+        res = p.declare('encoder_resolution', [1e-9] * 3 + [1e-6] * 3,
+                        'encoder quantum [m, rad]', read_only=True, validate=_six(True))
+        noise = p.declare('encoder_noise', [1e-9] * 3 + [1e-6] * 3,
+                          'encoder noise r.m.s. [m, rad]', read_only=True, validate=_six(True))
+        initial = p.declare('initial_positions', [0.0] * 6, 'joint positions at start',
+                            read_only=True, validate=_six())
+        self.timeout = p.declare('command_timeout', 0.2, 'velocity watchdog [s]', lo=0.01,
+                                 hi=10.0)
+        rate = p.declare('publish_rate', 200.0, 'joint_states rate [Hz of ROS time]',
+                         lo=1.0, hi=2000.0, read_only=True)
+        self.base_frame = p.declare('base_frame', 'robot_base', 'frame of sim/tcp_pose',
+                                    read_only=True)
+        seed = p.declare('seed', 0, 'random seed of the simulator', read_only=True)
+        if len(continuous) != 6:
+            raise StartupError('continuous needs 6 booleans')
+        self.limits = JointLimits(np.array(lower), np.array(upper), np.array(continuous),
+                                  np.array(vmax), np.array(amax))
+        if np.any(self.limits.lower[~self.limits.continuous]
+                  >= self.limits.upper[~self.limits.continuous]):
+            raise StartupError('position_min must be below position_max for every joint')
+        try:
+            check_positions(initial, NAMES, self.limits, 'initial_positions')
+        except CommandError as exc:
+            raise StartupError(str(exc)) from None
+        try:
+            if backend == 'sim':
+                self.model = KinematicModel.load(model_file or root / 'config' / 'robot_true.yaml')
+                config = SimRobotConfig(self.limits, tau, np.array(backlash), np.array(res),
+                                        np.array(noise), np.array(initial), seed)
+                self.backend = create_backend('sim', model=self.model, config=config)
+            else:
+                self.model = None
+                self.backend = create_backend(backend)
+        except (ModelError, RobotError) as exc:
+            raise StartupError(str(exc)) from None
+        self.caps = self.backend.capabilities()
+
+        self.pub_joints = self.create_publisher(JointState, 'joint_states', 50)
+        self.pub_true = self.create_publisher(JointState, 'sim/joint_states', 50) \
+            if self.caps.truth else None
+        self.pub_tcp = self.create_publisher(PoseStamped, 'sim/tcp_pose', 50) \
+            if self.caps.truth else None
+        self.status = StatusPublisher(self, 'robot/status', hardware_id=self.caps.name)
+        self.create_subscription(Float64MultiArray, 'velocity_controller/commands',
+                                 self._on_velocity, 10)
+        self.create_subscription(Float64MultiArray, 'position_controller/commands',
+                                 self._on_position, 10)
+        self.create_subscription(JointTrajectory, 'joint_trajectory_controller/joint_trajectory',
+                                 self._on_trajectory, 10)
+        self.create_service(Trigger, 'robot/stop', self._on_stop)
+        self.create_service(SetBool, 'robot/enable', self._on_enable)
+
+        self.period = 1.0 / rate
+        self.mode = 'idle'
+        self.traj: Trajectory | None = None
+        self.t_velocity = -math.inf
+        self.t_next: float | None = None
+        self.refused = 0
+        self.watchdog_stops = 0
+        self._told_disabled = False
+        self._ticks = 0
+        self.create_timer(self.period, self._tick)
+        self.status.publish('idle', backend=self.caps.name, enabled=True)
+        self.get_logger().info(f'{self.caps.name} robot: joints {", ".join(self.caps.joints)}, '
+                               f'joint_states at {rate:g} Hz')
+
+    # -- commands ------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _refuse(self, text: str) -> None:
+        self.refused += 1
+        self.get_logger().error(f'refused: {text}; the robot holds still')
+        self.status.publish(refused=self.refused)
+
+    def _accepting(self) -> bool:
+        if self.backend.enabled():
+            return True
+        if not self._told_disabled:
+            self.get_logger().warning('drives are disabled: motion commands are ignored until '
+                                      'robot/enable is called with true')
+            self._told_disabled = True
+        return False
+
+    def _on_velocity(self, msg: Float64MultiArray) -> None:
+        if not self._accepting():
+            return
+        try:
+            v = check_velocities(msg.data, NAMES, self.limits)
+        except CommandError as exc:
+            self._refuse(str(exc))
+            return
+        self.backend.set_velocity(v)
+        self.mode, self.traj, self.t_velocity = 'velocity', None, self._now()
+
+    def _on_position(self, msg: Float64MultiArray) -> None:
+        if not self._accepting():
+            return
+        try:
+            q = check_positions(msg.data, NAMES, self.limits)
+        except CommandError as exc:
+            self._refuse(str(exc))
+            return
+        self.backend.move_absolute(q)
+        self.mode, self.traj = 'position', None
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        if not self._accepting():
+            return
+        now = self._now()
+        start = stamp_ns(msg.header.stamp) * 1e-9 or now
+        points = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
+                   list(pt.positions), list(pt.velocities)) for pt in msg.points]
+        try:
+            traj = Trajectory.from_points(start, msg.joint_names, NAMES, points, self.limits,
+                                          self.backend.read()[0], now)
+        except CommandError as exc:
+            self._refuse(str(exc))
+            return
+        self.mode, self.traj = 'trajectory', traj
+
+    def _on_stop(self, request, response):
+        self.backend.stop()
+        self.mode, self.traj = 'stopped', None
+        response.success, response.message = True, 'all axes halted'
+        self.get_logger().info('stop requested: all axes halted')
+        return response
+
+    def _on_enable(self, request, response):
+        self.backend.enable(request.data)
+        if request.data:
+            self._told_disabled = False
+            self.mode = 'idle'
+        else:
+            self.mode, self.traj = 'disabled', None
+        response.success = True
+        response.message = 'drives enabled' if request.data else 'drives disabled (halted)'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- control and publication ---------------------------------------------------------
+
+    def _control(self, t: float) -> None:
+        if self.mode == 'velocity' and t - self.t_velocity > self.timeout:
+            self.backend.stop()
+            self.mode = 'stopped: watchdog'
+            self.watchdog_stops += 1
+            self.get_logger().warning(f'no velocity command for {self.timeout} s: stopping')
+        elif self.mode == 'trajectory' and self.traj is not None:
+            if t >= self.traj.end:
+                self.backend.move_absolute(self.traj.positions[-1])
+                self.mode, self.traj = 'position', None
+            else:
+                self.backend.track(*self.traj.sample(t))
+
+    def _tick(self) -> None:
+        now = self._now()
+        if self.t_next is None or now - self.t_next > 1.0:
+            self.t_next = now          # start, or a jump of the clock: no backlog
+        while self.t_next <= now + 1e-9:
+            t = self.t_next
+            self._control(t)
+            self.backend.update(t)
+            self._publish(t)
+            self.t_next = t + self.period
+        self._ticks += 1
+        if self._ticks % 20 == 0:
+            q = self.backend.read()[0]
+            self.status.publish(self.mode if self.backend.enabled() else 'disabled',
+                                enabled=self.backend.enabled(), positions=list(q),
+                                refused=self.refused, watchdog_stops=self.watchdog_stops)
+
+    def _publish(self, t: float) -> None:
+        stamp = to_stamp(int(round(t * 1e9)))
+        q, v = self.backend.read()
+        msg = JointState(name=NAMES, position=list(q), velocity=list(v))
+        msg.header.stamp = stamp
+        self.pub_joints.publish(msg)
+        if self.pub_true is None:
+            return
+        qt = self.backend.true_positions()
+        true = JointState(name=NAMES, position=list(qt))
+        true.header.stamp = stamp
+        self.pub_true.publish(true)
+        pose = self.model.tcp_pose(qt)
+        out = PoseStamped()
+        out.header.stamp = stamp
+        out.header.frame_id = self.base_frame
+        p = pose.translation
+        out.pose.position.x, out.pose.position.y, out.pose.position.z = map(float, p)
+        qx, qy, qz, qw = quat_from_matrix(pose.rotation)
+        o = out.pose.orientation
+        o.x, o.y, o.z, o.w = float(qx), float(qy), float(qz), float(qw)
+        self.pub_tcp.publish(out)
+
+    def shutdown(self) -> None:
+        self.backend.stop()
+        self.backend.update(self._now() + 0.1)
+        self.backend.close()
 
 
 def main() -> int:

@@ -1,0 +1,243 @@
+"""The kinematic model of the 3P3R micro-robot (Khalil–Kleinfinger), built on Pinocchio.
+
+Joint i is the transform rot(y, β) · rot(x, α) · trans(x, d) · rot(z, θ) · trans(z, r), the
+joint value adding to r (prismatic) or θ (revolute); the tool (TCP) is trans(x_t, y_t, z_t) in
+the last joint frame. In Pinocchio each joint is a fixed placement
+rot(y, β) rot(x, α) trans(x, d) rot(z, θ₀) trans(z, r₀) followed by a revolute or prismatic
+joint about its local z (the two z motions commute), and the TCP is an operational frame of
+the last joint. The one kinematic model of the project: the driver, the visual servo and the
+calibration all use it. Files: the YAML schema of INTERFACES.md (radians, metres).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+__all__ = ['JointParams', 'KinematicModel', 'ModelError', 'kk_transform']
+
+PARAMS = ('beta', 'alpha', 'd', 'theta', 'r')
+
+
+class ModelError(ValueError):
+    """A model file or model data that cannot be used; the message says where."""
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def kk_transform(beta: float, alpha: float, d: float, theta: float, r: float) -> pin.SE3:
+    """rot(y, β) · rot(x, α) · trans(x, d) · rot(z, θ) · trans(z, r) as an SE3."""
+    R1 = _ry(beta) @ _rx(alpha)
+    p = R1 @ np.array([d, 0.0, 0.0])
+    R = R1 @ _rz(theta)
+    return pin.SE3(R, p + R @ np.array([0.0, 0.0, r]))
+
+
+@dataclass(frozen=True)
+class JointParams:
+    name: str
+    type: str                 # 'prismatic' or 'revolute'
+    beta: float = 0.0
+    alpha: float = 0.0
+    d: float = 0.0
+    theta: float = 0.0        # offset added to the joint value for a revolute joint
+    r: float = 0.0            # offset added to the joint value for a prismatic joint
+
+    def placement(self) -> pin.SE3:
+        return kk_transform(self.beta, self.alpha, self.d, self.theta, self.r)
+
+
+@dataclass
+class KinematicModel:
+    joints: list[JointParams]
+    tool: np.ndarray                          # TCP in the last joint frame [m]
+    extra: dict = field(default_factory=dict)  # e.g. the calibration section of a file
+
+    def __post_init__(self):
+        self.tool = np.asarray(self.tool, dtype=float)
+        if self.tool.shape != (3,) or not np.all(np.isfinite(self.tool)):
+            raise ModelError(f'tool must be 3 finite numbers, got {self.tool!r}')
+        for j in self.joints:
+            if j.type not in ('prismatic', 'revolute'):
+                raise ModelError(f'joint {j.name}: type must be prismatic or revolute')
+            vals = [getattr(j, k) for k in PARAMS]
+            if not all(math.isfinite(v) for v in vals):
+                raise ModelError(f'joint {j.name}: non-finite parameter')
+        self._build()
+
+    # -- construction ----------------------------------------------------------------
+
+    def _build(self) -> None:
+        model = pin.Model()
+        model.name = 'sem_robot'
+        parent = 0
+        for j in self.joints:
+            jm = pin.JointModelPZ() if j.type == 'prismatic' else pin.JointModelRZ()
+            parent = model.addJoint(parent, jm, j.placement(), j.name)
+            model.appendBodyToJoint(parent, pin.Inertia.Zero(), pin.SE3.Identity())
+        self.tcp_frame = model.addFrame(pin.Frame('tcp', parent, 0, pin.SE3(np.eye(3), self.tool),
+                                                  pin.FrameType.OP_FRAME))
+        self.model = model
+        self.data = model.createData()
+        self.prismatic = [i for i, j in enumerate(self.joints) if j.type == 'prismatic']
+        self.revolute = [i for i, j in enumerate(self.joints) if j.type == 'revolute']
+
+    @property
+    def nq(self) -> int:
+        return len(self.joints)
+
+    @property
+    def names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    def with_params(self, joints: Sequence[JointParams] | None = None,
+                    tool: Sequence[float] | None = None) -> KinematicModel:
+        return KinematicModel(list(joints if joints is not None else self.joints),
+                              np.array(tool if tool is not None else self.tool), dict(self.extra))
+
+    def parameter_vector(self) -> np.ndarray:
+        """[β1, α1, d1, θ1, r1, …, β6 … r6, x_t, y_t, z_t] (36 values for 6 joints)."""
+        return np.array([getattr(j, k) for j in self.joints for k in PARAMS] + list(self.tool))
+
+    @staticmethod
+    def parameter_names(joint_names: Sequence[str]) -> list[str]:
+        return [f'{n}.{k}' for n in joint_names for k in PARAMS] + ['tool.x', 'tool.y', 'tool.z']
+
+    def from_vector(self, xi: Sequence[float]) -> KinematicModel:
+        xi = np.asarray(xi, dtype=float)
+        n = len(PARAMS)
+        joints = [replace(j, **{k: float(xi[i * n + m]) for m, k in enumerate(PARAMS)})
+                  for i, j in enumerate(self.joints)]
+        return self.with_params(joints, xi[n * len(self.joints):])
+
+    # -- kinematics ------------------------------------------------------------------
+
+    def _q(self, q: Sequence[float]) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ModelError(f'expected {self.nq} joint values, got shape {q.shape}')
+        return q
+
+    def tcp_pose(self, q: Sequence[float]) -> pin.SE3:
+        """TCP frame in the base frame."""
+        pin.framesForwardKinematics(self.model, self.data, self._q(q))
+        return pin.SE3(self.data.oMf[self.tcp_frame])
+
+    def tcp_position(self, q: Sequence[float]) -> np.ndarray:
+        return self.tcp_pose(q).translation.copy()
+
+    def jacobian(self, q: Sequence[float]) -> np.ndarray:
+        """6×n frame Jacobian of the TCP: rows (v, ω) in the base frame, at the TCP."""
+        return pin.computeFrameJacobian(self.model, self.data, self._q(q), self.tcp_frame,
+                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
+
+    def prismatic_map(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """(c, A) with TCP position = c + A · q_prismatic for the revolute values in ``q``.
+
+        A holds the (constant) prismatic axes, the translational Jacobian columns.
+        """
+        q = self._q(q).copy()
+        A = self.jacobian(q)[:3, self.prismatic]
+        q[self.prismatic] = 0.0
+        return self.tcp_position(q), A
+
+    def inverse_position(self, target: Sequence[float], q: Sequence[float]) -> np.ndarray:
+        """Joints that put the TCP at ``target`` with the revolute joints of ``q`` (exact)."""
+        c, A = self.prismatic_map(q)
+        out = self._q(q).copy()
+        out[self.prismatic] = np.linalg.solve(A, np.asarray(target, dtype=float) - c)
+        return out
+
+    # -- files ---------------------------------------------------------------------------
+
+    @staticmethod
+    def load(path: str | Path) -> KinematicModel:
+        path = Path(path)
+        try:
+            doc = yaml.safe_load(path.read_text())
+            return KinematicModel.from_dict(doc)
+        except (OSError, yaml.YAMLError) as exc:
+            raise ModelError(f'{path}: {exc}') from None
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f'{path}: {exc}') from None
+
+    @staticmethod
+    def from_dict(doc: dict) -> KinematicModel:
+        joints = []
+        for k, jd in enumerate(doc['joints']):
+            unknown = set(jd) - {'name', 'type', *PARAMS}
+            if unknown:
+                raise ModelError(f'joint {k}: unknown keys {sorted(unknown)}')
+            joints.append(JointParams(str(jd['name']), str(jd['type']),
+                                      **{p: float(jd.get(p, 0.0)) for p in PARAMS}))
+        extra = {k: v for k, v in doc.items() if k not in ('joints', 'tool')}
+        return KinematicModel(joints, np.array(doc['tool'], dtype=float), extra)
+
+    def to_dict(self) -> dict:
+        doc = {'joints': [{'name': j.name, 'type': j.type,
+                           **{p: float(getattr(j, p)) for p in PARAMS}} for j in self.joints],
+               'tool': [float(v) for v in self.tool]}
+        doc.update(self.extra)
+        return doc
+
+    def save(self, path: str | Path, header: str = '') -> None:
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None,
+                              width=1000)
+        lines = [f'# {ln}' if ln else '#' for ln in header.splitlines()]
+        Path(path).write_text('\n'.join([*lines, text]) if lines else text)
+
+    def to_urdf(self, limits: dict[str, tuple[float, float]] | None = None,
+                name: str = 'sem_robot') -> str:
+        """URDF of the chain: one link per joint, the TCP as a fixed joint and link."""
+        robot = ET.Element('robot', name=name)
+        ET.SubElement(robot, 'link', name='base')
+        parent = 'base'
+        for j in self.joints:
+            M = j.placement()
+            child = f'{j.name}_link'
+            ET.SubElement(robot, 'link', name=child)
+            joint = ET.SubElement(robot, 'joint', name=j.name, type=j.type)
+            ET.SubElement(joint, 'parent', link=parent)
+            ET.SubElement(joint, 'child', link=child)
+            ET.SubElement(joint, 'origin', xyz=_vec(M.translation), rpy=_vec(_rpy(M.rotation)))
+            ET.SubElement(joint, 'axis', xyz='0 0 1')
+            lo, hi = (limits or {}).get(j.name, (-1e3, 1e3))
+            ET.SubElement(joint, 'limit', lower=repr(float(lo)), upper=repr(float(hi)),
+                          effort='0', velocity='0')
+            parent = child
+        ET.SubElement(robot, 'link', name='tcp')
+        tcp = ET.SubElement(robot, 'joint', name='tcp_joint', type='fixed')
+        ET.SubElement(tcp, 'parent', link=parent)
+        ET.SubElement(tcp, 'child', link='tcp')
+        ET.SubElement(tcp, 'origin', xyz=_vec(self.tool), rpy='0 0 0')
+        ET.indent(robot)
+        return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding='unicode') + '\n'
+
+
+def _vec(v) -> str:
+    return ' '.join(repr(float(x)) for x in v)
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw (R = Rz(y) Ry(p) Rx(r)) of a rotation matrix."""
+    return pin.rpy.matrixToRpy(R)

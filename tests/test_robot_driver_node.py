@@ -1,0 +1,194 @@
+"""robot_driver_node over ROS: watchdog, moves, truth, refusals, trajectories, enable/stop."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import Log
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from sem_core.kinematics import KinematicModel
+from sem_ros.conversions import stamp_ns, to_stamp
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+TRUE = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
+NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+VEL = '/velocity_controller/commands'
+POS = '/position_controller/commands'
+TRAJ = '/joint_trajectory_controller/joint_trajectory'
+
+
+@pytest.fixture
+def robot(graph):
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    true = graph.probe.subscribe('/sim/joint_states', JointState)
+    tcp = graph.probe.subscribe('/sim/tcp_pose', PoseStamped)
+    rosout = graph.probe.subscribe('/rosout', Log)
+    proc = graph.start_node('robot_driver_node')
+    joints.wait_count(20, timeout=30)
+    for topic in (VEL, POS, TRAJ):
+        graph.probe.wait_for_subscriber(topic)
+    return graph, proc, joints, true, tcp, rosout
+
+
+def tcp_xyz(msg: PoseStamped) -> np.ndarray:
+    p = msg.pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def now_s(graph) -> float:
+    return graph.probe.node.get_clock().now().nanoseconds * 1e-9
+
+
+def t_of(msg) -> float:
+    return stamp_ns(msg.header.stamp) * 1e-9
+
+
+def test_velocity_then_silence_stops_within_timeout(robot):
+    graph, proc, joints, *_ = robot
+    pub = graph.probe.publisher(VEL, Float64MultiArray)
+    t_end = time.monotonic() + 0.6
+    while time.monotonic() < t_end:
+        pub.publish(Float64MultiArray(data=[0.8e-3, 0.0, 0.0, 0.0, 0.0, 0.1]))
+        t_last = now_s(graph)
+        time.sleep(0.02)
+    time.sleep(0.6)
+    moving = [m for m in joints.messages if t_of(m) > t_last - 0.3 and abs(m.velocity[0]) > 0.5e-3]
+    assert moving, 'the robot never moved'
+    still = next(t_of(m) for m in joints.messages
+                 if t_of(m) > t_last and abs(m.velocity[0]) < 1e-9 and abs(m.velocity[5]) < 1e-9)
+    print(f'still {1e3 * (still - t_last):.1f} ms after the last velocity command')
+    assert still - t_last <= 0.2 + 0.05
+    assert proc.running()
+
+
+def test_position_move_and_true_tcp(robot):
+    graph, _, joints, true, tcp, _ = robot
+    target = [0.4e-3, -0.3e-3, 0.2e-3, math.radians(3), math.radians(-2), 0.5]
+    graph.probe.publish(POS, Float64MultiArray(data=target))
+    def arrived(m) -> bool:
+        e = np.abs(np.array(m.position) - target)
+        return e[:3].max() <= 5e-9 and e[3:].max() <= 5e-6
+
+    joints.wait(arrived, timeout=20, what='joints at the target')
+    q = np.array(joints.last.position)
+    assert np.abs(q[:3] - target[:3]).max() <= 5e-9       # encoder noise 1 nm + 1 nm quantum
+    assert np.abs(q[3:] - target[3:]).max() <= 5e-6
+    # /sim/tcp_pose is the true model's FK of the true joints, stamp for stamp.
+    by_stamp = {stamp_ns(m.header.stamp): m for m in tcp.messages}
+    checked = 0
+    for m in true.messages[-50:]:
+        pose = by_stamp.get(stamp_ns(m.header.stamp))
+        if pose is None:
+            continue
+        assert np.abs(tcp_xyz(pose) - TRUE.tcp_position(m.position)).max() < 1e-12
+        checked += 1
+    assert checked >= 30
+    # The stage lags the drive by half the backlash on each linear axis moved.
+    qt = np.array(true.last.position)
+    assert np.abs(np.abs(qt[:3] - q[:3]) - 1e-6).max() < 5e-9
+
+
+@pytest.mark.parametrize('topic,data,words', [
+    (POS, [0.0] * 5, ['5 values', 'expected 6']),
+    (POS, [0.0, math.nan, 0.0, 0.0, 0.0, 0.0], ['index 1', 'nan']),
+    (POS, [0.0, 0.0, 7e-3, 0.0, 0.0, 0.0], ['index 2', '0.007', 'limit 0.006']),
+    (VEL, [0.0, 0.0, 0.0, 0.0, 0.0, math.inf], ['index 5', 'inf']),
+    (VEL, [2e-3, 0.0, 0.0, 0.0, 0.0, 0.0], ['index 0', '0.002', 'limit ±0.001']),
+    (VEL, [0.0] * 7, ['7 values']),
+])
+def test_refused_commands_cause_no_motion(robot, topic, data, words):
+    graph, proc, _, _, tcp, rosout = robot
+    tcp.wait_count(10, timeout=10)
+    before = tcp_xyz(tcp.last)
+    n = len(rosout)
+    graph.probe.publish(topic, Float64MultiArray(data=data))
+    line = rosout.wait(lambda m: 'refused' in m.msg, since=n, timeout=10, what='a refusal')
+    for w in words:
+        assert w in line.msg, line.msg
+    assert line.level == Log.ERROR
+    k = len(tcp)
+    tcp.wait_count(k + 40, timeout=10)
+    moved = max(np.abs(tcp_xyz(m) - before).max() for m in tcp.messages[k:])
+    assert moved < 1e-9
+    assert proc.running()
+
+
+def make_trajectory(start, points, names=NAMES) -> JointTrajectory:
+    msg = JointTrajectory(joint_names=names)
+    msg.header.stamp = to_stamp(int(start * 1e9))
+    for tfs, pos in points:
+        pt = JointTrajectoryPoint(positions=pos)
+        pt.time_from_start = Duration(sec=int(tfs), nanosec=int((tfs % 1) * 1e9))
+        msg.points.append(pt)
+    return msg
+
+
+def test_trajectory_is_followed_at_its_stamps(robot):
+    graph, _, joints, *_ = robot
+    start = now_s(graph) + 0.3
+    points = [(0.5, [0.2e-3, 0, 0, 0, 0, 0.1]), (1.0, [0.5e-3, 0.1e-3, 0, 0, 0, 0.2]),
+              (1.5, [0.3e-3, 0.1e-3, -0.1e-3, 0.01, 0, 0.1])]
+    graph.probe.publish(TRAJ, make_trajectory(start, points))
+    joints.wait(lambda m: t_of(m) > start + 1.8, timeout=20)
+    ts = np.array([t_of(m) for m in joints.messages])
+    qs = np.array([m.position for m in joints.messages])
+    for tfs, pos in points:
+        got = np.array([np.interp(start + tfs, ts, qs[:, i]) for i in range(6)])
+        err = np.abs(got - pos)
+        print(f't = {tfs} s: error {err[:3].max() * 1e6:.2f} µm, {err[3:].max() * 1e3:.3f} mrad')
+        assert err[:3].max() < 3e-6 and err[3:].max() < 1e-3
+    err = np.abs(qs[-1] - points[-1][1])
+    assert err[:3].max() < 1e-8 and err[3:].max() < 5e-6
+
+
+def test_unordered_trajectory_is_refused(robot):
+    graph, _, _, _, tcp, rosout = robot
+    before = tcp_xyz(tcp.last)
+    n = len(rosout)
+    graph.probe.publish(TRAJ, make_trajectory(now_s(graph), [(1.0, [1e-4, 0, 0, 0, 0, 0]),
+                                                             (0.5, [2e-4, 0, 0, 0, 0, 0])]))
+    rosout.wait(lambda m: 'not after the previous point' in m.msg, since=n, timeout=10)
+    k = len(tcp)
+    tcp.wait_count(k + 60, timeout=10)
+    assert max(np.abs(tcp_xyz(m) - before).max() for m in tcp.messages[k:]) < 1e-9
+
+
+def test_disabled_drives_ignore_motion_and_say_so_once(robot):
+    graph, _, joints, _, tcp, rosout = robot
+    assert graph.probe.call('/robot/enable', SetBool, SetBool.Request(data=False)).success
+    before = tcp_xyz(tcp.last)
+    n = len(rosout)
+    for _ in range(3):
+        graph.probe.publish(POS, Float64MultiArray(data=[1e-3, 0, 0, 0, 0, 0]))
+        time.sleep(0.1)
+    k = len(tcp)
+    tcp.wait_count(k + 40, timeout=10)
+    assert max(np.abs(tcp_xyz(m) - before).max() for m in tcp.messages) < 1e-9
+    said = [m for m in rosout.messages[n:] if 'disabled' in m.msg]
+    assert len(said) == 1, [m.msg for m in rosout.messages[n:]]
+    assert graph.probe.call('/robot/enable', SetBool, SetBool.Request(data=True)).success
+    graph.probe.publish(POS, Float64MultiArray(data=[1e-4, 0, 0, 0, 0, 0]))
+    joints.wait(lambda m: abs(m.position[0] - 1e-4) < 5e-9, timeout=10)
+
+
+def test_stop_service_halts(robot):
+    graph, _, joints, *_ = robot
+    graph.probe.publish(POS, Float64MultiArray(data=[3e-3, 0, 0, 0, 0, 0]))
+    joints.wait(lambda m: m.velocity[0] > 0.9e-3, timeout=10)
+    assert graph.probe.call('/robot/stop', Trigger).success
+    t_stop = now_s(graph)
+    joints.wait(lambda m: t_of(m) > t_stop + 0.1, timeout=10)
+    late = [m for m in joints.messages if t_of(m) > t_stop + 0.05]
+    assert all(abs(m.velocity[0]) < 1e-9 for m in late)
+    assert late[-1].position[0] < 2e-3
