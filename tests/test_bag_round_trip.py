@@ -55,8 +55,8 @@ def check_value(topic: str, msg, i: int) -> None:
 def spacing_errors(bag_msgs, received):
     """Per consecutive pair of the recorded stream: (recorded gap, replayed gap) in s."""
     rx = {}
-    for topic, inbox in received.items():
-        for msg, t in zip(inbox.messages, inbox.received_ns, strict=True):
+    for topic, (msgs, times) in received.items():
+        for msg, t in zip(msgs, times, strict=True):
             rx[(topic, index_of(topic, msg))] = t * 1e-9
     keys = [(m.topic, idx) for m, idx in bag_msgs]
     stamps = [m.stamp_ns * 1e-9 for m, _ in bag_msgs]
@@ -111,7 +111,9 @@ def test_record_read_replay(graph, tmp_path, venv_python):
     # Replay at rate 1 and at rate 2 (remapped, so the two streams never mix).
     results = {}
     for rate, prefix in ((1.0, ''), (2.0, '/rate2')):
-        inboxes = {t: graph.probe.subscribe(prefix + t, TYPES[t]) for t in bc.TOPICS}
+        # Raw bytes while receiving (the probe keeps up with 105 images/s on 2 cores),
+        # deserialised afterwards.
+        inboxes = {t: graph.probe.subscribe(prefix + t, TYPES[t], raw=True) for t in bc.TOPICS}
         args = [str(bag_dir), '--rate', str(rate), '--wait-for-subscribers', '20']
         if prefix:
             args += ['--remap', *[f'{t}:={prefix}{t}' for t in bc.TOPICS]]
@@ -119,12 +121,16 @@ def test_record_read_replay(graph, tmp_path, venv_python):
         for inbox in inboxes.values():
             inbox.wait_count(COUNT, timeout=60)
         assert player.wait(10) == 0, player.log_text()
+        received = {}
         for topic, inbox in inboxes.items():
-            got = [index_of(topic, m) for m in inbox.messages]
+            msgs = [deserialize_message(m, TYPES[topic]) for m in inbox.messages]
+            got = [index_of(topic, m) for m in msgs]
             assert got == list(range(COUNT)), f'{topic} replayed out of order or with losses'
-            check_value(topic, inbox.messages[0], 0)
-            check_value(topic, inbox.messages[-1], COUNT - 1)
-        results[rate] = spacing_errors(bag_msgs, {t: inboxes[t] for t in bc.TOPICS})
+            check_value(topic, msgs[0], 0)
+            check_value(topic, msgs[-1], COUNT - 1)
+            received[topic] = (msgs, inbox.received_ns)
+        print(player.log_text().strip().splitlines()[-1])
+        results[rate] = spacing_errors(bag_msgs, received)
 
     pairs = results[1.0]
     within = [abs(rx - rec) <= max(0.1 * rec, 0.002) for rec, rx in pairs]

@@ -142,14 +142,15 @@ class GraphProbe:
             time.sleep(0)
 
     def subscribe(self, topic: str, msg_type, qos: QoSProfile | int | None = None,
-                  latched: bool = False) -> Inbox:
+                  latched: bool = False, raw: bool = False) -> Inbox:
+        """Collect messages of ``topic``; ``raw``: keep the CDR bytes (no deserialisation)."""
         inbox = Inbox()
         if qos is None:
             qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
         with self._lock:
-            self.node.create_subscription(msg_type, topic, inbox._put, qos)
+            self.node.create_subscription(msg_type, topic, inbox._put, qos, raw=raw)
         return inbox
 
     def publisher(self, topic: str, msg_type, qos: QoSProfile | int = 10):

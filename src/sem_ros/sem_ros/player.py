@@ -9,8 +9,10 @@ damaged bag, or a bad argument, is one error line and exit code 2.
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
@@ -41,6 +43,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='TIMEOUT',
                         help='before playing, wait up to TIMEOUT s until every played topic '
                              'has a matched subscription')
+    parser.add_argument('--preload-mb', type=float, default=512.0,
+                        help='read bags up to this size into memory before playing')
     parser.add_argument('--end-delay', type=float, default=5.0,
                         help='wall seconds to wait at most, after the last message, for '
                              'subscribers to acknowledge it')
@@ -129,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             for name in selected}
     clock_pub = node.create_publisher(ClockMsg, '/clock', 10) if args.clock else None
     sent = 0
+    late = 0.0
     try:
         t_bag0 = reader.start_ns
         if clock_pub is not None:
@@ -139,11 +144,19 @@ def main(argv: list[str] | None = None) -> int:
             if unmatched:
                 log.warning(f'no subscriber after {args.wait_for_subscribers} s on: '
                             f'{", ".join(unmatched)}; playing anyway')
+        # A bag up to --preload-mb is read into memory first, so that loading storage chunks
+        # (milliseconds each) never delays a message; a larger one is streamed, its first
+        # message read before the clock starts.
+        size_mb = sum(f.stat().st_size for f in Path(args.bag).glob('*')) / 1e6
+        stream = reader.messages(selected)
+        if size_mb <= args.preload_mb:
+            stream = iter(list(stream))
+        first = next(stream, None)
         t_wall0 = time.monotonic()
         clock_period = 1.0 / args.clock_rate
         next_clock = t_wall0
         log.info(f'playing {reader.path}: {len(selected)} topics at rate {args.rate}')
-        for msg in reader.messages(selected):
+        for msg in itertools.chain([first] if first is not None else [], stream):
             target = t_wall0 + (msg.stamp_ns - t_bag0) * 1e-9 / args.rate
             while not stop.is_set():
                 now = time.monotonic()
@@ -161,13 +174,14 @@ def main(argv: list[str] | None = None) -> int:
             if clock_pub is not None:
                 clock_pub.publish(ClockMsg(clock=to_stamp(msg.stamp_ns)))
             pubs[msg.topic].publish(msg.data)
+            late = max(late, time.monotonic() - target)
             sent += 1
         # Reliable delivery: stay until every subscriber acknowledged what was sent.
         for name, pub in pubs.items():
             if not pub.wait_for_all_acked(Duration(seconds=args.end_delay)):
                 log.warning(f'{name}: not every subscriber acknowledged within '
                             f'{args.end_delay} s')
-        log.info(f'replayed {sent} messages')
+        log.info(f'replayed {sent} messages, at most {late * 1e3:.1f} ms late')
     except BagError as exc:
         print(f'sem_replay: error: {exc}', file=sys.stderr)
         return 2
