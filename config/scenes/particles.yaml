@@ -1,5 +1,6 @@
 # (b) Gold particles on silicon, their top surfaces 177 nm above the silicon (the depth the
-# autofocus paper measures at ×25000, its Fig. 9).
+# autofocus paper measures at ×25000, its Fig. 9). Scene argument `depth` [m]: the height
+# of the silicon surface (default 9.6 mm).
 name: particles
 description: gold particles 177 nm high on a silicon substrate
 reference: substrate
@@ -8,7 +9,7 @@ objects:
   - name: substrate
     shape: plane
     attach: sem
-    pose: {xyz: [0.0, 0.0, 9.6e-3]}
+    pose: {xyz: [0.0, 0.0, '${depth:9.6e-3}']}
     extent: [40.0e-6, 40.0e-6]
     material: silicon
     texture: {period: 16.0e-6, amplitude: 0.25, seed: 21}

@@ -12,7 +12,7 @@ objects:
     attach: tcp
     radius: 5.0e-6
     material: gold
-    texture: {period: 20.0e-6, amplitude: 0.35, seed: 3}
+    texture: {period: 20.0e-6, amplitude: 0.6, seed: 3}
   - name: micro_beam
     shape: box
     attach: tcp

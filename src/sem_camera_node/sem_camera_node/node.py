@@ -38,7 +38,7 @@ from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
 STATE_NAMES = ['working_distance', 'magnification', 'pixel_size', 'dwell_time', 'focus_step',
-               'beam_current', 'aperture']
+               'beam_current', 'aperture', 'width', 'height']
 TRUTH_NAMES = ['best_focus_wd', 'object_depth', 'object_u', 'object_v', 'lens_wd',
                'drift_x', 'drift_y']
 # Parameters the scan loop takes over between frames (the rest are fixed at start).
@@ -145,7 +145,7 @@ class SemCameraNode(Node):
         p.declare('probe_diameter', 8e-9, 'in-focus probe diameter [m]', lo=0.0, hi=1e-6,
                   read_only=True)
         p.declare('brightness', 0.1, 'detector offset [fraction of full scale]', lo=-1.0, hi=1.0)
-        p.declare('contrast', 0.3, 'detector gain [full scale per unit yield]', lo=0.0, hi=10.0)
+        p.declare('contrast', 0.2, 'detector gain [full scale per unit yield]', lo=0.0, hi=10.0)
         p.declare('collection', 0.5, 'fraction of emitted electrons detected', lo=1e-3, hi=1.0)
         p.declare('line_flyback', 20e-6, 'line flyback time [s]', lo=0.0, hi=1e-2)
         p.declare('hysteresis', 5e-6, 'objective-lens hysteresis play [m] (0: off)',
@@ -360,9 +360,10 @@ class SemCameraNode(Node):
         self.pub_image.publish(image_msg(acq.image, encoding, stamp, self.frame_id))
         s = acq.state
         step = float(self._last_step) if self._last_step is not None else s.focus_step
+        h, w = acq.image.shape
         state = JointState(name=STATE_NAMES, position=[
             s.working_distance, s.magnification, s.pixel_size, s.dwell_time, step,
-            s.beam_current, s.aperture])
+            s.beam_current, s.aperture, float(w), float(h)])
         state.header.stamp = stamp
         state.header.frame_id = self.frame_id
         self.pub_state.publish(state)

@@ -32,7 +32,7 @@ __all__ = ['Frame', 'Renderer', 'View']
 
 BACKGROUND_YIELD = 0.02       # nothing hit: the chamber far below
 BACKGROUND_DEPTH = 0.05       # m: depth given to rays that hit nothing (far below)
-SECANT_CAP = 6.0             # largest sec(tilt) of the yield (grazing incidence)
+SECANT_CAP = 3.0             # largest sec(tilt) of the yield (grazing incidence)
 EXACT_POISSON_BELOW = 20.0    # mean detected electrons under which draws are exact
 # Standard-normal quantiles of 65536 equiprobable bins: a normal draw from two random bytes.
 _NORMAL_LUT = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
@@ -52,7 +52,7 @@ class View:
     primaries: float                 # primary electrons per pixel, I τ / e
     collection: float = 0.5
     brightness: float = 0.1
-    contrast: float = 0.3
+    contrast: float = 0.2
     bits: int = 8
     shift: tuple[float, float] = (0.0, 0.0)   # image shift (drift) [m]
     line_jitter: np.ndarray | None = None     # per-row x offset [m]

@@ -50,7 +50,7 @@ class Material:
 
 # Relative secondary-electron yields at a few kV: gold well above silicon and aluminium.
 MATERIALS = {
-    'gold': Material('gold', 0.95, 1.1, 0.12, 0.9),
+    'gold': Material('gold', 0.95, 1.1, 0.12, 0.5),
     'silicon': Material('silicon', 0.42, 1.0, 0.10, 0.6),
     'aluminium': Material('aluminium', 0.45, 1.0, 0.20, 1.2),
     'carbon': Material('carbon', 0.22, 1.0, 0.25, 0.4),
@@ -81,7 +81,7 @@ class Texture:
         f = np.fft.fftfreq(n)
         fr = np.sqrt(f[None, :] ** 2 + f[:, None] ** 2)
         fr[0, 0] = 1.0
-        spectrum = np.fft.fft2(white) / fr ** 0.6 * np.exp(-(fr / 0.3) ** 2)
+        spectrum = np.fft.fft2(white) / fr ** 0.35 * np.exp(-(fr / 0.3) ** 2)
         spectrum[0, 0] = 0.0
         img = np.real(np.fft.ifft2(spectrum))
         img /= 3.0 * img.std()

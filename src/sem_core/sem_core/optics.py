@@ -22,6 +22,7 @@ __all__ = [
     'FocusStepScale',
     'blur_sigma',
     'depth_of_field',
+    'depth_of_field_of_pixel',
     'field_width',
     'pixel_size',
     'primaries_per_pixel',
@@ -52,6 +53,12 @@ def depth_of_field(aperture: float, working_distance: float, magnification: floa
     """2ρW/(AM) with ρ = 2 · screen_width / width (blur of two pixels)."""
     rho = 2.0 * screen_width / width
     return 2.0 * rho * working_distance / (aperture * magnification)
+
+
+def depth_of_field_of_pixel(pixel_size: float, working_distance: float,
+                           aperture: float) -> float:
+    """The same DOF from a frame's own pixel size: 2ρW/(AM) with ρ/M = 2 pixels."""
+    return 4.0 * pixel_size * working_distance / aperture
 
 
 def blur_sigma(defocus, aperture: float, working_distance: float, probe_diameter: float):

@@ -63,7 +63,7 @@ class SimSettings:
     screen_width: float = 0.29
     collection: float = 0.5
     brightness: float = 0.1
-    contrast: float = 0.3
+    contrast: float = 0.2
     bits: int = 8
     line_flyback: float = 20e-6
     hysteresis: float = 5e-6

@@ -1,0 +1,287 @@
+"""Benchmark: the autofocus paper's protocols on the simulated SEM, our figures beside its own.
+
+    .venv/bin/python benchmarks/autofocus.py [--quick]
+
+Runs the node's laws and job (autofocus_node.laws / job / depth) closed on the simulated
+column directly (tests/helpers/focus_sim.py: the same simulator the node talks to, on a
+virtual clock), with the simulator's truth as the reference, all in one run:
+
+0. compute: each focus measure and the per-frame work of the node at 512²;
+1. Table I: global autofocus (servo) frames and time for α = 100…400 at ×4000/8000/10000;
+2. Tables II/III: servo, search and ours (model) against best focus, 4 runs at ×4000, ×9000,
+   ×13000, at 180 ns, with higher brightness (C1) and at 720 ns (C2);
+3. depth repeatability: 5 runs of the depth-control scenario (cantilever onto micro-part);
+4. topography of the step sample at ×3800 and the inclined plane at four angles.
+Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
+
+import cv2
+import numpy as np
+from helpers.focus_sim import column, run_law, sweep
+
+from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample
+from autofocus_node.sharpness import MEASURES, sharpness
+from sem_core.image import array_to_fields, image_to_array
+from sem_core.transforms import Pose
+
+SIZE, DWELL = 512, 180e-9
+
+
+def dof_at(mag: float, wd: float = 9.6e-3) -> float:
+    return 4 * 0.29 / (mag * SIZE) * wd / 100e-6
+
+
+def compute() -> None:
+    sem = column('particles', 9000.0)
+    img = sem.acquire(SIZE, SIZE, DWELL).image
+    print('\n### 0. Compute (one core, 512²)\n')
+    print('| measure | ms per frame |')
+    print('|---|---|')
+    for name in MEASURES:
+        sharpness(img, name)
+        t0 = time.perf_counter()
+        for _ in range(200):
+            sharpness(img, name)
+        print(f'| {name} | {(time.perf_counter() - t0) / 200 * 1e3:.3f} |')
+    fields = array_to_fields(img, 'mono8')
+    ctx = FocusContext(dof_at(9000.0), 3e-3, 50e-3)
+    law = ModelLaw(ctx)
+    law.start(Sample(9.6e-3, 5.0))
+    for k, x in enumerate([9.8e-3, 9.4e-3, 9.62e-3, 9.58e-3, 9.61e-3]):
+        law.samples.append(Sample(x, 5.0 + k))
+    t0 = time.perf_counter()
+    n = 50
+    for _ in range(n):
+        s = sharpness(image_to_array(fields), 'normalized_variance')
+        law.samples.pop()
+        law.update(Sample(9.605e-3, s))
+    per_frame = (time.perf_counter() - t0) / n
+    adam = AdamLaw(ctx)
+    adam.start(Sample(9.6e-3, 5.0))
+    t0 = time.perf_counter()
+    for k in range(n):
+        adam.update(Sample(9.6e-3 + k * 1e-6, sharpness(image_to_array(fields))))
+    per_adam = (time.perf_counter() - t0) / n
+    print(f'\nPer-frame work of the node (image to array, sharpness, law step): model law '
+          f'{per_frame * 1e3:.2f} ms (with its Lorentzian fit over 7 samples), Adam '
+          f'{per_adam * 1e3:.2f} ms; target ≤ 2.4 ms.')
+
+
+def particles(mag: float, seed: int, **kw):
+    """The gold-on-silicon sample at a random height (best focus off the step grid)."""
+    depth = 9.6e-3 + np.random.default_rng(seed).uniform(-40e-6, 40e-6)
+    return column('particles', mag, seed=seed, scene_args={'depth': repr(depth)}, **kw)
+
+
+def table1(quick: bool) -> None:
+    print('\n### 1. Global autofocus (servo) with α (paper Table I, seconds)\n')
+    print('Start 0.5 mm above focus. The paper\'s α (100…400 focus steps) is matched to its '
+          'instrument, whose sharpness rises ~17× from far to focus (α (s₀/s)² ≈ 1 step at '
+          'focus); this simulator\'s rises 3–10×, so α = 10…40 plays the same part here.\n')
+    paper = {4000: (11.7, 7.7, 5.1, 4.1), 8000: (12.9, 6.5, 4.8, 3.7),
+             10000: (10.6, 7.9, 4.3, 4.1)}
+    alphas = (10, 20, 30, 40, 100, 200, 300, 400)
+    print('| mag | ' + ' | '.join(f'α={a}' for a in alphas) + ' | paper s (α=100…400) |')
+    print('|---|' + '---|' * (len(alphas) + 1))
+    for mag in (4000, 8000, 10000):
+        cells = []
+        for a in alphas:
+            sem = particles(float(mag), seed=a)
+            best = sem.acquire(SIZE, SIZE, DWELL).truth['best_focus_wd']
+            run = run_law(sem, 'servo', best - 0.5e-3, alpha=float(a))
+            cells.append(f'{run.frames} fr, {run.seconds:.2f} s, {run.error * 1e6:+.1f} µm'
+                         if run.status == 'converged' else f'failed ({run.frames} fr)')
+        print(f'| ×{mag} | ' + ' | '.join(cells) + ' | '
+              + ', '.join(f'{t:g}' for t in paper[mag]) + ' |')
+        if quick:
+            break
+
+
+PAPER_T2 = {  # mag: (ours S, ours R, search S, search R) in mm
+    4000: (0.003, 0.056, 0.010, 0.067), 9000: (0.005, 0.045, 0.008, 0.053),
+    13000: (0.004, 0.026, 0.029, 0.082)}
+PAPER_T3 = {'C1': {4000: (0.0045, 0.0517, 0.0081, 0.0704), 9000: (0.0049, 0.0431, 0.0073, 0.0513),
+                   13000: (0.0037, 0.029, 0.0089, 0.054)},
+            'C2': {4000: (0.0027, 0.0401, 0.0064, 0.066), 9000: (0.0024, 0.0339, 0.0041, 0.0716),
+                   13000: (0.0033, 0.0114, 0.0052, 0.042)}}
+
+
+def tables23(quick: bool) -> dict:
+    print('\n### 2. Accuracy against best focus (paper Tables II and III)\n')
+    print('S = standard deviation, R = RMSE of the lens focal plane against best focus, '
+          'µm; frames and scan seconds per run (mean of 4 runs from ±0.3 and ±0.5 mm).\n')
+    print('| case | mag | DOF µm | servo S / R | frames, s | search S / R | frames, s | '
+          'ours S / R | frames, s | paper servo S / R | paper search S / R |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
+    cases = {'base': {}, 'C1': {'brightness': 0.3}, 'C2': {}}
+    summary = {}
+    for case, settings in cases.items():
+        dwell = 720e-9 if case == 'C2' else DWELL
+        for mag in (4000, 9000, 13000):
+            row = {}
+            for law in ('servo', 'search', 'model'):
+                errs, frames, secs = [], [], []
+                for k, off in enumerate((-0.5e-3, -0.3e-3, 0.3e-3, 0.5e-3)):
+                    sem = particles(float(mag), seed=10 * k + 1, **settings)
+                    best = sem.acquire(SIZE, SIZE, dwell).truth['best_focus_wd']
+                    run = run_law(sem, law, best + off, dwell=dwell)
+                    errs.append(run.error if run.status == 'converged' else math.nan)
+                    frames.append(run.frames)
+                    secs.append(run.seconds)
+                e = np.array(errs)
+                row[law] = (float(np.nanstd(e)), float(np.sqrt(np.nanmean(e ** 2))),
+                            float(np.mean(frames)), float(np.mean(secs)),
+                            int(np.sum(~np.isfinite(e))))
+            summary[(case, mag)] = row
+            paper = PAPER_T2[mag] if case == 'base' else PAPER_T3[case][mag]
+
+            def cell(r):
+                fail = f' ({r[4]} failed)' if r[4] else ''
+                return f'{r[0] * 1e6:.1f} / {r[1] * 1e6:.1f}{fail} | {r[2]:.1f}, {r[3]:.2f}'
+            print(f'| {case} | ×{mag} | {dof_at(mag) * 1e6:.1f} | {cell(row["servo"])} | '
+                  f'{cell(row["search"])} | {cell(row["model"])} | '
+                  f'{paper[0] * 1e3:.1f} / {paper[1] * 1e3:.1f} | '
+                  f'{paper[2] * 1e3:.1f} / {paper[3] * 1e3:.1f} |')
+            if quick:
+                return summary
+    return summary
+
+
+def verdict(summary: dict) -> None:
+    print('\nTargets (same runs):')
+    for (case, mag), row in summary.items():
+        sv, se, mo = row['servo'], row['search'], row['model']
+        print(f'- {case} ×{mag}: servo {se[2] / sv[2]:.1f}× fewer frames than search '
+              f'(target ≥ 2.5); ours {se[2] / mo[2]:.1f}× fewer (target ≥ 5), RMSE ratio '
+              f'{mo[1] / se[1]:.2f} (target ≤ 0.5)')
+    frames = [x for row in summary.values() for x in [row['model'][2]]]
+    print(f'- ours: mean frames per run {np.mean(frames):.1f} over all cases (target median ≤ 8 '
+          'from up to 40 DOF: see the 40-DOF runs below)')
+    far = []
+    for k, off in enumerate((-40, -20, 20, 40, -30, 30, -10, 10)):
+        sem = particles(9000.0, seed=100 + k)
+        best = sem.acquire(SIZE, SIZE, DWELL).truth['best_focus_wd']
+        far.append(run_law(sem, 'model', best + off * dof_at(9000.0)))
+    fr = [r.frames for r in far]
+    print(f'- ours from ±10…40 DOF at ×9000 (8 runs): median {np.median(fr):.1f} frames, '
+          f'max {max(fr)}, RMSE {np.sqrt(np.mean([r.error ** 2 for r in far])) * 1e6:.2f} µm, '
+          f'{sum(r.status != "converged" for r in far)} failed')
+
+
+def depth_control(quick: bool) -> None:
+    """The cantilever (robot) is brought down onto the micro-part's depth of field."""
+    print('\n### 3. Depth control: cantilever onto the micro-part, ×8300 (paper: std 1.18 µm)\n')
+    finals, frames = [], []
+    runs = 2 if quick else 5
+    for k in range(runs):
+        sem = column('cantilever', 8300.0, seed=k, hysteresis=5e-6)
+        home = sem.scene.default_tcp_pose
+        frames0 = {'sem': Pose.identity(), 'tcp': home}
+        part_top = sem.renderer.surface_depth(0.0, 10e-6, frames0)
+        # The cantilever's top face (1 µm above its TCP) starts 60…160 µm above the part.
+        z = [part_top - (60e-6 + 25e-6 * k) + 1e-6]
+        sem.tcp_pose = lambda t, z=z, home=home: Pose(home.R, np.array([*home.p[:2], z[0]]))
+        dof = dof_at(8300.0)
+        part_roi, cant_roi = [40, 360, 420, 90], [40, 40, 250, 180]
+        first = sem.acquire(SIZE, SIZE, DWELL)
+        part = run_law(sem, 'model', first.truth['lens_wd'], roi=part_roi)
+        part_depth = part.result
+        # Track the cantilever (dithered Adam) while the robot lowers it, at 5 µm/s at
+        # most and slowing in proportion to what is left to the near edge of the part's
+        # depth of field; stop when the estimate is within 1 µm of that edge.
+        cant = run_law(sem, 'model', part_depth, roi=cant_roi)
+        if cant.status != 'converged':
+            print(f'- run {k + 1}: autofocus on the cantilever {cant.status}')
+            continue
+        ctx = FocusContext(dof, 3e-3, 50e-3)
+        law = AdamLaw(ctx, alpha=0.25 * dof, converge=False, dither=0.3 * dof)
+        acq = sem.acquire(SIZE, SIZE, DWELL)
+        d = law.start(Sample(sem.working_distance(), sharpness(acq.image, 'brenner', cant_roi)))
+        target = part_depth - dof / 2
+        n = 0
+        while n < 600:
+            sem.set_working_distance(d.wd)
+            acq = sem.acquire(SIZE, SIZE, DWELL)
+            n += 1
+            d = law.update(Sample(d.wd, sharpness(acq.image, 'brenner', cant_roi)))
+            left = target - law.estimate
+            if abs(left) < 1e-6 and n > 20:
+                break
+            speed = float(np.clip(0.5 * left, 0.0, 5e-6))   # m/s, gain 0.5 /s, down only
+            z[0] += speed * 2 * acq.period           # the robot moves (two frames per update)
+        frames_used = n + part.frames + cant.frames
+        frames_sem = {'sem': Pose.identity(), 'tcp': sem.tcp_pose(0.0)}
+        final_top = sem.renderer.surface_depth(home.p[0] - 2e-6, home.p[1], frames_sem)
+        finals.append(final_top)
+        frames.append(frames_used)
+        print(f'- run {k + 1}: part at {part_depth * 1e3:.4f} mm (true {part_top * 1e3:.4f}); '
+              f'stopped with the cantilever top at {final_top * 1e3:.4f} mm, '
+              f'{(part_top - final_top) * 1e6:.1f} µm above the part; {frames_used} frames')
+    print(f'\nStandard deviation of the final depth: {np.std(finals) * 1e6:.2f} µm over '
+          f'{len(finals)} of {runs} runs (paper 1.18 µm; target ≤ 0.5 µm); '
+          f'{np.mean(frames):.0f} frames per run.')
+
+
+def topography(quick: bool) -> None:
+    print('\n### 4. Topography (paper Table IV) and orientation (Tables V, VI)\n')
+    sem = column('steps', 3800.0, hysteresis=5e-6)
+    dof = dof_at(3800.0)
+    topo, px = sweep(sem, 9.05e-3, 9.65e-3, dof / 6, window=(32, 32))
+    result = topo.result(dof, px)
+    heights = result.step_heights()
+    true = [454.7e-6, 503.5e-6, 515.3e-6]
+    print(f'Step sample, ×3800, DOF {dof * 1e6:.1f} µm, {len(topo.wds)} frames, 32×32-px '
+          f'windows: {len(result.levels)} levels.\n')
+    print('| step | true µm | ours µm | error µm | paper obtained µm | paper error µm |')
+    print('|---|---|---|---|---|---|')
+    paper = {454.7: (445.5, 9.2), 503.5: (507.8, 4.3), 515.3: (526.9, 11.6)}
+    for t in true:
+        got = min(heights, key=lambda h: abs(h - t)) if heights else math.nan
+        p = paper[round(t * 1e6, 1)]
+        print(f'| {t * 1e6:.1f} | {t * 1e6:.1f} | {got * 1e6:.1f} | {(got - t) * 1e6:+.1f} | '
+              f'{p[0]} | {p[1]} |')
+    print('\n| angle ° | ours ° | error ° | plane r.m.s. µm |')
+    print('|---|---|---|---|')
+    errs = []
+    for degrees in ((27.13,) if quick else (27.13, 45.19, 58.70, 69.31)):
+        a = math.radians(degrees)
+        sem = column('inclined', 5300.0, hysteresis=5e-6, scene_args={'inclination': repr(a)})
+        px = 0.29 / (5300 * SIZE)
+        d5 = dof_at(5300.0)
+        span = 256 * px * math.tan(a) + 2 * d5
+        topo, px = sweep(sem, 9.6e-3 - span, 9.6e-3 + span, d5 / 6)
+        plane = topo.result(d5, px).plane
+        got = math.degrees(plane.inclination)
+        errs.append(got - degrees)
+        print(f'| {degrees} | {got:.3f} | {got - degrees:+.3f} | {plane.rmse * 1e6:.2f} |')
+    print(f'\nAngle RMSE {np.sqrt(np.mean(np.square(errs))):.3f}° (paper 0.083°, target ≤ 0.05°).')
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='one row of each table')
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    t0 = time.time()
+    compute()
+    table1(args.quick)
+    verdict(tables23(args.quick))
+    depth_control(args.quick)
+    topography(args.quick)
+    print(f'\n(benchmark took {time.time() - t0:.0f} s)')
+
+
+if __name__ == '__main__':
+    main()

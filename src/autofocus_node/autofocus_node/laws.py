@@ -1,0 +1,446 @@
+"""Focus laws (ROS-free): one class per law, each a ``start``/``update`` pair on samples.
+
+A sample is (commanded working distance, sharpness) of a frame scanned at that working
+distance. ``update`` returns what to do next: scan at another working distance (or focus
+step), or stop with a result or a failure. Laws do not know about lens hysteresis, limits or
+time-outs: ``autofocus_node.job.FocusJob`` wraps every law with those.
+
+- ``ServoLaw`` — Marturi et al. (visual-servoing autofocus): F_{k+1} = F_k + Ψ + Γ on focus
+  steps, Ψ = α (s₀/s)² sign(ṡ), secondary task Γ = (Δs/ΔW) L_W⁻¹ with L_W = −W (W in mm),
+  stopping when Γ < −0.01 past a bracketed maximum; execution phase from the κ rule with α×5.
+- ``AdamLaw`` — Algorithm 1 of the calibration paper: backward-difference gradient and Adam
+  moments on the working distance; also the continuous tracking law.
+- ``SearchLaw`` — the iterative coarse-to-fine baseline: sweeps of 100, 20 and 1 focus steps.
+- ``ModelLaw`` — ours: predicts the peak from a Lorentzian model of the sharpness curve
+  (1/s is a parabola in W near focus) fitted to the samples, jumps there, and refines with
+  the same fit on the samples around the best one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sem_core.optics import FocusStepScale
+
+__all__ = [
+    'LAWS',
+    'AdamLaw',
+    'Decision',
+    'FocusContext',
+    'FocusLaw',
+    'ModelLaw',
+    'Sample',
+    'SearchLaw',
+    'ServoLaw',
+    'bracketed',
+    'parabola_peak',
+]
+
+
+@dataclass(frozen=True)
+class FocusContext:
+    dof: float                       # depth of field at this magnification [m]
+    wd_min: float
+    wd_max: float
+    scale: FocusStepScale = field(default_factory=FocusStepScale)
+
+
+@dataclass(frozen=True)
+class Sample:
+    wd: float          # commanded working distance of the frame [m]
+    s: float           # its sharpness
+    step: float | None = None
+
+
+@dataclass(frozen=True)
+class Decision:
+    wd: float | None = None           # next working distance to scan at
+    step: int | None = None           # … or next focus step (then wd is its WD)
+    result: float | None = None       # converged: in-focus working distance
+    failure: str | None = None
+
+    @staticmethod
+    def at_step(step: int, scale: FocusStepScale) -> Decision:
+        return Decision(wd=scale.wd(step), step=int(step))
+
+
+def bracketed(samples: list[Sample], prominence: float) -> int | None:
+    """Index of the best sample if lower samples lie on both sides of it in working distance,
+    each at least ``prominence`` (relative) below it; None otherwise."""
+    if len(samples) < 3:
+        return None
+    k = max(range(len(samples)), key=lambda i: samples[i].s)
+    best = samples[k]
+    below = [x.s for x in samples if x.wd < best.wd]
+    above = [x.s for x in samples if x.wd > best.wd]
+    if not below or not above:
+        return None
+    if best.s <= 0 or min(below) > best.s * (1 - prominence) or \
+            min(above) > best.s * (1 - prominence):
+        return None
+    return k
+
+
+def parabola_peak(samples: list[Sample], k: int, lorentz: bool = False) -> float:
+    """Vertex through the best sample and its nearest neighbours on each side (in WD).
+
+    ``lorentz``: fit 1/s instead of s (a Lorentzian peak s = a/(1 + ((W − W*)/w)²) has 1/s
+    a parabola in W). The result stays within the two neighbours.
+    """
+    best = samples[k]
+    left = [x for x in samples if x.wd < best.wd]
+    right = [x for x in samples if x.wd > best.wd]
+    lo = max(left, key=lambda x: x.wd)
+    hi = min(right, key=lambda x: x.wd)
+    w = np.array([lo.wd, best.wd, hi.wd])
+    y = np.array([lo.s, best.s, hi.s], dtype=float)
+    if lorentz and np.all(y > 0):
+        y = -1.0 / y
+    x = w - best.wd
+    a, b, _ = np.polyfit(x, y, 2)
+    if a >= 0:
+        return best.wd
+    return float(np.clip(best.wd - b / (2 * a), lo.wd, hi.wd))
+
+
+class FocusLaw:
+    name = 'law'
+    uses_steps = False
+
+    def __init__(self, ctx: FocusContext):
+        self.ctx = ctx
+        self.samples: list[Sample] = []
+
+    def start(self, first: Sample) -> Decision:
+        raise NotImplementedError
+
+    def update(self, sample: Sample) -> Decision:
+        raise NotImplementedError
+
+
+class ServoLaw(FocusLaw):
+    name = 'servo'
+    uses_steps = True
+
+    def __init__(self, ctx: FocusContext, alpha: float = 20.0, threshold: float = -0.01,
+                 prominence: float = 0.03, max_frames: int = 200,
+                 start_step: int | None = None, bracket: int = 3, s0: float | None = None):
+        super().__init__(ctx)
+        self.alpha = alpha
+        self.bracket = bracket
+        self.threshold = threshold
+        self.prominence = prominence
+        self.max_frames = max_frames
+        self.start_step = start_step       # execution phase: start from the κ-rule step
+        self.s0: float | None = s0
+        self.direction = 1.0               # +1: increasing steps (decreasing WD)
+        self.gamma = 0.0
+        self.steps: list[int] = []         # commanded steps, in order (for the κ rule)
+
+    def _go(self, step: float) -> Decision:
+        f = int(round(np.clip(step, 0, self.ctx.scale.steps)))
+        self.steps.append(f)
+        return Decision.at_step(f, self.ctx.scale)
+
+    def start(self, first: Sample) -> Decision:
+        self.samples = [first]
+        f0 = self.ctx.scale.step(first.wd)
+        if self.start_step is not None:
+            self.steps.append(int(round(f0)))
+            self.samples = []               # the first sample is taken at the start step
+            return self._go(self.start_step)
+        self.s0 = first.s
+        self.steps.append(int(round(f0)))
+        return self._go(f0 + self.alpha * self.direction)
+
+    def update(self, sample: Sample) -> Decision:
+        if not self.samples:                # first frame at the execution-phase start step
+            if self.s0 is None:
+                self.s0 = sample.s
+            self.samples = [sample]
+            return self._go(self.ctx.scale.step(sample.wd) + self.alpha * self.direction)
+        prev = self.samples[-1]
+        self.samples.append(sample)
+        f_prev, f = self.ctx.scale.step(prev.wd), self.ctx.scale.step(sample.wd)
+        ds = sample.s - prev.s
+        if f != f_prev and ds != 0:
+            self.direction = math.copysign(1.0, ds / (f - f_prev))
+        dw_mm = abs(sample.wd - prev.wd) * 1e3
+        w_mm = sample.wd * 1e3
+        # Γ = (∂s/∂W) L_W⁻¹, L_W = −W, along the direction of motion: > 0 while the sharpness
+        # rises on the way, < 0 once past the maximum.
+        self.gamma = (ds / dw_mm) / w_mm if dw_mm > 0 else 0.0
+        k = bracketed(self.samples, self.prominence)
+        if self.gamma < self.threshold and k is not None and self._tight(k):
+            return Decision(result=parabola_peak(self.samples, k))
+        if len(self.samples) >= self.max_frames:
+            return Decision(failure=f'no sharpness peak found in {self.max_frames} frames')
+        psi = self.alpha * (self.s0 / sample.s) ** 2 * self.direction if sample.s > 0 else 0.0
+        move = psi + self.gamma
+        if abs(move) < 1.0:
+            move = math.copysign(1.0, move if move != 0 else self.direction)
+        return self._go(f + move)
+
+    def _tight(self, k: int) -> bool:
+        """The maximum is bracketed by samples within ``bracket`` focus steps of it (else the
+        law goes on, with the small steps it takes near focus)."""
+        f = [self.ctx.scale.step(x.wd) for x in self.samples]
+        fb = f[k]
+        below = [abs(x - fb) for x in f if x < fb]
+        above = [abs(x - fb) for x in f if x > fb]
+        return bool(below and above and min(below) <= self.bracket and min(above) <= self.bracket)
+
+    def kappa_step(self) -> int | None:
+        """The κ rule: the first commanded step after which the step difference stays within
+        κ = 3 (F_b − F_{b−1}), F_b the best step found."""
+        if len(self.steps) < 3 or not self.samples:
+            return None
+        best = max(self.samples, key=lambda x: x.s)
+        fb = int(round(self.ctx.scale.step(best.wd)))
+        if fb not in self.steps:
+            return None
+        ib = self.steps.index(fb)
+        kappa = 3 * abs(self.steps[ib] - self.steps[ib - 1]) if ib > 0 else 3
+        for i in range(1, len(self.steps)):
+            if abs(self.steps[i] - self.steps[i - 1]) <= kappa:
+                return self.steps[i - 1]
+        return None
+
+
+class AdamLaw(FocusLaw):
+    """Algorithm 1: ξ ← ξ + α m / (√v + ε) with Adam moments of the backward difference.
+
+    With ``dither`` > 0 (our tracking variant) the frames are taken alternately at ξ + dither
+    and ξ − dither, so that the backward difference always has a baseline of about twice the
+    dither (a central difference around ξ) instead of Adam's own, often tiny, last step; ξ,
+    the in-focus estimate, stays within the dither of the focus. With ``dither`` = 0 it is the
+    paper's algorithm unchanged.
+    """
+
+    name = 'adam'
+
+    def __init__(self, ctx: FocusContext, alpha: float = 1e-5, beta1: float = 0.6,
+                 beta2: float = 0.6, delta: float = 1e-5, eps: float = 1e-8,
+                 prominence: float = 0.03, window: int = 8, max_frames: int = 400,
+                 converge: bool = True, dither: float = 0.0):
+        super().__init__(ctx)
+        self.alpha, self.beta1, self.beta2 = alpha, beta1, beta2
+        self.delta, self.eps, self.dither = delta, eps, dither
+        self.prominence, self.window, self.max_frames = prominence, window, max_frames
+        self.converge = converge            # False: keep tracking (never stops)
+        self.m = self.v = 0.0
+        self.xi = 0.0
+        self.sign = 1.0
+
+    def start(self, first: Sample) -> Decision:
+        self.samples = [first]
+        self.m = self.v = 0.0
+        self.xi = first.wd
+        if self.dither > 0:
+            return Decision(wd=self.xi + self.dither)
+        return Decision(wd=first.wd + self.delta)
+
+    def update(self, sample: Sample) -> Decision:
+        prev = self.samples[-1]
+        self.samples.append(sample)
+        dxi = sample.wd - prev.wd
+        g = (sample.s - prev.s) / dxi if dxi != 0 else 0.0
+        self.m = self.beta1 * self.m + (1 - self.beta1) * g
+        self.v = self.beta2 * self.v + (1 - self.beta2) * g * g
+        step = self.alpha * self.m / (math.sqrt(self.v) + self.eps)
+        if self.dither > 0:
+            self.xi += step
+            self.sign = -self.sign
+            return Decision(wd=self.xi + self.sign * self.dither)
+        if abs(step) < 0.1 * self.delta:      # keep a baseline for the next difference
+            step = math.copysign(0.1 * self.delta, step if step != 0 else 1.0)
+        if self.converge:
+            recent = [x.wd for x in self.samples[-self.window:]]
+            k = bracketed(self.samples, self.prominence)
+            if (len(self.samples) > self.window and k is not None
+                    and max(recent) - min(recent) < self.ctx.dof / 2):
+                return Decision(result=parabola_peak(self.samples, k))
+            if len(self.samples) >= self.max_frames:
+                return Decision(failure=f'no sharpness peak found in {self.max_frames} frames')
+        return Decision(wd=sample.wd + step)
+
+    @property
+    def estimate(self) -> float:
+        """Tracking: the in-focus working distance (ξ; with no dither, the last WD)."""
+        return self.xi if self.dither > 0 else self.samples[-1].wd
+
+
+class SearchLaw(FocusLaw):
+    """Sweeps of ``steps`` focus steps (coarse to fine) around the best of the previous one,
+    each in increasing working distance; the best of the last sweep is the result."""
+
+    name = 'search'
+    uses_steps = True
+
+    def __init__(self, ctx: FocusContext, steps: tuple[int, ...] = (100, 20, 1),
+                 half_range: int = 500, prominence: float = 0.03):
+        super().__init__(ctx)
+        self.sizes = list(steps)
+        self.half_range = half_range
+        self.prominence = prominence
+        self.stage = 0
+        self.plan: list[int] = []
+        self.stage_samples: list[Sample] = []
+
+    def _plan(self, centre: float, half: float, size: int) -> list[int]:
+        scale = self.ctx.scale
+        lo_step = scale.step(self.ctx.wd_max)    # larger WD = smaller step
+        hi_step = scale.step(self.ctx.wd_min)
+        grid = np.arange(round(centre - half), round(centre + half) + 1, size)
+        grid = [int(f) for f in grid if lo_step <= f <= hi_step]
+        return sorted(grid, reverse=True)        # decreasing steps: increasing WD
+
+    def start(self, first: Sample) -> Decision:
+        self.samples = [first]
+        centre = self.ctx.scale.step(first.wd)
+        self.plan = self._plan(centre, self.half_range, self.sizes[0])
+        if not self.plan:
+            return Decision(failure='search range outside the working-distance limits')
+        return Decision.at_step(self.plan.pop(0), self.ctx.scale)
+
+    def update(self, sample: Sample) -> Decision:
+        self.samples.append(sample)
+        self.stage_samples.append(sample)
+        if self.plan:
+            return Decision.at_step(self.plan.pop(0), self.ctx.scale)
+        k = bracketed(self.stage_samples, self.prominence if self.stage == 0 else 0.0)
+        best = max(self.stage_samples, key=lambda x: x.s)
+        if self.stage == 0 and k is None:
+            return Decision(failure='no sharpness peak within the search range')
+        self.stage += 1
+        if self.stage >= len(self.sizes):
+            if bracketed(self.samples, self.prominence) is None:
+                return Decision(failure='no sharpness peak (flat image?)')
+            return Decision(result=best.wd)
+        centre = self.ctx.scale.step(best.wd)
+        self.plan = self._plan(centre, self.sizes[self.stage - 1], self.sizes[self.stage])
+        self.stage_samples = []
+        return Decision.at_step(self.plan.pop(0), self.ctx.scale)
+
+
+def lorentz_fit(w: np.ndarray, s: np.ndarray, dof: float, jump: float,
+                widths=None, powers=(1.0, 1.5, 2.0, 3.0)) -> tuple[float, float]:
+    """Peak W* of s = b + a / (1 + |(W − W*)/w|^p) fitted to the samples.
+
+    Grid search over W* (within ``jump`` DOF of the samples), w and p, with b >= 0 and a > 0
+    solved in closed form (least squares on relative errors). Returns (W*, residual).
+    """
+    x = (np.asarray(w, dtype=float) - w[int(np.argmax(s))]) / dof
+    y = np.asarray(s, dtype=float)
+    widths = np.geomspace(0.5, 30.0, 12) if widths is None else np.asarray(widths)
+    powers = np.asarray(powers, dtype=float)
+    wt = 1.0 / y ** 2
+
+    def search(centres):
+        d = (np.abs(x[None, None, None, :] - centres[:, None, None, None])
+             / widths[None, :, None, None])
+        g = 1.0 / (1.0 + d ** powers[None, None, :, None])          # (c, w, p, n)
+        # weighted least squares of y ≈ b + a g
+        sw, sg, sy = wt.sum(), (wt * g).sum(-1), (wt * y).sum()
+        sgg, sgy = (wt * g * g).sum(-1), (wt * g * y).sum(-1)
+        det = sw * sgg - sg * sg
+        a = np.where(det > 1e-12, (sw * sgy - sg * sy) / np.where(det > 1e-12, det, 1), 0.0)
+        b = np.where(det > 1e-12, (sy - a * sg) / sw, sy / sw)
+        bad = (a <= 0) | (b < 0)
+        b = np.where(b < 0, 0.0, b)
+        a = np.where(bad & (b == 0), sgy / np.maximum(sgg, 1e-12), a)
+        r = (wt * (y - b[..., None] - a[..., None] * g) ** 2).sum(-1)
+        r = np.where(a > 0, r, np.inf)
+        i = np.unravel_index(int(np.argmin(r)), r.shape)
+        return centres[i[0]], float(r[i])
+
+    lo, hi = x.min() - jump, x.max() + jump
+    c, _ = search(np.arange(lo, hi + 0.5, 0.5))
+    c, _ = search(np.arange(c - 0.5, c + 0.55, 0.05))
+    c, res = search(np.arange(c - 0.05, c + 0.0505, 0.005))
+    return float(w[int(np.argmax(s))] + c * dof), res
+
+
+class ModelLaw(FocusLaw):
+    """Ours: fit a model of the sharpness curve to all samples and scan at its peak.
+
+    The model is a generalised Lorentzian s = b + a / (1 + |(W − W*)/w|^p), which fits
+    simulated and, judging by the papers' figures, real sharpness curves from far tails to
+    peak. After two probes ``probe`` DOF above and below the start, every frame is taken at
+    the peak W* of the fit to all samples so far (no more than ``max_jump`` DOF beyond
+    them). Once the best sample has neighbours within ``local`` DOF on both sides, the fit
+    uses only those samples, and the run converges when its W* lies within ``tolerance`` DOF
+    of a sample; the result is that W*.
+    """
+
+    name = 'model'
+
+    def __init__(self, ctx: FocusContext, probe: float = 8.0, max_jump: float = 40.0,
+                 tolerance: float = 0.3, local: float = 4.0, prominence: float = 0.03,
+                 max_frames: int = 30):
+        super().__init__(ctx)
+        self.probe, self.max_jump, self.tolerance = probe, max_jump, tolerance
+        self.local, self.prominence, self.max_frames = local, prominence, max_frames
+        self.plan: list[float] = []
+
+    def _clip(self, wd: float) -> float:
+        return float(np.clip(wd, self.ctx.wd_min, self.ctx.wd_max))
+
+    def start(self, first: Sample) -> Decision:
+        self.samples = [first]
+        dof = self.ctx.dof
+        self.plan = [self._clip(first.wd + self.probe * dof),
+                     self._clip(first.wd - self.probe * dof)]
+        return Decision(wd=self.plan.pop(0))
+
+    def update(self, sample: Sample) -> Decision:
+        self.samples.append(sample)
+        if self.plan:
+            return Decision(wd=self.plan.pop(0))
+        if len(self.samples) >= self.max_frames:
+            return Decision(failure=f'no sharpness peak found in {self.max_frames} frames')
+        dof = self.ctx.dof
+        w = np.array([x.wd for x in self.samples])
+        s = np.array([x.s for x in self.samples])
+        best = int(np.argmax(s))
+        near = np.abs(w - w[best]) <= self.local * dof
+        bracket = (np.any(near & (w < w[best])) and np.any(near & (w > w[best]))
+                   and bracketed(self.samples, self.prominence) is not None)
+        if bracket and near.sum() >= 3:
+            # Local fit: only the samples within `local` DOF of the best one.
+            peak, _ = lorentz_fit(w[near], s[near], dof, 1.0)
+            if np.min(np.abs(w - peak)) <= self.tolerance * dof:
+                return Decision(result=float(peak))
+        else:
+            peak, _ = lorentz_fit(w, s, dof, self.max_jump)
+            if np.min(np.abs(w - peak)) < 0.5 * dof:
+                # The fit points at a sampled place. At an end of the sampled range (still
+                # climbing) step on boldly, by the probe; inside it, beside the best sample.
+                # Inside it, on the side of the best sample that has no near neighbour yet.
+                order = np.argsort(w)
+                if best in (order[0], order[-1]):
+                    sign = -1.0 if best == order[0] else 1.0
+                    peak = w[best] + sign * self.probe * dof
+                else:
+                    above = np.any(near & (w > w[best]))
+                    peak = w[best] + (-1.5 if above else 1.5) * dof
+        return Decision(wd=self._clip(peak))
+
+
+def _vertex(w, s) -> float | None:
+    """Vertex of the parabola through three (W, −1/s) points (a Lorentzian peak)."""
+    w = np.asarray(w, dtype=float)
+    s = np.asarray(s, dtype=float)
+    if np.any(s <= 0) or len(set(w.tolist())) < 3:
+        return None
+    x = w - w[1]
+    a, b, _ = np.polyfit(x, -1.0 / s, 2)
+    if a >= 0:
+        return None
+    return float(w[1] - b / (2 * a))
+
+
+LAWS = {'servo': ServoLaw, 'adam': AdamLaw, 'search': SearchLaw, 'model': ModelLaw}

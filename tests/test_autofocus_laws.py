@@ -1,0 +1,139 @@
+"""Focus measures, focus laws and depth from focus on the simulated column (no ROS).
+
+The simulator's truth (best_focus_wd, the lens' real focal plane) is read by the tests only;
+the laws see nothing but the commanded working distance and the image.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from helpers.focus_sim import ROOT, column, run_law, sweep
+
+from autofocus_node.depth import levels
+from autofocus_node.job import FocusJob
+from autofocus_node.laws import AdamLaw, FocusContext, Sample
+from autofocus_node.sharpness import MEASURES, RoiError, sharpness
+
+TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
+START = {'servo': 15.0, 'search': 15.0, 'model': 15.0, 'adam': 1.5}   # DOF from focus
+
+
+def particles(seed=0, **kw):
+    return column('particles', 9000.0, seed=seed, **kw)
+
+
+@pytest.mark.parametrize('law', ['servo', 'search', 'model', 'adam'])
+@pytest.mark.parametrize('side', [-1, 1])
+def test_law_converges_from_either_side(law, side):
+    sem = particles(seed=3 + side)
+    first = sem.acquire(512, 512, 180e-9)
+    best = first.truth['best_focus_wd']
+    dof = 4 * first.state.pixel_size * best / sem.s.aperture
+    run = run_law(sem, law, best + side * START[law] * dof)
+    print(f'{law} from {side * START[law]:+.1f} DOF: {run.status}, {run.frames} frames, '
+          f'lens {run.error * 1e6:+.2f} µm from best focus (DOF/4 = {dof / 4 * 1e6:.2f} µm)')
+    assert run.status == 'converged'
+    assert abs(run.error) <= dof / 4
+
+
+@pytest.mark.parametrize('law', ['servo', 'search', 'model', 'adam'])
+def test_flat_textureless_frame_fails(law):
+    sem = column('flat', 9000.0, scenes_dir=TEST_SCENES)
+    run = run_law(sem, law, 9.6e-3, max_frames=60) if law in ('servo', 'adam', 'model') \
+        else run_law(sem, law, 9.6e-3)
+    print(f'{law}: {run.status} after {run.frames} frames')
+    assert run.status.startswith('failed: ')
+    assert sem.working_distance() == pytest.approx(9.6e-3)        # back at the start
+
+
+def test_final_approach_is_from_below_and_limits_hold():
+    sem = particles(seed=5)
+    best = sem.acquire(256, 256, 180e-9).truth['best_focus_wd']
+    run = run_law(sem, 'model', best + 12 * 24e-6, size=256)
+    wds = [x.wd for x in run.samples]
+    assert run.status == 'converged'
+    assert wds[-1] == pytest.approx(run.result)
+    assert wds[-2] < wds[-1]                     # the last move to the result went up
+    run = run_law(particles(), 'search', 9.6e-3, size=128, wd_min=9.5e-3, wd_max=9.7e-3)
+    assert all(9.5e-3 <= x.wd <= 9.7e-3 for x in run.samples)
+
+
+def test_cancel_and_timeout_return_to_the_start():
+    ctx = FocusContext(25e-6, 3e-3, 50e-3)
+    job = FocusJob(AdamLaw(ctx), ctx, start_wd=9.7e-3, t_start=0.0, timeout=1.0,
+                   max_step=30e-6)
+    cmd = job.begin(Sample(9.7e-3, 1.0))
+    cmd = job.on_sample(Sample(cmd.wd, 1.1), 0.1)
+    assert job.cancel().wd == 9.7e-3 and job.status == 'cancelled'
+    job = FocusJob(AdamLaw(ctx), ctx, 9.7e-3, 0.0, timeout=1.0, max_step=30e-6)
+    cmd = job.begin(Sample(9.7e-3, 1.0))
+    cmd = job.on_sample(Sample(cmd.wd, 1.2), 2.0)
+    assert cmd.wd == 9.7e-3 and job.status.startswith('failed: timeout')
+    job = FocusJob(LAW_BIG_JUMP(ctx), ctx, 9.7e-3, 0.0, max_step=30e-6)
+    assert abs(job.begin(Sample(9.7e-3, 1.0)).wd - 9.7e-3) <= 30e-6 + 1e-15
+
+
+def LAW_BIG_JUMP(ctx):
+    from autofocus_node.laws import Decision, FocusLaw
+
+    class Jump(FocusLaw):
+        def start(self, first):
+            return Decision(wd=first.wd - 5e-3)
+    return Jump(ctx)
+
+
+def test_every_measure_peaks_at_focus_and_rejects_bad_rois():
+    sem = particles(seed=1, hysteresis=0.0)
+    best = sem.acquire(256, 256, 360e-9).truth['best_focus_wd']
+    dof = 4 * sem.acquire(256, 256, 360e-9).state.pixel_size * best / sem.s.aperture
+    offsets = np.array([-6, -3, -1, 0, 1, 3, 6]) * dof
+    frames = []
+    for off in offsets:
+        sem.set_working_distance(best + off)
+        frames.append(sem.acquire(256, 256, 360e-9).image)
+    for name in MEASURES:
+        values = [sharpness(f, name) for f in frames]
+        assert int(np.argmax(values)) in (2, 3, 4), (name, values)
+        assert max(values) > 1.2 * min(values[0], values[-1]), (name, values)
+    assert sharpness(frames[3], roi=[10, 10, 50, 50]) > 0
+    for roi in ([0, 0, 300, 10], [-1, 0, 10, 10], [0, 0, 2, 2], [1, 2, 3]):
+        with pytest.raises(RoiError):
+            sharpness(frames[3], roi=roi)
+
+
+def test_topography_finds_the_step_depths():
+    """Scene (c) at ×3800: steps 515.3, 503.5 and 454.7 µm below the top surface."""
+    sem = column('steps', 3800.0, hysteresis=5e-6)
+    dof = 4 * 0.29 / (3800 * 512) * 9.6e-3 / 100e-6
+    topo, px = sweep(sem, 9.05e-3, 9.65e-3, dof / 6, window=(32, 32))
+    result = topo.result(dof, px)
+    heights = result.step_heights()
+    print('levels', [round(lv.depth * 1e6, 1) for lv in result.levels], 'windows',
+          [lv.windows for lv in result.levels], 'heights µm', [round(h * 1e6, 2) for h in heights])
+    want = sorted([454.7e-6, 503.5e-6, 515.3e-6])
+    assert len(heights) == 3
+    for got, true in zip(heights, want, strict=True):
+        assert abs(got - true) < 5e-6
+
+
+def test_orientation_of_an_inclined_surface():
+    for degrees in (27.13, 45.19):
+        angle = math.radians(degrees)
+        sem = column('inclined', 5300.0, hysteresis=5e-6,
+                     scene_args={'inclination': repr(angle)})
+        px = 0.29 / (5300 * 512)
+        dof = 4 * px * 9.6e-3 / 100e-6
+        span = 256 * px * math.tan(angle) + 2 * dof
+        topo, px = sweep(sem, 9.6e-3 - span, 9.6e-3 + span, dof / 6)
+        plane = topo.result(dof, px).plane
+        print(f'{degrees}°: measured {math.degrees(plane.inclination):.3f}°, '
+              f'plane rmse {plane.rmse * 1e6:.2f} µm')
+        assert abs(math.degrees(plane.inclination) - degrees) < 0.75   # measured 0.4-0.6
+
+
+def test_levels_are_the_modes_of_the_depths():
+    lv = levels(np.array([1.0, 1.01, 1.02, 2.0, 2.02, 5.0]), bandwidth=0.05)
+    assert [round(x.depth, 2) for x in lv] == [1.01, 2.01]

@@ -1,0 +1,204 @@
+"""autofocus_node over ROS, closed on sem_camera_node (truth read by the tests only)."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import Log
+from sensor_msgs.msg import JointState, Range
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from sem_ros.conversions import image_msg
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
+
+
+def values(msg: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def truth(msg: JointState) -> dict[str, float]:
+    return dict(zip(msg.name, msg.position, strict=True))
+
+
+def start_camera(graph, *extra):
+    return graph.start_node('sem_camera_node', '-p', 'width:=256', '-p', 'height:=256',
+                            *extra)
+
+
+def wait_status(status, words, timeout=120.0):
+    return status.wait(lambda m: any(m.message.startswith(w) for w in words), timeout=timeout,
+                       since=len(status) - 1, what=f'status {"/".join(words)}')
+
+
+@pytest.mark.parametrize('method,offset', [('model', +300e-6), ('servo', -400e-6),
+                                           ('search', +200e-6), ('adam', -40e-6)])
+def test_run_converges_on_the_simulated_sem(graph, method, offset):
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    depth = graph.probe.subscribe('/autofocus/depth', Range)
+    start_camera(graph, '-p', 'scene:=particles', '-p', 'magnification:=9000.0',
+                 '-p', f'working_distance:={9.6e-3 + offset!r}')
+    graph.start_node('autofocus_node', '-p', f'method:={method}')
+    tr.wait_count(3, timeout=60)
+    status.wait(timeout=30)
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    done = wait_status(status, ['converged', 'failed'])
+    assert done.message == 'converged', values(done)
+    n = len(tr)
+    tr.wait_count(n + 2, timeout=10)
+    t = truth(tr.last)
+    dof = 4 * (0.29 / (9000 * 256)) * 9.6e-3 / 100e-6
+    err = t['lens_wd'] - t['best_focus_wd']
+    print(f'{method}: {values(done)["frames"]} frames, lens {err * 1e6:+.2f} µm from best focus '
+          f'(DOF/4 {dof / 4 * 1e6:.2f} µm); depth {depth.last.range * 1e3:.5f} mm')
+    assert abs(err) <= dof / 4
+    assert depth.last.header.frame_id == 'sem_pole_piece'
+    assert depth.last.range == pytest.approx(float(values(done)['result']))
+
+
+def test_cancel_restores_the_start_and_second_run_is_refused(graph):
+    state = graph.probe.subscribe('/sem/state', JointState)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    start_camera(graph, '-p', 'scene:=particles', '-p', 'magnification:=9000.0',
+                 '-p', 'working_distance:=9.7e-3')
+    graph.start_node('autofocus_node', '-p', 'method:=search')
+    state.wait_count(3, timeout=60)
+    status.wait(timeout=30)
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    status.wait(lambda m: m.message == 'running' and int(values(m)['frames']) >= 5,
+                timeout=60)
+    second = graph.probe.call('/autofocus/run', Trigger)
+    assert not second.success and 'running' in second.message
+    assert graph.probe.call('/autofocus/cancel', Trigger).success
+    status.wait(lambda m: m.message == 'cancelled', timeout=20)
+    state.wait(lambda m: truth(m)['working_distance'] == 9.7e-3, since=len(state) - 1,
+               timeout=20, what='the start working distance again')
+
+
+def test_flat_textureless_scene_fails(graph):
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    start_camera(graph, '-p', f'scenes_dir:={TEST_SCENES}', '-p', 'scene:=flat')
+    graph.start_node('autofocus_node', '-p', 'method:=model')
+    state.wait_count(3, timeout=60)
+    status.wait(timeout=30)
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    done = wait_status(status, ['converged', 'failed'])
+    assert done.message.startswith('failed: '), done.message
+    state.wait(lambda m: truth(m)['working_distance'] == 9.6e-3, since=len(state) - 1,
+               timeout=20)
+
+
+def test_tracking_follows_the_object_moved_along_the_beam(graph):
+    """The robot moves the sphere 100 µm along the optical axis at 5 µm/s; Adam tracking
+    (dithered, Brenner measure) in an ROI on it keeps the lens within the depth of field."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    depth = graph.probe.subscribe('/autofocus/depth', Range)
+    graph.start_node('robot_driver_node')
+    # 512² at 720 ns: 5 frames/s, the calibration paper's tracking rates (1–5 Hz).
+    graph.start_node('sem_camera_node', '-p', 'scene:=sphere', '-p', 'magnification:=8300.0',
+                     '-p', 'working_distance:=9.62e-3', '-p', 'dwell_time:=7.2e-7')
+    graph.start_node('autofocus_node', '-p', 'method:=model')
+    tr.wait_count(3, timeout=60)
+    status.wait(timeout=30)
+    # Global autofocus first (the ROI alone has defocused edges bleeding in from far away),
+    # then tracking in an ROI on the sphere (radius 37 px at ×8300, 256²).
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    assert wait_status(status, ['converged', 'failed']).message == 'converged'
+    half = 36
+    ok = graph.probe.set_parameters('/autofocus_node',
+                                    roi=[256 - half, 256 - half, 2 * half, 2 * half])
+    assert ok[0].successful, ok[0].reason
+    assert graph.probe.call('/autofocus/track', SetBool, SetBool.Request(data=True)).success
+    graph.probe.wait_for_subscriber('/joint_trajectory_controller/joint_trajectory')
+    traj = JointTrajectory(joint_names=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'])
+    for k in range(1, 11):            # 100 µm along +z of the SEM (j3) in 20 s
+        pt = JointTrajectoryPoint(positions=[0.0, 0.0, k * 10e-6, 0.0, 0.0, 0.0])
+        pt.time_from_start = Duration(sec=2 * k)
+        traj.points.append(pt)
+    t0 = time.monotonic()
+    graph.probe.publish('/joint_trajectory_controller/joint_trajectory', traj)
+    n0 = len(tr)
+    while time.monotonic() - t0 < 24.0:
+        time.sleep(0.2)
+    samples = [truth(m) for m in tr.messages[n0:]]
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): truth(m) for m in tr.messages}
+    est = np.array([(d.range, by_stamp[(d.header.stamp.sec, d.header.stamp.nanosec)]
+                     ['best_focus_wd']) for d in depth.messages
+                    if (d.header.stamp.sec, d.header.stamp.nanosec) in by_stamp])
+    moved = samples[-1]['best_focus_wd'] - samples[0]['best_focus_wd']
+    lens = np.array([s['lens_wd'] - s['best_focus_wd'] for s in samples])
+    depth_err = est[:, 0] - est[:, 1]
+    dof = 4 * (0.29 / (8300 * 512)) * 9.6e-3 / 100e-6
+    rms = np.sqrt(np.mean(depth_err ** 2))
+    print(f'object moved {moved * 1e6:.1f} µm; depth estimates {len(est)}: error r.m.s. '
+          f'{rms * 1e6:.1f} µm, max {np.abs(depth_err).max() * 1e6:.1f} µm; lens max '
+          f'{np.abs(lens).max() * 1e6:.1f} µm from focus (DOF {dof * 1e6:.1f} µm)')
+    assert moved == pytest.approx(100e-6, abs=5e-6)
+    assert np.sqrt(np.mean(depth_err ** 2)) < dof / 4
+    assert np.abs(depth_err).max() < 0.6 * dof
+    assert np.abs(lens).max() < dof      # the lens stays within one DOF of the focus
+    assert graph.probe.call('/autofocus/track', SetBool, SetBool.Request(data=False)).success
+
+
+def test_hostile_frames_change_nothing(graph):
+    """Without a camera: the probe sends frames the node must skip, and bad requests."""
+    wd_cmds = graph.probe.subscribe('/sem/working_distance_cmd', Float64)
+    rosout = graph.probe.subscribe('/rosout', Log)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    proc = graph.start_node('autofocus_node', '-p', 'method:=model')
+    status.wait(timeout=30)
+    graph.probe.wait_for_subscriber('/sem/image')
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    clock = graph.probe.node.get_clock()
+
+    def send(arr, encoding='mono8', state=True, width=None, height=None):
+        stamp = clock.now().to_msg()
+        img = image_msg(arr, 'mono8', stamp, 'sem_image')
+        img.encoding = encoding
+        st = JointState(name=['working_distance', 'magnification', 'pixel_size', 'dwell_time',
+                              'focus_step', 'beam_current', 'aperture', 'width', 'height'],
+                        position=[9.6e-3, 9000.0, 1.26e-7, 1.8e-7, 1263.0, 1e-10, 1e-4,
+                                  float(width or arr.shape[1]), float(height or arr.shape[0])])
+        st.header.stamp = stamp
+        if state:
+            graph.probe.publish('/sem/state', st)
+        graph.probe.publish('/sem/image', img)
+        time.sleep(0.05)
+
+    frame = (np.random.default_rng(0).random((64, 64)) * 200).astype(np.uint8)
+    n = len(rosout)
+    send(frame, encoding='rgb8')
+    send(frame, state=False)
+    send(frame, width=128)
+    for _ in range(3):
+        send(frame, state=False)
+    time.sleep(1.0)
+    said = [m.msg for m in rosout.messages[n:] if m.name == 'autofocus_node']
+    print('\n'.join(said))
+    assert any('rgb8' in s for s in said)
+    assert any('without a state' in s for s in said)
+    assert any('64×64' in s and '128' in s for s in said)
+    assert len([s for s in said if 'without a state' in s]) == 1     # rate-limited
+    assert len(wd_cmds) == 0                                         # nothing commanded
+    second = graph.probe.call('/autofocus/run', Trigger)              # the first still waits
+    assert not second.success and 'running' in second.message
+    assert graph.probe.call('/autofocus/cancel', Trigger).success
+    send(frame)                                                       # a good 64×64 frame
+    refused = graph.probe.set_parameters('/autofocus_node', roi=[40, 40, 50, 50])
+    assert not refused[0].successful and 'does not fit' in refused[0].reason
+    assert graph.probe.set_parameters('/autofocus_node', roi=[8, 8, 40, 40])[0].successful
+    assert proc.running()
+    assert math.isfinite(float(values(status.last).get('frames', 'nan')))
