@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
-from collections import deque
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -28,14 +26,13 @@ from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
-from sem_core.image import ImageError
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
-from sem_ros.conversions import image_msg, image_to_array, stamp_ns
+from sem_ros.conversions import image_msg, stamp_ns
+from sem_ros.frames import Frame, FrameSync, RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import run_node
 from sem_ros.status import StatusPublisher
 
-ENCODINGS = ('mono8', 'mono16')
 WD_TOLERANCE = 1e-9        # m: a frame is valid for a command when its WD is this close
 
 
@@ -86,8 +83,11 @@ class AutofocusNode(Node):
         self.scale = FocusStepScale()
 
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Image, 'sem/image', self._on_image, qos)
-        self.create_subscription(JointState, 'sem/state', self._on_state, qos)
+        self.sync = FrameSync(self._frame, self._warn_once,
+                              required=('working_distance', 'pixel_size', 'aperture',
+                                        'magnification'))
+        self.create_subscription(Image, 'sem/image', self.sync.image, qos)
+        self.create_subscription(JointState, 'sem/state', self.sync.state, qos)
         self.pub_wd = self.create_publisher(Float64, 'sem/working_distance_cmd', 10)
         self.pub_step = self.create_publisher(Int32, 'sem/focus_step_cmd', 10)
         self.pub_depth = self.create_publisher(Range, 'autofocus/depth', 10)
@@ -98,8 +98,6 @@ class AutofocusNode(Node):
         self.create_service(Trigger, 'autofocus/cancel', self._on_cancel)
         self.create_service(Trigger, 'autofocus/topography', self._on_topography)
 
-        self.images: deque = deque(maxlen=8)
-        self.states: deque = deque(maxlen=8)
         self.wd: float | None = None                 # working distance of the last frame
         self.mode = 'idle'                           # idle, run, track, topography
         self.job: FocusJob | None = None
@@ -112,7 +110,7 @@ class AutofocusNode(Node):
         self.init_law: ServoLaw | None = None        # the last initialization phase
         self.last_sharpness = math.nan
         self.frames = 0
-        self._warned: dict[str, float] = {}
+        self._warn = RateLimitedLog(self.get_logger().warning)
         self.status.publish('idle', method=p['method'], phase='', frames=0,
                             sharpness=math.nan, working_distance=math.nan)
 
@@ -152,55 +150,10 @@ class AutofocusNode(Node):
 
     def _warn_once(self, kind: str, text: str) -> None:
         """One warning per kind of skipped frame, at most every 10 s of wall time."""
-        now = time.monotonic()
-        if now - self._warned.get(kind, -math.inf) >= 10.0:
-            self._warned[kind] = now
-            self.get_logger().warning(text)
+        self._warn(kind, text)
 
-    def _on_state(self, msg: JointState) -> None:
-        self.states.append(msg)
-        self._pair()
-
-    def _on_image(self, msg: Image) -> None:
-        if msg.encoding not in ENCODINGS:
-            self._warn_once('encoding', f'skipping frames of encoding {msg.encoding!r} '
-                                        f'(accepted: {", ".join(ENCODINGS)})')
-            return
-        self.images.append(msg)
-        self._pair()
-
-    def _pair(self) -> None:
-        while self.images:
-            img = self.images[0]
-            t = stamp_ns(img.header.stamp)
-            match = next((s for s in self.states if stamp_ns(s.header.stamp) == t), None)
-            if match is None:
-                newer = any(stamp_ns(s.header.stamp) > t for s in self.states)
-                if newer or len(self.images) >= self.images.maxlen:
-                    self.images.popleft()
-                    self._warn_once('state', 'skipping a frame without a state of its stamp')
-                    continue
-                return
-            self.images.popleft()
-            self._frame(img, match)
-
-    def _frame(self, img: Image, state_msg: JointState) -> None:
-        state = dict(zip(state_msg.name, state_msg.position, strict=False))
-        missing = [k for k in ('working_distance', 'pixel_size', 'aperture', 'magnification')
-                   if k not in state]
-        if missing:
-            self._warn_once('fields', f'skipping frames: state lacks {", ".join(missing)}')
-            return
-        if 'width' in state and (int(state['width']), int(state.get('height', 0))) != \
-                (img.width, img.height):
-            self._warn_once('size', f'skipping a {img.width}×{img.height} frame whose state '
-                                    f'says {int(state["width"])}×{int(state["height"])}')
-            return
-        try:
-            arr = image_to_array(img, ENCODINGS)
-        except ImageError as exc:
-            self._warn_once('image', f'skipping a bad frame: {exc}')
-            return
+    def _frame(self, frame: Frame) -> None:
+        img, state, arr = frame.msg, frame.state, frame.image
         self.frame_size = (img.width, img.height)
         self.wd = state['working_distance']
         self.frames += 1

@@ -75,20 +75,35 @@ class RosSimClock(SimClock):
 
 class TcpPoses:
     """Recent /sim/tcp_pose messages; the pose at a time, interpolated, or extrapolated up
-    to ``horizon`` s beyond the newest one from the last two (position only)."""
+    to ``horizon`` s beyond the newest one from the last two (position only).
+
+    A frame is rendered with the pose at its mid-scan time; when the newest pose is more than
+    ``lag`` s older than that time or than now, whichever is earlier (late messages on a
+    loaded machine), ``at`` waits up to ``max_wait`` s for a newer one, so that a robot that
+    has stopped is not drawn where it was still moving. Poses of the future are not waited
+    for (extrapolated), nor a robot silent for more than a second.
+    """
 
     horizon = 0.2
+    lag = 0.03
+    max_wait = 0.15
 
-    def __init__(self):
+    def __init__(self, now=None):
         self._buf: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=600)
-        self._lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._now = now or (lambda: math.inf)
 
     def add(self, t: float, p: np.ndarray, q: np.ndarray) -> None:
-        with self._lock:
+        with self._cond:
             self._buf.append((t, p, q))
+            self._cond.notify_all()
 
     def at(self, t: float) -> Pose | None:
-        with self._lock:
+        with self._cond:
+            due = min(t, self._now())
+            if self._buf and self._buf[-1][0] + self.lag < due < self._buf[-1][0] + 1.0:
+                self._cond.wait_for(lambda: self._buf[-1][0] + self.lag >= due,
+                                    timeout=self.max_wait)
             buf = list(self._buf)
         if not buf:
             return None
@@ -126,7 +141,11 @@ class SemCameraNode(Node):
         scene_args = p.declare('scene_args', '', 'scene arguments, "name=value;…" '
                                '(e.g. inclination=0.7887 for the inclined scene)',
                                read_only=True)
-        p.declare('magnification', 8300.0, 'magnification [-]', lo=10.0, hi=1e6)
+        instrument = p.declare('instrument', 'sem', 'simulated instrument: the SEM column, or '
+                               'an optical microscope camera (weak perspective, the IBVS and '
+                               'stereo papers)', choices=['sem', 'optical'], read_only=True)
+        p.declare('magnification', 8300.0, 'magnification [-] (optical: total magnification '
+                  'onto the sensor)', lo=0.1, hi=1e6)
         p.declare('dwell_time', 180e-9, 'pixel dwell time [s]', lo=25e-9, hi=1e-3)
         p.declare('width', 512, 'frame width [px]', lo=16, hi=4096)
         p.declare('height', 512, 'frame height [px]', lo=16, hi=4096)
@@ -157,6 +176,21 @@ class SemCameraNode(Node):
         base = p.declare('robot_base_pose', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                          'robot base in the SEM frame [x, y, z (m), roll, pitch, yaw (rad)]',
                          read_only=True, validate=_six_finite)
+        cam_pose = p.declare('camera_pose', [0.0] * 6, 'the camera in the SEM (world) frame '
+                             '[x, y, z (m), roll, pitch, yaw (rad)]: a second microscope '
+                             'looks along another axis', read_only=True, validate=_six_finite)
+        pitch = p.declare('pixel_pitch', 9.9e-6, 'optical: sensor pixel pitch [m]', lo=1e-7,
+                          hi=1e-3, read_only=True)
+        na = p.declare('numerical_aperture', 0.035, 'optical: numerical aperture [-]',
+                       lo=1e-3, hi=0.95, read_only=True)
+        wavelength = p.declare('wavelength', 550e-9, 'optical: wavelength [m]', lo=1e-7,
+                               hi=2e-6, read_only=True)
+        kappa1 = p.declare('kappa1', 0.0, 'optical: radial distortion on the sensor [1/m²]',
+                           lo=-1e6, hi=1e6, read_only=True)
+        gnoise = p.declare('gaussian_noise', 2.0, 'optical: r.m.s. sensor noise [grey levels]',
+                           lo=0.0, hi=100.0, read_only=True)
+        rate = p.declare('frame_rate', 33.0, 'optical: camera frame rate [1/s]', lo=0.1,
+                         hi=1000.0, read_only=True)
         self.publish_truth = p.declare('publish_truth', True, 'publish /sim/sem_truth (sim only)')
         self.frame_id = p.declare('frame_id', 'sem_image', 'header.frame_id of images',
                                   read_only=True)
@@ -167,7 +201,7 @@ class SemCameraNode(Node):
         self.focus_scale = FocusStepScale()
 
         self.stop = threading.Event()
-        self.tcp = TcpPoses()
+        self.tcp = TcpPoses(lambda: self.get_clock().now().nanoseconds * 1e-9)
         try:
             if backend == 'sim':
                 args = dict(kv.split('=', 1) for kv in scene_args.split(';') if '=' in kv)
@@ -177,7 +211,11 @@ class SemCameraNode(Node):
                     beam_current=p['beam_current'], aperture=p['aperture'],
                     probe_diameter=p['probe_diameter'], screen_width=p['screen_width'],
                     seed=p['seed'], robot_base=Pose.from_xyz_rpy(base[:3], base[3:]),
-                    focus_scale=self.focus_scale)
+                    focus_scale=self.focus_scale,
+                    camera_pose=Pose.from_xyz_rpy(cam_pose[:3], cam_pose[3:]),
+                    instrument=instrument, pixel_pitch=pitch, numerical_aperture=na,
+                    wavelength=wavelength, kappa1=kappa1, gaussian_noise=gnoise,
+                    frame_period=1.0 / rate)
                 self._apply_live(settings, p.values)
                 self.backend = create_backend('sim', settings=settings,
                                               clock=RosSimClock(self, self.stop),
@@ -204,7 +242,8 @@ class SemCameraNode(Node):
         self.status = StatusPublisher(self, 'sem/status', hardware_id=self.caps.name)
         self.create_subscription(Float64, 'sem/working_distance_cmd', self._on_wd, 10)
         self.create_subscription(Int32, 'sem/focus_step_cmd', self._on_step, 10)
-        self.create_subscription(PoseStamped, 'sim/tcp_pose', self._on_tcp, 50)
+        # Absolute: one robot in the chamber, seen by cameras in any namespace.
+        self.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, 50)
         self.create_service(Trigger, 'sem/degauss', self._on_degauss)
         self.params.on_change(self._on_params)
 
@@ -216,7 +255,8 @@ class SemCameraNode(Node):
         self.frames = 0
         self.refused = 0
         self.status.publish('starting', backend=self.caps.name, scene=scene)
-        self.get_logger().info(f'{self.caps.name} SEM: scene {scene}, ×{p["magnification"]:g}, '
+        self.get_logger().info(f'{self.caps.name} {instrument}: scene {scene}, '
+                               f'×{p["magnification"]:g}, '
                                f'{p["width"]}×{p["height"]} px, WD {wd0 * 1e3:.3f} mm')
         self._thread = threading.Thread(target=self._scan_loop, name='scan', daemon=True)
         self._thread.start()

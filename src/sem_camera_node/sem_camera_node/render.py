@@ -60,6 +60,8 @@ class View:
     edge_width: float = 0.5e-6       # decay length of the edge effect [m]
     noise: bool = True
     blur: bool = True
+    semi_angle: float | None = None   # light/beam cone half angle [rad] (None: atan(A/2W))
+    gaussian_noise: float | None = None  # grey-level σ of a camera's noise (None: Poisson)
     want_depth: bool = False          # also return the per-pixel depth map
 
 
@@ -274,7 +276,8 @@ class Renderer:
     @staticmethod
     def sigma_of(dz_focus, v: View):
         """Beam-spot σ [px] at depth offset ``dz_focus`` from the focal plane."""
-        theta = semi_angle(v.aperture, v.working_distance)
+        theta = v.semi_angle if v.semi_angle is not None else \
+            semi_angle(v.aperture, v.working_distance)
         s2 = (v.probe_diameter / 4.0) ** 2 + (theta * dz_focus / 2.0) ** 2
         return np.sqrt(s2) / v.pixel_size
 
@@ -291,7 +294,8 @@ class Renderer:
         over what lies behind it, as the converging beam does.
         """
         h, w = yld.shape
-        theta = semi_angle(v.aperture, v.working_distance)
+        theta = v.semi_angle if v.semi_angle is not None else \
+            semi_angle(v.aperture, v.working_distance)
         a4 = np.float32(4.0 * (v.probe_diameter / 4.0 / v.pixel_size) ** 2)
         b4 = np.float32(4.0 * (theta / 2.0 / v.pixel_size) ** 2)
         off = dz - np.float32(v.focus_z - z_ref)
@@ -409,6 +413,15 @@ class Renderer:
     def _detect(self, signal: np.ndarray, v: View) -> np.ndarray:
         scale = np.float32(v.primaries * v.collection)
         mean = signal * scale
+        full = 255.0 if v.bits == 8 else 65535.0
+        if v.gaussian_noise is not None:
+            # A camera: grey = full scale × (brightness + contrast × signal) + normal noise.
+            grey = np.float32(full * v.brightness) + np.float32(full * v.contrast) * signal
+            if v.noise:
+                z = _NORMAL_LUT[np.frombuffer(self.rng.bytes(2 * grey.size), np.uint16)]
+                grey += np.float32(v.gaussian_noise) * z.reshape(grey.shape)
+            grey = np.clip(np.rint(grey), 0, full)
+            return grey.astype(np.uint8 if v.bits == 8 else np.uint16)
         if v.noise:
             z = _NORMAL_LUT[np.frombuffer(self.rng.bytes(2 * mean.size), np.uint16)]
             counts = np.rint(mean + np.sqrt(mean) * z.reshape(mean.shape))
@@ -418,7 +431,6 @@ class Renderer:
             np.maximum(counts, 0.0, out=counts)
         else:
             counts = mean
-        full = 255.0 if v.bits == 8 else 65535.0
         grey = np.float32(full * v.brightness) + np.float32(full * v.contrast / scale) * counts
         grey = np.clip(np.rint(grey), 0, full)
         return grey.astype(np.uint8 if v.bits == 8 else np.uint16)

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from sem_camera_node.backends.base import (
@@ -75,6 +76,15 @@ class SimSettings:
     seed: int = 0
     robot_base: Pose = field(default_factory=Pose.identity)   # SEM <- robot base
     focus_scale: FocusStepScale = field(default_factory=FocusStepScale)
+    camera_pose: Pose = field(default_factory=Pose.identity)  # world (SEM frame) <- camera
+    # instrument 'optical': a microscope camera (weak perspective, the IBVS and stereo papers)
+    instrument: str = 'sem'
+    pixel_pitch: float = 9.9e-6          # sensor pixel [m]; pixel size = pitch / M
+    numerical_aperture: float = 0.035    # light-cone half angle asin(NA)
+    wavelength: float = 550e-9
+    kappa1: float = 0.0                  # radial distortion on the sensor [1/m²]
+    gaussian_noise: float = 2.0          # grey levels r.m.s.
+    frame_period: float = 1.0 / 33.0     # s
 
 
 class SimBackend(SemBackend):
@@ -137,7 +147,18 @@ class SimBackend(SemBackend):
     # -- scanning ----------------------------------------------------------------------
 
     def frame_period(self, width: int, height: int, dwell_time: float) -> float:
+        if self.s.instrument == 'optical':
+            return self.s.frame_period
         return height * (width * dwell_time + self.s.line_flyback)
+
+    @property
+    def optical(self) -> bool:
+        return self.s.instrument == 'optical'
+
+    def pixel_size(self, width: int) -> float:
+        if self.optical:
+            return self.s.pixel_pitch / self._magnification
+        return pixel_size(self._magnification, width, self.s.screen_width)
 
     def acquire(self, width: int, height: int, dwell_time: float) -> Acquisition:
         self._aborted = False
@@ -153,27 +174,63 @@ class SimBackend(SemBackend):
         # predicted from its latest poses (the pose provider extrapolates).
         with self._lock:
             lens, commanded, mag = self._lens, self._commanded, self._magnification
-        self._advance_drift(mid)
-        px = pixel_size(mag, width, self.s.screen_width)
-        frames = {'sem': Pose.identity(), 'tcp': self._tcp_in_sem(mid)}
+        if self.optical:
+            self._t_last = mid                   # a camera does not drift like a beam
+        else:
+            self._advance_drift(mid)
+        px = self.pixel_size(width)
+        to_cam = self.s.camera_pose.inverse()
+        frames = {'sem': to_cam, 'tcp': to_cam @ self._tcp_in_sem(mid)}
         jitter = (self.rng.normal(0.0, self.s.scan_jitter, height)
-                  if self.s.scan_jitter > 0 else None)
+                  if self.s.scan_jitter > 0 and not self.optical else None)
         n = primaries_per_pixel(self.s.beam_current, dwell_time)
         view = View(width, height, px, lens, lens, self.s.aperture, self.s.probe_diameter, n,
                     self.s.collection, self.s.brightness, self.s.contrast, self.s.bits,
                     (float(self._drift[0]), float(self._drift[1])), jitter, frames,
                     self.s.edge_width, self.s.noise, self.s.blur)
+        if self.optical:
+            na = self.s.numerical_aperture
+            view.semi_angle = math.asin(na)
+            view.probe_diameter = 0.84 * self.s.wavelength / na    # 4σ of the diffraction spot
+            view.gaussian_noise = self.s.gaussian_noise
+            view.shift = (0.0, 0.0)
         frame = self.renderer.render(view)
         truth = self._truth(view, frames)
+        image = frame.image
+        if self.optical and self.s.kappa1 != 0.0:
+            image = self._distort(image)
+            truth['object_u'], truth['object_v'] = self._distort_point(
+                truth['object_u'], truth['object_v'], width, height)
         self._t_end = t0 + period
         self.clock.sleep_until(self._t_end)
         if self._aborted:
             raise BackendError('scan aborted')
         state = ColumnState(commanded, mag, px, dwell_time, self.s.focus_scale.step(commanded),
                             self.s.beam_current, self.s.aperture)
-        return Acquisition(frame.image, state, mid, period, truth, frame.timings)
+        return Acquisition(image, state, mid, period, truth, frame.timings)
+
+    # -- optical distortion ----------------------------------------------------------------
+
+    def _distort_point(self, u: float, v: float, w: int, h: int) -> tuple[float, float]:
+        """Undistorted → distorted pixel: x_d = x_u (1 + κ₁ r_u²), r on the sensor [m]."""
+        cx, cy, p = (w - 1) / 2, (h - 1) / 2, self.s.pixel_pitch
+        dx, dy = (u - cx) * p, (v - cy) * p
+        f = 1.0 + self.s.kappa1 * (dx * dx + dy * dy)
+        return cx + dx * f / p, cy + dy * f / p
+
+    def _distort(self, img: np.ndarray) -> np.ndarray:
+        h, w = img.shape
+        cx, cy, p = (w - 1) / 2, (h - 1) / 2, self.s.pixel_pitch
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        dx, dy = (u - cx) * p, (v - cy) * p
+        # inverse of the model to first order: x_u = x_d / (1 + κ₁ r_d²)
+        f = 1.0 / (1.0 + self.s.kappa1 * (dx * dx + dy * dy))
+        map_x = (cx + dx * f / p).astype(np.float32)
+        map_y = (cy + dy * f / p).astype(np.float32)
+        return cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def _tcp_in_sem(self, t: float) -> Pose:
+        """The TCP in the world (SEM) frame."""
         tcp = self.tcp_pose(t)
         return self.scene.default_tcp_pose if tcp is None else self.s.robot_base @ tcp
 
