@@ -409,7 +409,7 @@ class ModelLaw(FocusLaw):
         near = np.abs(w - w[best]) <= self.local * dof
         bracket = (np.any(near & (w < w[best])) and np.any(near & (w > w[best]))
                    and bracketed(self.samples, self.prominence) is not None)
-        if bracket and near.sum() >= 3:
+        if bracket and near.sum() >= 4:
             # Local fit: only the samples within `local` DOF of the best one.
             peak, _ = lorentz_fit(w[near], s[near], dof, 1.0)
             if np.min(np.abs(w - peak)) <= self.tolerance * dof:
