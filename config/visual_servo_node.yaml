@@ -1,4 +1,44 @@
-# Parameters of visual_servo_node (SI units: m, s, rad, A). Loaded by scripts/run_node.sh.
+# Parameters of visual_servo_node (SI units: m, s, rad; image positions in px). Loaded by
+# scripts/run_node.sh. Paper values: Q = diag(0.9, 0.9), L = diag(0.025, 0.05) (IBVS paper);
+# the stereo paper's per-frame λ = 0.05 is gain = 0.05 × 33 frames/s = 1.65 /s.
 /**:
   ros__parameters:
     use_sim_time: false
+    mode: center_homography
+    gain: 1.0
+    depth_gain: 1.0
+    use_depth: true
+    feed_forward: true
+    depth_timeout: 1.0
+    q_weights: [0.9, 0.9]
+    l_weights: [0.025, 0.05]
+    velocity_unit: 7.0
+    ibvs_joints: [0, 1]
+    camera_file: runs/affine_camera.yaml
+    initial_jacobian: [0.0]
+    rls_forgetting: 0.95
+    rls_p0: 1.0e12
+    object_centre: [-1.0, -1.0]
+    feature_radius: 100.0
+    max_features: 100
+    min_inliers: 12
+    ransac_px: 1.5
+    max_velocity: [0.5e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0]
+    converge_px: 1.0
+    converge_frames: 5
+    stale_periods: 2.0
+    model_file: config/robot_nominal.yaml
+    # camera (1) axes in the robot base frame: x, y along the image, z along the beam
+    base_camera_rpy: [0.0, -1.5707963267948966, 0.0]
+    stereo_cameras: [cam1, cam2]
+    stereo_file: runs/stereo_calibration.yaml
+    calibration_pattern: circles
+    calibration_grid: 7
+    calibration_step: 1.0e-6
+    calibration_approach: 5.0e-6
+    calibration_settle: 0.2
+    calibration_speed: 0.2e-3
+    stereo_points: 30
+    stereo_range: 150.0e-6
+    stereo_starts: 20
+    rate: 20.0

@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'visual_servo_node = visual_servo_node.node:main',
+            'target_trajectory = visual_servo_node.trajectory_node:main',
         ],
     },
 )

@@ -1,26 +1,724 @@
-"""visual_servo_node: visual servoing of the robot (skeleton: parameters and status)."""
+"""visual_servo_node: visual servoing of the robot from images, their state and the joints.
+
+Modes (``mode``): ``center_homography`` (KLT + RANSAC homography centring, depth from
+``autofocus/depth``), ``ibvs_calibrated`` / ``ibvs_uncalibrated`` (optimal controller on a
+calibrated or RLS-estimated image Jacobian), ``pbvs_stereo`` (two cameras in the namespaces
+``stereo_cameras``). Reads ``sem/image`` + ``sem/state`` (per camera), ``/joint_states``,
+``autofocus/depth`` and ``visual_servo/target``; never ``sim/*``. Commands
+``velocity_controller/commands`` while servoing and ``position_controller/commands`` while
+calibrating. Services: ``visual_servo/enable``, ``set_reference``, ``calibrate``, ``cancel``.
+
+Safety: no command from a frame older than ``stale_periods`` frame periods (and zero once
+when the last command's frame becomes that old); a lost object (too few inliers, out of the
+frame) sends zero once, reports ``lost`` and waits for a new reference; commands are scaled
+into ``max_velocity``; disabling sends zero once.
+"""
 
 from __future__ import annotations
 
+import math
 import sys
+from collections import deque
 
+import numpy as np
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Image, JointState, Range
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
 
+from sem_core.kinematics import KinematicModel, ModelError
+from sem_ros.background import Background, repo_path
+from sem_ros.conversions import stamp_ns
+from sem_ros.frames import Frame, FrameSync, RateLimitedLog
 from sem_ros.params import Parameters
-from sem_ros.runner import run_node
+from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+from visual_servo_node.calibration_jobs import AffineCalibrationJob, StereoCalibrationJob
+from visual_servo_node.camera_calibration import AffineCamera
+from visual_servo_node.control import RlsJacobian, StereoCalibration, clamp
+from visual_servo_node.servo import (
+    Command,
+    HomographyCentering,
+    OptimalIbvs,
+    StereoPbvs,
+    image_to_camera,
+)
+from visual_servo_node.tracking import HomographyTracker
+
+MODES = ['center_homography', 'ibvs_calibrated', 'ibvs_uncalibrated', 'pbvs_stereo']
+JOINT_HISTORY_S = 1.0
 
 
 class VisualServoNode(Node):
     def __init__(self):
         super().__init__('visual_servo_node')
-        p = Parameters(self)
-        p.declare('mode', 'center_homography', 'servo scheme',
-                  choices=['center_homography', 'ibvs_calibrated', 'ibvs_uncalibrated',
-                           'pbvs_stereo'])
-        p.declare('gain', 0.5, 'proportional gain lambda [1/s]', lo=0.0, hi=100.0)
+        self.params = p = Parameters(self)
+        self.mode = p.declare('mode', 'center_homography', 'servo scheme', choices=MODES,
+                              read_only=True)
+        p.declare('gain', 1.0, 'proportional gain λ of centring and PBVS [1/s] (the stereo '
+                  'paper\'s per-frame λ is λ·frame rate)', lo=0.0, hi=100.0)
+        p.declare('depth_gain', 1.0, 'centring: relative gain of the depth axis', lo=0.0,
+                  hi=10.0)
+        p.declare('use_depth', True, 'centring: drive the depth axis from autofocus/depth')
+        p.declare('feed_forward', True, 'centring: compensate the TCP motion of the revolute '
+                  'joints (measured velocities, kinematic model) on the stages')
+        p.declare('depth_timeout', 1.0, 'autofocus/depth older than this is not used [s]',
+                  lo=0.01, hi=60.0)
+        p.declare('q_weights', [0.9, 0.9], 'IBVS: diagonal of Q (image error weights)',
+                  validate=_positive(2))
+        p.declare('l_weights', [0.025, 0.05], 'IBVS: diagonal of L (velocity weights), one '
+                  'per driven joint', validate=_positive(None))
+        p.declare('velocity_unit', 7.0, 'IBVS: u is in units of this many image pixels per '
+                  'second [px/s]', lo=1e-3, hi=1e5)
+        p.declare('ibvs_joints', [0, 1], 'IBVS: driven joints (indices of j1-j3)',
+                  read_only=True)
+        p.declare('camera_file', 'runs/affine_camera.yaml', 'affine camera YAML (written by '
+                  'calibrate in the IBVS modes, read by ibvs_calibrated)')
+        p.declare('initial_jacobian', [0.0], 'ibvs_uncalibrated: initial 2 × k Jacobian, row '
+                  'by row [px/m] ([0]: from camera_file)')
+        p.declare('rls_forgetting', 0.95, 'ibvs_uncalibrated: RLS forgetting factor λ',
+                  lo=0.5, hi=1.0)
+        p.declare('rls_p0', 1e12, 'ibvs_uncalibrated: initial RLS covariance [1/m²]',
+                  lo=1.0, hi=1e20)
+        p.declare('object_centre', [-1.0, -1.0], 'object centre in the reference frame [px] '
+                  '(negative: the image centre)')
+        p.declare('feature_radius', 100.0, 'features are taken within this radius of the '
+                  'object centre [px]', lo=5.0, hi=5000.0)
+        p.declare('max_features', 100, 'KLT features', lo=8, hi=2000)
+        p.declare('min_inliers', 12, 'homography inliers below which the object is lost',
+                  lo=4, hi=1000)
+        p.declare('ransac_px', 1.5, 'RANSAC reprojection threshold [px]', lo=0.1, hi=50.0)
+        p.declare('max_velocity', [0.5e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0],
+                  'per-joint velocity limits [m/s, rad/s]; the command is scaled into them',
+                  validate=_nonneg(6))
+        p.declare('converge_px', 1.0, 'converged when the image error stays below [px]',
+                  lo=0.0, hi=1000.0)
+        p.declare('converge_frames', 5, 'for this many frames', lo=1, hi=1000)
+        p.declare('stale_periods', 2.0, 'a frame older than this many frame periods is never '
+                  'used', lo=1.0, hi=100.0)
+        p.declare('model_file', 'config/robot_nominal.yaml', 'kinematic model (nominal)',
+                  read_only=True)
+        p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera (1) '
+                  'frame in the robot base frame, roll-pitch-yaw [rad]', validate=_finite(3))
+        p.declare('stereo_cameras', ['cam1', 'cam2'], 'pbvs_stereo: camera namespaces',
+                  read_only=True)
+        p.declare('stereo_file', 'runs/stereo_calibration.yaml', 'pbvs_stereo: camera-to-world '
+                  'transforms (written by calibrate, read at enable)')
+        p.declare('calibration_pattern', 'circles', 'affine calibration target points',
+                  choices=['circles', 'squares'])
+        p.declare('calibration_grid', 7, 'affine calibration: n × n serpentine', lo=2, hi=50)
+        p.declare('calibration_step', 1e-6, 'affine calibration: step [m]', lo=1e-9, hi=1e-3)
+        p.declare('calibration_approach', 5e-6, 'set-points approached from below by [m] '
+                  '(more than the backlash)', lo=0.0, hi=1e-3)
+        p.declare('calibration_settle', 0.2, 'calibration: a frame is taken once it starts '
+                  'this long after the robot arrived [s]', lo=0.0, hi=10.0)
+        p.declare('calibration_speed', 0.2e-3, 'calibration moves at this speed [m/s]',
+                  lo=1e-7, hi=1e-2)
+        p.declare('stereo_points', 30, 'stereo calibration: points on the 3-D path', lo=6,
+                  hi=1000)
+        p.declare('stereo_range', 150e-6, 'stereo calibration: path half range [m]', lo=1e-7,
+                  hi=5e-3)
+        p.declare('stereo_starts', 20, 'stereo calibration: random LM starts', lo=1, hi=200)
+        p.declare('rate', 20.0, 'command keep-alive and status rate [1/s]', lo=1.0, hi=200.0,
+                  read_only=True)
+
+        try:
+            self.model = KinematicModel.load(repo_path(p['model_file']))
+        except (OSError, ModelError, ValueError, KeyError) as exc:
+            raise StartupError(f'model_file {p["model_file"]}: {exc}') from None
+        self._warn = RateLimitedLog(self.get_logger().warning)
+
+        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        cams = list(p['stereo_cameras']) if self.mode == 'pbvs_stereo' else ['']
+        if self.mode == 'pbvs_stereo' and len(cams) != 2:
+            raise StartupError('stereo_cameras must name two camera namespaces')
+        self.syncs = []
+        for i, ns in enumerate(cams):
+            prefix = f'{ns.strip("/")}/' if ns else ''
+            sync = FrameSync(lambda f, i=i: self._frame(i, f), self._warn,
+                             required=('pixel_size', 'width', 'height'))
+            self.create_subscription(Image, f'{prefix}sem/image', sync.image, qos)
+            self.create_subscription(JointState, f'{prefix}sem/state', sync.state, qos)
+            self.syncs.append(sync)
+        self.create_subscription(JointState, 'joint_states', self._joints, 20)
+        self.create_subscription(Range, 'autofocus/depth', self._depth, 10)
+        self.create_subscription(PointStamped, 'visual_servo/target', self._target, 10)
+        self.pub_vel = self.create_publisher(Float64MultiArray, 'velocity_controller/commands',
+                                             10)
+        self.pub_pos = self.create_publisher(Float64MultiArray, 'position_controller/commands',
+                                             10)
+        self.pub_err = self.create_publisher(Vector3Stamped, 'visual_servo/error', 10)
         self.status = StatusPublisher(self, 'visual_servo/status')
-        self.create_timer(1.0, lambda: self.status.publish('idle', mode=p['mode']))
+        self.create_service(SetBool, 'visual_servo/enable', self._on_enable)
+        self.create_service(Trigger, 'visual_servo/set_reference', self._on_set_reference)
+        self.create_service(Trigger, 'visual_servo/calibrate', self._on_calibrate)
+        self.create_service(Trigger, 'visual_servo/cancel', self._on_cancel)
+
+        n = len(cams)
+        self.joint_history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self.depth: tuple[float, float] | None = None         # (range, stamp s)
+        self.last: list[Frame | None] = [None] * n             # last frame per camera
+        self.stamps: list[deque[float]] = [deque(maxlen=9) for _ in range(n)]
+        self.arrivals: list[deque[float]] = [deque(maxlen=9) for _ in range(n)]
+        self.trackers: list[HomographyTracker | None] = [None] * n
+        self.tracked: list[tuple[float, np.ndarray] | None] = [None] * n   # (stamp, centre)
+        self.target: np.ndarray | None = None                  # px (and z offset in pbvs)
+        self.target_t: float | None = None
+        self.target_v = np.zeros(3)
+        self.reference: dict | None = None
+        self.law = None
+        self.enabled = False
+        self.state = 'idle'
+        self.detail: dict = {}
+        self.last_cmd: tuple[np.ndarray, float, int] | None = None   # (qdot, frame t, cam)
+        self.converged_frames = 0
+        self.job = None
+        self.job_cmd = np.zeros(6)
+        self.fitting = Background('fit')               # the fit of a finished walk
+        self.job_sent = -math.inf
+        self.frames = 0
+        self.create_timer(1.0 / p['rate'], self._tick)
+        self._report()
+
+    # -- inputs ----------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _joints(self, msg: JointState) -> None:
+        if len(msg.position) != 6 or not all(math.isfinite(v) for v in msg.position):
+            self._warn('joints', f'ignoring joint_states with {len(msg.position)} positions '
+                                 '(need 6 finite values)')
+            return
+        t = stamp_ns(msg.header.stamp) * 1e-9
+        q = np.array(msg.position, dtype=float)
+        qd = np.array(msg.velocity, dtype=float) if len(msg.velocity) == 6 else np.zeros(6)
+        self.joint_history.append((t, q, qd))
+        while self.joint_history and self.joint_history[0][0] < t - JOINT_HISTORY_S:
+            self.joint_history.popleft()
+        if self.job is not None:
+            self.job.walk.joints(q, qd, t)
+
+    def _joints_at(self, t: float) -> np.ndarray | None:
+        """Joint positions at time t, interpolated in the history (None when none near)."""
+        h = self.joint_history
+        if not h or t < h[0][0] - 0.05 or t > h[-1][0] + 0.5:
+            return None
+        ts = np.array([e[0] for e in h])
+        k = int(np.searchsorted(ts, t))
+        if k <= 0:
+            return h[0][1].copy()
+        if k >= len(h):
+            return h[-1][1].copy()
+        (t0, q0, _), (t1, q1, _) = h[k - 1], h[k]
+        f = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        return q0 + f * (q1 - q0)
+
+    def _velocities_at(self, t: float) -> np.ndarray | None:
+        """Measured joint velocities nearest to time t."""
+        if not self.joint_history:
+            return None
+        return min(self.joint_history, key=lambda e: abs(e[0] - t))[2].copy()
+
+    def _depth(self, msg: Range) -> None:
+        if not math.isfinite(msg.range) or msg.range <= 0:
+            self._warn('depth', f'ignoring autofocus/depth {msg.range!r}')
+            return
+        self.depth = (float(msg.range), stamp_ns(msg.header.stamp) * 1e-9)
+
+    def _target(self, msg: PointStamped) -> None:
+        x, y, z = msg.point.x, msg.point.y, msg.point.z
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            self._warn('target', f'refusing target ({x}, {y}, {z}): not finite; keeping the '
+                                 'previous one')
+            return
+        frame = self.last[0]
+        if frame is not None:
+            h, w = frame.image.shape
+            if not (0 <= x <= w - 1 and 0 <= y <= h - 1):
+                self._warn('target_outside', f'refusing target ({x:.1f}, {y:.1f}) px: outside '
+                                             f'the {w}×{h} frame; keeping the previous one')
+                return
+        t = stamp_ns(msg.header.stamp) * 1e-9 or self._now()
+        if self.target is not None and self.target_t is not None and t > self.target_t:
+            self.target_v = (np.array([x, y, z]) - self.target) / (t - self.target_t)
+        else:
+            self.target_v = np.zeros(3)
+        self.target, self.target_t = np.array([x, y, z]), t
+
+    def next_target(self, tgt: np.ndarray, T: float) -> np.ndarray:
+        """f*(k+1): the target one frame period ahead, from its recent velocity (a target
+        not updated for 0.5 s is taken as still)."""
+        if self.target_t is None or self._now() - self.target_t > 0.5:
+            return tgt
+        return tgt + self.target_v * T
+
+    # -- frames ----------------------------------------------------------------------------
+
+    def period(self, cam: int = 0) -> float | None:
+        """The frame period: median interval of the frame stamps [s]."""
+        s = self.stamps[cam]
+        if len(s) < 3:
+            return None
+        return float(np.median(np.diff(np.array(s))))
+
+    def _age(self, stamp: float, cam: int, now: float) -> float:
+        """Time since the frame ended: the stamp is mid-frame (the SEM contract)."""
+        return now - stamp - 0.5 * (self.period(cam) or 0.0)
+
+    def max_age(self, cam: int = 0) -> float | None:
+        """Frames older than this are stale: ``stale_periods`` frame periods, the period being
+        the longer of the stamp and the arrival intervals (a camera slower than its nominal
+        rate delivers each frame later)."""
+        T = self.period(cam)
+        a = self.arrivals[cam]
+        if T is None or len(a) < 3:
+            return None
+        return self.params['stale_periods'] * max(T, float(np.median(np.diff(np.array(a)))))
+
+    def _frame(self, cam: int, frame: Frame) -> None:
+        if self.stamps[cam] and frame.t <= self.stamps[cam][-1]:
+            self._warn('order', 'skipping a frame not newer than the last one')
+            return
+        now = self._now()
+        self.stamps[cam].append(frame.t)
+        self.arrivals[cam].append(now)
+        self.last[cam] = frame
+        if cam == 0:
+            self.frames += 1
+        # Every frame is tracked, in order (KLT needs small steps); only fresh ones command.
+        if self.trackers[cam] is not None:
+            res = self.trackers[cam].update(frame.image)
+            self.detail['inliers'] = res.inliers
+            if not res.ok:
+                self._lose(f'camera {cam + 1}: {res.reason}' if len(self.trackers) > 1
+                           else res.reason)
+                return
+            self.tracked[cam] = (frame.t, np.array(res.centre))
+        T, limit = self.period(cam), self.max_age(cam)
+        age = self._age(frame.t, cam, now)
+        if limit is not None and age > limit:
+            self._warn('stale', f'a frame {age:.3f} s old (more than {limit:.3f} s after its '
+                                'end): tracked, but no command from stale frames')
+            self._zero_once()
+            return
+        if self.job is not None:
+            self._job_frame(cam, frame)
+            return
+        if cam == 0 and self.enabled and self.law is not None and T is not None and \
+                self.tracked[0] is not None and self.reference is not None:
+            self._servo(frame, T)
+
+    def _servo(self, frame: Frame, T: float) -> None:
+        q = self._joints_at(frame.t)
+        if q is None:
+            self._warn('joints', 'no joint_states near the frame time: no command')
+            self._zero_once()
+            return
+        centre = self.tracked[0][1]
+        h, w = frame.image.shape
+        px = frame.state['pixel_size']
+        tgt = self.target if self.target is not None else self.reference['target']
+        try:
+            cmd = self._command(frame, centre, tgt, q, T, px, (w, h))
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            self._fail(f'control law: {exc}')
+            return
+        if cmd is None:
+            return
+        if not np.all(np.isfinite(cmd.qdot)):
+            self._fail('the control law gave a non-finite velocity')
+            return
+        qdot = clamp(cmd.qdot, np.array(self.params['max_velocity']))
+        self._send(qdot)
+        self.last_cmd = (qdot, frame.t, 0)
+        err = Vector3Stamped()
+        err.header.stamp = frame.msg.header.stamp
+        err.header.frame_id = frame.msg.header.frame_id
+        err.vector.x, err.vector.y, err.vector.z = (float(v) for v in cmd.error)
+        self.pub_err.publish(err)
+        self.detail['error_px'] = cmd.error_px
+        self.detail['error_z'] = float(cmd.error[2])
+        if cmd.error_px <= self.params['converge_px']:
+            self.converged_frames += 1
+        else:
+            self.converged_frames = 0
+        self.state = 'converged' if self.converged_frames >= self.params['converge_frames'] \
+            else 'servoing'
+
+    def _command(self, frame: Frame, centre, tgt, q, T, px, size) -> Command | None:
+        if self.mode == 'center_homography':
+            depth_error = None
+            ref_depth = self.reference.get('depth')
+            if self.params['use_depth'] and ref_depth is not None:
+                if self.depth is not None and \
+                        abs(self.depth[1] - frame.t) <= self.params['depth_timeout']:
+                    depth_error = self.depth[0] - ref_depth
+                else:
+                    self._warn('depth', 'autofocus/depth is missing or stale: the depth axis '
+                                        'is held')
+            qd = self._velocities_at(frame.t) if self.params['feed_forward'] else None
+            return self.law.command(centre, tgt[:2], px, q, depth_error, qd)
+        if self.mode.startswith('ibvs'):
+            return self.law.command(centre, tgt[:2], q, frame.t, T, px,
+                                    self.next_target(tgt, T)[:2])
+        # pbvs_stereo: both cameras' tracks of about the same time
+        other = self.tracked[1]
+        T2 = self.period(1) or T
+        if other is None or abs(other[0] - frame.t) > max(T, T2) * self.params['stale_periods']:
+            self._warn('stereo', 'no recent frame of camera 2: no command')
+            self._zero_once()
+            return None
+        f2 = self.last[1]
+        c1 = image_to_camera(centre, size, px)
+        c2 = image_to_camera(other[1], (f2.image.shape[1], f2.image.shape[0]),
+                             f2.state['pixel_size'])
+        s_star = np.array([*image_to_camera(tgt[:2], size, px),
+                           self.reference['z1'] + tgt[2]])
+        return self.law.command(c1, c2, s_star, q, px)
+
+    # -- services --------------------------------------------------------------------------
+
+    def _on_set_reference(self, request, response):
+        if self.job is not None:
+            response.success, response.message = False, 'calibrating; cancel first'
+            return response
+        try:
+            self._set_reference()
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().error(f'set_reference refused: {exc}')
+            return response
+        response.success = True
+        response.message = (f'reference at ({self.reference["centre"][0]:.1f}, '
+                            f'{self.reference["centre"][1]:.1f}) px with '
+                            f'{[len(t.ref_pts) for t in self.trackers]} features')
+        self.get_logger().info(response.message)
+        return response
+
+    def _set_reference(self) -> None:
+        p = self.params
+        if any(f is None for f in self.last):
+            raise ValueError('no frame yet from ' + ('both cameras' if len(self.last) > 1
+                                                     else 'the camera'))
+        trackers = []
+        for f in self.last:
+            h, w = f.image.shape
+            oc = list(p['object_centre'])
+            centre = ((w - 1) / 2, (h - 1) / 2) if min(oc) < 0 else (oc[0], oc[1])
+            trackers.append(HomographyTracker(f.image, centre, p['feature_radius'],
+                                              p['max_features'], p['min_inliers'],
+                                              ransac_px=p['ransac_px']))
+        f0 = self.last[0]
+        h, w = f0.image.shape
+        ref = {'centre': trackers[0].centre, 'target': np.array([(w - 1) / 2, (h - 1) / 2, 0.0]),
+               't': f0.t}
+        if self.mode == 'center_homography':
+            ref['target'] = np.array([(w - 1) / 2, (h - 1) / 2, 0.0])
+            if p['use_depth']:
+                if self.depth is not None and abs(self.depth[1] - f0.t) <= p['depth_timeout']:
+                    ref['depth'] = self.depth[0]
+                else:
+                    self.get_logger().warning('no recent autofocus/depth at the reference: the '
+                                              'depth axis will not be driven')
+        self.trackers = trackers
+        self.tracked = [(f.t, np.array(t.centre)) for f, t in zip(self.last, trackers,
+                                                                   strict=True)]
+        if self.mode == 'pbvs_stereo':
+            ref['cams'] = [image_to_camera(t.centre, (f.image.shape[1], f.image.shape[0]),
+                                           f.state['pixel_size'])
+                           for f, t in zip(self.last, trackers, strict=True)]
+        self.reference = ref
+        self._reference_depth()
+        self.converged_frames = 0
+        if self.state in ('lost',) or self.state.startswith('failed'):
+            self.state = 'servoing' if self.enabled else 'idle'
+
+    def _reference_depth(self) -> None:
+        """pbvs_stereo: camera 1's depth of the reference, once the calibration is known."""
+        ref = self.reference
+        if self.mode == 'pbvs_stereo' and ref is not None and self.law is not None:
+            ref['z1'] = self.law.calib.depth(*ref['cams'])
+
+    def _build_law(self):
+        p = self.params
+        mode = self.mode
+        if mode == 'center_homography':
+            R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
+            return HomographyCentering(self.model, R, p['gain'], p['depth_gain'])
+        if mode == 'pbvs_stereo':
+            calib = StereoCalibration.load(repo_path(p['stereo_file']))
+            return StereoPbvs(self.model, calib, p['gain'])
+        joints = [int(j) for j in p['ibvs_joints']]
+        if not joints or any(j not in (0, 1, 2) for j in joints):
+            raise ValueError('ibvs_joints must be indices among 0, 1, 2')
+        L = np.diag(np.array(p['l_weights'], dtype=float)[:len(joints)])
+        if L.shape != (len(joints), len(joints)):
+            raise ValueError(f'l_weights needs {len(joints)} values')
+        Q = np.diag(np.array(p['q_weights'], dtype=float))
+        init = list(p['initial_jacobian'])
+        if mode == 'ibvs_uncalibrated' and any(init):
+            J0 = np.array(init, dtype=float)
+            if J0.size != 2 * len(joints) or not np.all(np.isfinite(J0)):
+                raise ValueError(f'initial_jacobian needs 2 × {len(joints)} finite values')
+            J0 = J0.reshape(2, len(joints))
+        else:
+            J0 = AffineCamera.load(repo_path(p['camera_file'])).J[:, joints]
+        rls = None
+        if mode == 'ibvs_uncalibrated':
+            rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'])
+        return OptimalIbvs(J0, joints, Q, L, p['velocity_unit'], rls)
+
+    def _on_enable(self, request, response):
+        if not request.data:
+            was = self.enabled
+            self.enabled = False
+            self._send(np.zeros(6))
+            self.last_cmd = None
+            self.state = 'idle' if self.job is None else self.state
+            response.success, response.message = True, 'disabled' if was else 'already disabled'
+            return response
+        if self.job is not None or self.fitting.busy:
+            response.success, response.message = False, 'calibrating; cancel first'
+            return response
+        try:
+            self.law = self._build_law()
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            response.success, response.message = False, f'cannot build the {self.mode} law: {exc}'
+            self.get_logger().error(response.message)
+            return response
+        self._reference_depth()
+        self.enabled = True
+        self.converged_frames = 0
+        self.state = 'servoing' if self.reference is not None else 'idle'
+        response.success = True
+        response.message = f'{self.mode} enabled' + (
+            '' if self.reference is not None else '; waiting for set_reference')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_cancel(self, request, response):
+        what = 'calibration' if self.job is not None or self.fitting.busy else 'servoing'
+        self.job = None
+        self.fitting.drop()                      # a running fit finishes unused
+        self.enabled = False
+        self._send(np.zeros(6))
+        self.last_cmd = None
+        self.state = 'idle'
+        response.success, response.message = True, f'{what} cancelled'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_calibrate(self, request, response):
+        p = self.params
+        if self.enabled or self.job is not None or self.fitting.busy:
+            response.success, response.message = False, 'busy: disable or cancel first'
+            return response
+        q = self.joint_history[-1][1] if self.joint_history else None
+        if q is None or self.last[0] is None:
+            response.success, response.message = False, 'no joint_states or frames yet'
+            return response
+        if self.mode == 'pbvs_stereo':
+            if any(t is None for t in self.trackers):
+                response.success = False
+                response.message = 'set_reference first: both cameras must track the object'
+                return response
+            self.job = StereoCalibrationJob(q, self.model, p['stereo_points'], p['stereo_range'],
+                                            p['calibration_approach'], starts=p['stereo_starts'],
+                                            settle=p['calibration_settle'])
+        else:
+            self.job = AffineCalibrationJob(q, p['calibration_grid'], p['calibration_step'],
+                                            p['calibration_approach'],
+                                            p['calibration_pattern'],
+                                            settle=p['calibration_settle'])
+        self.job_q0 = q
+        self.job_cmd = np.array(q, dtype=float)
+        self.state = 'calibrating'
+        self.job_sent = self._now()
+        total = self.job.walk.progress[1]
+        response.success = True
+        response.message = f'calibration started: {total} set-points'
+        self.get_logger().info(response.message)
+        self._drive_job()
+        return response
+
+    # -- calibration -------------------------------------------------------------------------
+
+    def _drive_job(self) -> None:
+        """Move the position set-point toward the walk's next set-point at
+        ``calibration_speed`` (so that the trackers follow), then hold it there."""
+        sp = self.job.walk.setpoint()
+        if sp is None:
+            return
+        now = self._now()
+        dt = min(max(now - self.job_sent, 0.0), 0.2)
+        step = self.params['calibration_speed'] * dt
+        d = sp - self.job_cmd
+        dist = float(np.linalg.norm(d[:3]))
+        if dist > step:
+            self.job_cmd = self.job_cmd + d * (step / dist)
+        else:
+            self.job_cmd = sp.copy()
+        self.pub_pos.publish(Float64MultiArray(data=[float(v) for v in self.job_cmd]))
+        self.job_sent = now
+
+    def _job_frame(self, cam: int, frame: Frame) -> None:
+        job = self.job
+        T = self.period(cam) or 0.0
+        start = frame.t
+        if isinstance(job, AffineCalibrationJob):
+            if cam == 0:
+                taken = job.frame(start, frame.image, frame.state['pixel_size'])
+            else:
+                taken = False
+        else:
+            other = self.tracked[1]
+            taken = False
+            if cam == 0 and other is not None and abs(other[0] - frame.t) <= max(T, 1e-3) * 2:
+                f1 = self.last[1]
+                h, w = frame.image.shape
+                c1 = image_to_camera(self.tracked[0][1], (w, h), frame.state['pixel_size'])
+                c2 = image_to_camera(other[1], (f1.image.shape[1], f1.image.shape[0]),
+                                     f1.state['pixel_size'])
+                # the camera-2 frame must also be taken after arrival: its stamp is close
+                taken = job.frame(min(start, other[0]), c1, c2)
+        if taken:
+            done, total = job.walk.progress
+            self.detail['calibration'] = f'{done}/{total}'
+            if done % 5 == 0 or done == total:
+                self.get_logger().info(f'calibration: {done}/{total} set-points')
+        if job.walk.done:
+            self._finish_job()
+
+    def _finish_job(self) -> None:
+        """All set-points visited: back to the start, and fit in a worker thread (the stereo
+        fit takes seconds; frames, joints and services keep being served meanwhile)."""
+        job, self.job = self.job, None
+        self.pub_pos.publish(Float64MultiArray(data=[float(v) for v in self.job_q0]))
+        self.detail['calibration'] = 'fitting'
+        self.get_logger().info(f'calibration: fitting {len(job.walk.samples)} samples')
+        self.fitting.start(job.finish, tag=job)
+
+    def _fit_done(self, job, result, error: BaseException | None) -> None:
+        p = self.params
+        if error is not None:
+            self.state = f'failed: calibration: {error}'
+            self.get_logger().error(self.state)
+            return
+        if isinstance(result, AffineCamera):
+            path = repo_path(p['camera_file'])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            result.save(path)
+            self.get_logger().info(
+                f'affine camera: pixel size {result.pixel_size * 1e6:.4f} µm, axis rotation '
+                f'{math.degrees(result.rotation):.3f}°, residual {result.residual_px:.3f} px '
+                f'({result.points} points × {result.frames} frames) -> {path}')
+            self.detail.update(pixel_size=result.pixel_size, residual_px=result.residual_px)
+        else:
+            path = repo_path(p['stereo_file'])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            result.save(path, len(job.walk.samples))
+            np.savez(path.with_suffix('.npz'), **job.data)
+            self.get_logger().info(
+                f'stereo calibration: residuals {result.residual[0] * 1e6:.3f} / '
+                f'{result.residual[1] * 1e6:.3f} µm r.m.s. over {len(job.walk.samples)} '
+                f'points -> {path}')
+            self.detail.update(residual_m=max(result.residual))
+        self.state = 'calibrated'
+        self.detail['calibration'] = 'done'
+        self.trackers = [None] * len(self.trackers)      # the walk moved the object
+        self.reference = None
+
+    # -- outputs -----------------------------------------------------------------------------
+
+    def _send(self, qdot: np.ndarray) -> None:
+        self.pub_vel.publish(Float64MultiArray(data=[float(v) for v in qdot]))
+
+    def _zero_once(self) -> None:
+        if self.last_cmd is not None:
+            self._send(np.zeros(6))
+            self.last_cmd = None
+
+    def _lose(self, reason: str) -> None:
+        was_moving = self.last_cmd is not None
+        self._send(np.zeros(6))
+        self.last_cmd = None
+        self.trackers = [None] * len(self.trackers)
+        self.tracked = [None] * len(self.tracked)
+        self.reference = None
+        if self.job is not None:
+            self.job = None
+            self.state = f'failed: calibration: object lost ({reason})'
+        else:
+            self.state = 'lost'
+        self.detail['reason'] = reason
+        self.get_logger().warning(f'object lost: {reason}; zero velocity sent'
+                                  f'{" (was moving)" if was_moving else ""}; waiting for a new '
+                                  'reference')
+
+    def _fail(self, reason: str) -> None:
+        self._send(np.zeros(6))
+        self.last_cmd = None
+        self.enabled = False
+        self.state = f'failed: {reason}'
+        self.get_logger().error(self.state)
+
+    def _tick(self) -> None:
+        if self.last_cmd is not None:
+            qdot, t, cam = self.last_cmd
+            limit = self.max_age(cam)
+            if limit is None or self._age(t, cam, self._now()) > limit:
+                self._warn('stale_cmd', 'no fresh frame: zero velocity sent')
+                self._send(np.zeros(6))
+                self.last_cmd = None
+            else:
+                self._send(qdot)                     # keep the watchdog fed between frames
+        if self.job is not None:
+            self._drive_job()
+        done = self.fitting.poll()
+        if done is not None:
+            self._fit_done(*done)
+        self._report()
+
+    def _report(self) -> None:
+        d = self.detail
+        level = 'warn' if self.state == 'lost' else (
+            'error' if self.state.startswith('failed') else 'ok')
+        self.status.publish(self.state, level, mode=self.mode, enabled=self.enabled,
+                            inliers=d.get('inliers', 0), error_px=d.get('error_px', math.nan),
+                            error_z=d.get('error_z', math.nan), frames=self.frames,
+                            calibration=d.get('calibration', ''),
+                            reference=self.reference is not None,
+                            joints=bool(self.joint_history))
+
+
+def _positive(n: int | None):
+    def check(v):
+        if n is not None and len(v) != n:
+            return f'needs {n} values'
+        if not v or not all(math.isfinite(x) and x > 0 for x in v):
+            return 'values must be finite and positive'
+        return None
+    return check
+
+
+def _nonneg(n: int):
+    def check(v):
+        if len(v) != n or not all(math.isfinite(x) and x >= 0 for x in v):
+            return f'needs {n} finite non-negative values'
+        return None
+    return check
+
+
+def _finite(n: int):
+    def check(v):
+        if len(v) != n or not all(math.isfinite(x) for x in v):
+            return f'needs {n} finite values'
+        return None
+    return check
 
 
 def main() -> int:

@@ -1,0 +1,56 @@
+"""Work a node must not do in its callbacks (a fit of seconds), and paths of its files.
+
+``Background`` runs one job at a time in a worker thread; the node polls it from a timer and
+gets the result or the exception there, so that frames, joints and services keep being served
+and a failing job never stops the node. ``repo_path`` resolves a relative parameter path
+against the repository ($SEM_ROOT, as set by scripts/run_node.sh) rather than the process's
+working directory.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+__all__ = ['Background', 'repo_path']
+
+
+def repo_path(value: str | os.PathLike) -> Path:
+    p = Path(value)
+    return p if p.is_absolute() else Path(os.environ.get('SEM_ROOT', Path.cwd())) / p
+
+
+class Background:
+    def __init__(self, name: str):
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._future: Future | None = None
+        self.tag: Any = None
+
+    @property
+    def busy(self) -> bool:
+        return self._future is not None
+
+    def start(self, fn: Callable, *args, tag: Any = None) -> None:
+        if self._future is not None:
+            raise RuntimeError('a background job is already running')
+        self.tag = tag
+        self._future = self._pool.submit(fn, *args)
+
+    def drop(self) -> None:
+        """Forget the running job (it finishes unused)."""
+        self._future = None
+        self.tag = None
+
+    def poll(self) -> tuple[Any, Any, BaseException | None] | None:
+        """None while running or idle; (tag, result, None) or (tag, None, error) once done."""
+        f = self._future
+        if f is None or not f.done():
+            return None
+        self._future, tag, self.tag = None, self.tag, None
+        try:
+            return tag, f.result(), None
+        except Exception as exc:             # the job's failure, reported to the node
+            return tag, None, exc

@@ -1,0 +1,185 @@
+"""Visual-servoing control laws (ROS-free).
+
+- ``centering_velocity`` — the calibration paper's loop: e = q_t − c in the camera frame
+  (image error × pixel size, and the depth error from focus), TCP velocity −λ ⁰R_c e,
+  turned into prismatic-joint velocities with the kinematic model.
+- ``optimal_control`` and ``RlsJacobian`` — the IBVS comparison paper: the optimal controller
+  u = −(T Jᵀ Q T J + L)⁻¹ T Jᵀ Q (f − f*) and the recursive-least-squares composite Jacobian
+  (eqs. 11–13, forgetting factor λ, moving-target term).
+- ``StereoCalibration`` and ``pbvs_velocity`` — the stereo paper: camera-to-world transforms
+  by Levenberg–Marquardt against the robot's own sensors (weight 0.001 on the unobservable
+  depth, best of 20 random starts), depth of camera 1 by the pseudo-inverse A⁺B, and
+  q̇ = −λ (c1 M_w)⁻¹ e.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+__all__ = ['RlsJacobian', 'StereoCalibration', 'centering_velocity', 'clamp',
+           'optimal_control', 'pbvs_velocity']
+
+
+def clamp(v: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Scale the whole vector down so that every component is within its limit (keeps the
+    direction, unlike clipping each axis)."""
+    v = np.asarray(v, dtype=float)
+    worst = np.max(np.abs(v) / np.where(limits > 0, limits, np.inf))
+    return v / worst if worst > 1.0 else v
+
+
+def centering_velocity(error_cam: np.ndarray, gain: float, R_base_cam: np.ndarray,
+                       prismatic_axes: np.ndarray) -> np.ndarray:
+    """Prismatic joint velocities q̇ = −λ A⁻¹ ⁰R_c e for a camera-frame error e [m].
+
+    ``prismatic_axes`` is A, the TCP velocity in the base frame per unit prismatic joint
+    velocity (the model's translational Jacobian columns of the stages).
+    """
+    v_base = -gain * (R_base_cam @ np.asarray(error_cam, dtype=float))
+    return np.linalg.solve(prismatic_axes, v_base)
+
+
+def optimal_control(J: np.ndarray, error: np.ndarray, T: float, Q: np.ndarray,
+                    L: np.ndarray) -> np.ndarray:
+    """u = −(T Jᵀ Q T J + L)⁻¹ T Jᵀ Q (f(k) − f*(k+1)) (eq. 16); ``error`` is f(k) − f*(k+1)."""
+    TJ = T * np.asarray(J, dtype=float)
+    return -np.linalg.solve(TJ.T @ Q @ TJ + L, TJ.T @ Q @ np.asarray(error, dtype=float))
+
+
+class RlsJacobian:
+    """Composite Jacobian Ĵ (features per joint) by recursive least squares (eqs. 11–13)."""
+
+    def __init__(self, J0: np.ndarray, forgetting: float = 0.95, p0: float = 1.0):
+        self.J = np.array(J0, dtype=float)
+        self.lam = forgetting
+        self.P = np.eye(self.J.shape[1]) * p0
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
+
+    def update(self, theta: np.ndarray, error: np.ndarray, target: np.ndarray,
+               t: float) -> np.ndarray:
+        """Feed the joints θ_k, the error e_k = f_k − f*_k, the target f*_k at time t."""
+        theta, error, target = (np.asarray(x, dtype=float) for x in (theta, error, target))
+        if self._last is not None:
+            th0, e0, f0, t0 = self._last
+            h = theta - th0
+            ht = t - t0
+            de = error - e0
+            de_dt = -(target - f0) / ht if ht > 0 else np.zeros_like(error)   # eq. 13
+            denom = self.lam + h @ self.P @ h
+            if np.linalg.norm(h) > 0 and denom > 0:
+                innovation = de - self.J @ h - de_dt * ht
+                self.J = self.J + np.outer(innovation, h @ self.P) / denom      # eq. 11
+                self.P = (self.P - np.outer(self.P @ h, h @ self.P) / denom) / self.lam  # 12
+        self._last = (theta, error, target, t)
+        return self.J
+
+
+# -- stereo PBVS -----------------------------------------------------------------------------
+
+def _transform(x: np.ndarray) -> np.ndarray:
+    """4×4 from [rx, ry, rz (rotation vector), tx, ty, tz]."""
+    M = np.eye(4)
+    M[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+    M[:3, 3] = x[3:]
+    return M
+
+
+@dataclass
+class StereoCalibration:
+    """c1 M_w and c2 M_w estimated from tracker positions and robot-sensor positions."""
+
+    c1_M_w: np.ndarray
+    c2_M_w: np.ndarray
+    residual: tuple[float, float]          # r.m.s. image-plane residual of each camera [m]
+
+    @property
+    def c2_M_c1(self) -> np.ndarray:
+        return self.c2_M_w @ np.linalg.inv(self.c1_M_w)
+
+    @staticmethod
+    def fit_camera(cam_xy: np.ndarray, world: np.ndarray, starts: int = 20,
+                   depth_weight: float = 1e-3, seed: int = 0,
+                   cam_z: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """c M_w minimising Σ Δᵀ C Δ, Δ = (c x, c y, c z) − c M_w w t, C = diag(1, 1, w_z).
+
+        ``cam_xy``: (n, 2) tracker positions in the camera frame [m]; the camera's own depth
+        is unknown (0, or ``cam_z`` once reconstructed, then weighted 1). Best of ``starts``
+        Levenberg–Marquardt runs from random rotations.
+        """
+        cam = np.column_stack([cam_xy, np.zeros(len(cam_xy)) if cam_z is None else cam_z])
+        weight = np.sqrt(np.array([1.0, 1.0, depth_weight if cam_z is None else 1.0]))
+        world = np.asarray(world, dtype=float)
+        scale = max(np.ptp(world, axis=0).max(), 1e-9)
+
+        def residual(x):
+            M = _transform(np.r_[x[:3], x[3:] * scale])
+            pred = world @ M[:3, :3].T + M[:3, 3]
+            return ((cam - pred) * weight).ravel() / scale
+
+        rng = np.random.default_rng(seed)
+        best = None
+        for _ in range(starts):
+            x0 = np.r_[Rotation.random(random_state=rng.integers(1 << 31)).as_rotvec(),
+                       (cam.mean(0) - world.mean(0)) / scale]
+            r = least_squares(residual, x0, method='lm', x_scale='jac', max_nfev=2000)
+            if best is None or r.cost < best.cost:
+                best = r
+        M = _transform(np.r_[best.x[:3], best.x[3:] * scale])
+        pred = world @ M[:3, :3].T + M[:3, 3]
+        rms = float(np.sqrt(np.mean((cam[:, :2] - pred[:, :2]) ** 2)))
+        return M, rms
+
+    @classmethod
+    def fit(cls, c1_xy, c2_xy, world, starts: int = 20, seed: int = 0) -> StereoCalibration:
+        M1, r1 = cls.fit_camera(c1_xy, world, starts, seed=seed)
+        M2, r2 = cls.fit_camera(c2_xy, world, starts, seed=seed + 1)
+        calib = cls(M1, M2, (r1, r2))
+        # Refit camera 1 with its depth reconstructed from camera 2 (the paper's second pass).
+        z1 = np.array([calib.depth(a, b) for a, b in zip(c1_xy, c2_xy, strict=True)])
+        M1b, r1b = cls.fit_camera(c1_xy, world, starts, seed=seed + 2, cam_z=z1)
+        return cls(M1b, M2, (r1b, r2))
+
+    def depth(self, c1_xy: np.ndarray, c2_xy: np.ndarray) -> float:
+        """c1 z from A z = B (eq. 10): the first two rows of c2 M_c1, by pseudo-inverse."""
+        M = self.c2_M_c1
+        A = M[:2, 2]
+        B = np.asarray(c2_xy, dtype=float) - (M[:2, :2] @ np.asarray(c1_xy, dtype=float)
+                                               + M[:2, 3])
+        return float((np.linalg.pinv(A.reshape(2, 1)) @ B).item())
+
+    def position(self, c1_xy, c2_xy) -> np.ndarray:
+        """The object in camera 1's frame: (x, y, reconstructed z)."""
+        return np.array([*c1_xy, self.depth(c1_xy, c2_xy)])
+
+    def save(self, path: str | Path, points: int = 0) -> None:
+        doc = {'c1_M_w': [[float(v) for v in row] for row in self.c1_M_w],
+               'c2_M_w': [[float(v) for v in row] for row in self.c2_M_w],
+               'residual_rms_m': [float(r) for r in self.residual], 'points': int(points)}
+        Path(path).write_text('# Stereo calibration: world (robot base) -> camera 1, camera 2 '
+                              '(visual_servo_node, metres)\n'
+                              + yaml.safe_dump(doc, sort_keys=False))
+
+    @staticmethod
+    def load(path: str | Path) -> StereoCalibration:
+        doc = yaml.safe_load(Path(path).read_text())
+        mats = [np.array(doc[k], dtype=float) for k in ('c1_M_w', 'c2_M_w')]
+        for k, M in zip(('c1_M_w', 'c2_M_w'), mats, strict=True):
+            if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+                raise ValueError(f'{path}: {k} must be a finite 4 × 4 matrix')
+        res = doc.get('residual_rms_m', [np.nan, np.nan])
+        return StereoCalibration(mats[0], mats[1], (float(res[0]), float(res[1])))
+
+
+def pbvs_velocity(s: np.ndarray, s_star: np.ndarray, gain: float, c1_M_w: np.ndarray,
+                  prismatic_axes: np.ndarray) -> np.ndarray:
+    """q̇ = −λ (c1 M_w)⁻¹ e (eq. 19): the camera-1 error rotated into the world (robot
+    base) frame, then to prismatic joint velocities with the kinematic model."""
+    e = np.asarray(s, dtype=float) - np.asarray(s_star, dtype=float)
+    v_world = -gain * (np.linalg.inv(c1_M_w)[:3, :3] @ e)
+    return np.linalg.solve(prismatic_axes, v_world)

@@ -1,0 +1,147 @@
+"""The visual-servo algorithms without ROS: tracking, control laws, calibrations."""
+
+from __future__ import annotations
+
+import itertools
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from visual_servo_node.acquisition import StageWalk
+from visual_servo_node.calibration_jobs import stereo_path
+from visual_servo_node.control import (
+    RlsJacobian,
+    StereoCalibration,
+    _transform,
+    clamp,
+    optimal_control,
+)
+from visual_servo_node.tracking import HomographyTracker
+from visual_servo_node.trajectories import SHAPES, target_at
+
+
+def texture(shift=(0.0, 0.0), angle=0.0, n=256, seed=3):
+    rng = np.random.default_rng(seed)
+    big = cv2.resize(rng.random((70, 70)).astype(np.float32), (3 * n, 3 * n),
+                     interpolation=cv2.INTER_CUBIC)
+    M = cv2.getRotationMatrix2D((1.5 * n, 1.5 * n), angle, 1.0)
+    M[:, 2] += np.array(shift) - n
+    img = cv2.warpAffine(big, M, (n, n), flags=cv2.INTER_CUBIC)
+    return np.clip(img * 200 + 20, 0, 255).astype(np.uint8)
+
+
+def test_tracker_follows_shift_and_rotation_to_sub_pixel():
+    tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
+    for k in range(1, 21):
+        res = tr.update(texture((1.5 * k, -0.7 * k), angle=0.5 * k))
+        assert res.ok, res.reason
+    # the centre of a rotation about (1.5 n, 1.5 n) then shifted: map the reference centre
+    M = cv2.getRotationMatrix2D((384.0, 384.0), 10.0, 1.0)
+    M[:, 2] += np.array([30.0, -14.0]) - 256
+    ref_in_big = np.array([127.5 + 256, 127.5 + 256, 1.0])
+    want = M @ ref_in_big
+    assert np.hypot(*(np.array(res.centre) - want)) < 0.3
+    assert res.inliers >= 12
+
+
+def test_tracker_reports_lost_when_the_texture_goes():
+    tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
+    res = tr.update(np.full((256, 256), 90, np.uint8))
+    assert not res.ok and res.reason
+
+
+def test_tracker_refuses_a_flat_reference():
+    with pytest.raises(ValueError, match='features'):
+        HomographyTracker(np.full((128, 128), 50, np.uint8), (64, 64), 40.0)
+
+
+def test_optimal_control_is_the_damped_least_squares_step():
+    J = np.array([[2.0, 0.3], [-0.1, 1.5]])
+    e = np.array([4.0, -2.0])
+    T = 0.03
+    u = optimal_control(J, e, T, np.eye(2), np.zeros((2, 2)))
+    np.testing.assert_allclose(T * J @ u, -e, atol=1e-9)     # L = 0: one-step dead-beat
+    damped = optimal_control(J, e, T, np.diag([0.9, 0.9]), np.diag([0.025, 0.05]))
+    assert np.linalg.norm(damped) < np.linalg.norm(u)
+
+
+def test_rls_learns_the_jacobian_and_accounts_for_a_moving_target():
+    rng = np.random.default_rng(0)
+    J_true = np.array([[1.6e5, 0.2e5], [-0.3e5, 1.5e5]])
+    rls = RlsJacobian(np.array([[0.8e5, 0.0], [0.0, 0.8e5]]), 0.95, 1e12)
+    theta, t = np.zeros(2), 0.0
+    target0 = np.array([100.0, 50.0])
+    for _ in range(60):
+        theta = theta + rng.normal(0, 5e-6, 2)
+        t += 0.03
+        target = target0 + np.array([20.0 * t, -5.0 * t])              # the target moves
+        f = J_true @ theta + [320.0, 240.0]
+        J = rls.update(theta, f - target, target, t)
+    np.testing.assert_allclose(J, J_true, rtol=0.02)
+
+
+def test_clamp_scales_the_whole_vector():
+    v = clamp(np.array([2e-3, 1e-3, 0.0]), np.array([1e-3, 1e-3, 1e-3]))
+    np.testing.assert_allclose(v, [1e-3, 0.5e-3, 0.0])
+    np.testing.assert_allclose(clamp(np.array([1e-4, 0, 0]), np.ones(3)), [1e-4, 0, 0])
+
+
+def test_stereo_calibration_recovers_the_cameras_and_the_depth():
+    rng = np.random.default_rng(1)
+    world = np.array([-3.2e-3, 6.3e-3, 8.5e-3]) + rng.uniform(-60e-6, 60e-6, (20, 3))
+    M1 = _transform(np.r_[Rotation.from_euler('xyz', [0.3, -1.2, 0.5]).as_rotvec(),
+                          [1e-3, -2e-3, 5e-3]])
+    M2 = _transform(np.r_[Rotation.from_euler('xyz', [1.2, 0.2, -0.4]).as_rotvec(),
+                          [-1e-3, 3e-3, 2e-3]])
+
+    def project(M, noise):
+        return (world @ M[:3, :3].T + M[:3, 3])[:, :2] + rng.normal(0, noise, (20, 2))
+
+    calib = StereoCalibration.fit(project(M1, 0.1e-6), project(M2, 0.1e-6), world, starts=5)
+    assert max(calib.residual) < 0.3e-6
+    np.testing.assert_allclose(calib.c1_M_w[:3, :3], M1[:3, :3], atol=0.01)
+    # depth differences of camera 1 along its axis are reconstructed from camera 2
+    p = world[3]
+    c1 = (M1[:3, :3] @ p + M1[:3, 3])
+    c2 = (M2[:3, :3] @ p + M2[:3, 3])
+    z0 = (M1[:3, :3] @ world[0] + M1[:3, 3])[2]
+    z = calib.depth(c1[:2], c2[:2]) - calib.depth(*(
+        (M[:3, :3] @ world[0] + M[:3, 3])[:2] for M in (M1, M2)))
+    assert z == pytest.approx(c1[2] - z0, abs=0.5e-6)
+
+
+def test_stereo_path_is_short_and_inside_the_box():
+    path = stereo_path(30, 100e-6, seed=2)
+    assert len(path) == 30 and np.all(path[0] == 0)
+    assert np.max(np.abs(path)) <= 100e-6
+    steps = [np.linalg.norm(b - a) for a, b in itertools.pairwise(path)]
+    assert np.mean(steps) < 100e-6
+
+
+def test_stage_walk_takes_a_frame_after_settling_at_each_set_point():
+    tol = np.full(6, 1e-7)
+    walk = StageWalk([np.full(6, 1e-5), np.full(6, 2e-5)], np.full(6, 5e-6), tol, settle=0.1)
+    assert np.allclose(walk.setpoint(), 0.5e-5)                   # via-point first
+    walk.joints(np.full(6, 0.5e-5), np.zeros(6), 0.0)
+    assert np.allclose(walk.setpoint(), 1e-5)
+    walk.joints(np.full(6, 1e-5), np.zeros(6), 1.0)
+    assert not walk.frame(1.05, 'early')                          # not settled
+    assert walk.frame(1.2, 'a')
+    assert walk.progress == (1, 2) and not walk.done
+    walk.joints(np.full(6, 1.5e-5), np.zeros(6), 2.0)
+    walk.joints(np.full(6, 2e-5), np.zeros(6), 2.1)
+    assert walk.frame(2.3, 'b') and walk.done
+    assert [d for _, d in walk.samples] == ['a', 'b']
+
+
+@pytest.mark.parametrize('shape', SHAPES)
+def test_trajectories_are_periodic_and_of_their_size(shape):
+    pts = np.array([target_at(shape, t, (100.0, 80.0), 40.0, 2.0)
+                    for t in np.linspace(0, 2.0, 201)])
+    if shape != 'step':
+        np.testing.assert_allclose(pts[0], pts[-1], atol=1e-6)
+    assert np.ptp(pts[:, 0]) == pytest.approx(0.0 if shape == 'step' else 40.0, abs=0.5)
+    with pytest.raises(ValueError):
+        target_at('spiral', 0.0, (0, 0), 1.0, 1.0)

@@ -1,0 +1,344 @@
+"""visual_servo_node over ROS, closed on sem_camera_node and robot_driver_node.
+
+The node sees only images, their state and the joints; the tests read the simulator's truth
+(/sim/sem_truth: the true image position of the TCP) to judge it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+OPTICAL_IBVS = str(ROOT / 'config' / 'optical' / 'ibvs_camera.yaml')
+
+
+def values(msg: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def truth(msg: JointState) -> dict[str, float]:
+    return dict(zip(msg.name, msg.position, strict=True))
+
+
+def uv(msg: JointState) -> np.ndarray:
+    t = truth(msg)
+    return np.array([t['object_u'], t['object_v']])
+
+
+def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, steps=1):
+    """Position set-point q; with ``steps``, a ramp of that many set-points 0.1 s apart from
+    the current joints (slow enough for the trackers whatever the machine's load)."""
+    graph.probe.wait_for_subscriber('/position_controller/commands')
+    q = np.asarray(q, dtype=float)
+    q_start = np.array(joints.last.position) if steps > 1 else q
+    for k in range(1, steps + 1):
+        qk = q_start + (q - q_start) * k / steps
+        graph.probe.publish('/position_controller/commands', Float64MultiArray(data=list(qk)))
+        if k < steps:
+            time.sleep(0.1)
+    joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol)
+                and np.all(np.abs(m.velocity[:3]) < 1e-6), since=len(joints) - 1,
+                timeout=timeout, what=f'joints at {q}')
+
+
+def call(graph, name, srv=Trigger, data=None):
+    req = SetBool.Request(data=data) if srv is SetBool else None
+    res = graph.probe.call(name, srv, req, timeout=30)
+    assert res.success, f'{name}: {res.message}'
+    return res
+
+
+def wait_frames(tr, status, n=3):
+    """Until the servo node itself has frames and joint states."""
+    tr.wait_count(n, timeout=60)
+    status.wait(lambda m: int(values(m)['frames']) >= n and values(m)['joints'] == 'True',
+                timeout=60, what='frames and joints at the servo')
+
+
+def settle(truth_inbox, ref_uv, status, timeout=60.0, tol=1.0, frames=5):
+    """Wait until the truth stays within tol px of ref_uv for `frames` frames."""
+    try:
+        return _settle(truth_inbox, ref_uv, timeout, tol, frames)
+    except AssertionError:
+        tail = [round(float(np.hypot(*(uv(m) - ref_uv))), 2) for m in truth_inbox.messages[-30:]]
+        raise AssertionError(f'not within {tol} px; last errors {tail}; status '
+                             f'{status.last.message} {values(status.last)}') from None
+
+
+def _settle(truth_inbox, ref_uv, timeout, tol, frames):
+    return truth_inbox.wait(lambda m: np.hypot(*(uv(m) - ref_uv)) <= tol
+                            and all(np.hypot(*(uv(x) - ref_uv)) <= tol
+                                    for x in truth_inbox.messages[-frames:]),
+                            since=len(truth_inbox) - 1, timeout=timeout,
+                            what=f'object within {tol} px of {ref_uv}')
+
+
+def sem_centring(graph, *servo_args):
+    """Robot, SEM (sphere, ×4000, 256²) and centring without depth; (truth, joints, status)."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    graph.start_node('robot_driver_node')
+    graph.start_node('sem_camera_node', '-p', 'scene:=sphere', '-p', 'width:=256',
+                     '-p', 'height:=256', '-p', 'magnification:=4000.0')
+    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                     '-p', 'use_depth:=false', '-p', 'feature_radius:=60.0', *servo_args)
+    wait_frames(tr, status)
+    return tr, joints, status
+
+
+def test_center_homography_recentres_from_30_px(graph):
+    tr, joints, status = sem_centring(graph)
+    ref = uv(tr.last)
+    call(graph, '/visual_servo/set_reference')
+    px = 0.29 / (4000 * 256)                          # pixel size at ×4000, 256 px
+    q = np.zeros(6)
+    q[0] = 34 * px                                     # j1 moves the object along image x
+    move_joints(graph, joints, q, steps=10)
+    tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
+            what='the object 30 px off')
+    off = uv(tr.last) - ref
+    assert np.hypot(*off) > 29, off
+    call(graph, '/visual_servo/enable', SetBool, True)
+    settle(tr, ref, status)
+    final = np.hypot(*(uv(tr.last) - ref))
+    print(f'center_homography: {np.hypot(*off):.1f} px -> {final:.2f} px')
+    status.wait(lambda m: m.message == 'converged', since=len(status) - 1, timeout=20)
+
+
+GRID_ARGS = 'scene_args:=pitch=300e-6;diameter=150e-6;extent=3e-3;resolution=5e-6;' \
+            'texture=2e-3;z=0.05;floor=0.055'
+PX_1X = 9.9e-6 / 1.59                                 # optical pixel size at the paper's 1×
+
+
+def optical_camera(graph, *extra, name='sem_camera_node'):
+    return graph.start_node('sem_camera_node', '--params-file', OPTICAL_IBVS, '-p',
+                            'width:=320', '-p', 'height:=240', *extra, name=name)
+
+
+def offset_and_servo(graph, tr, joints, status, label, dq=(30 * PX_1X, 0.0)):
+    wait_frames(tr, status)
+    ref = uv(tr.last)
+    call(graph, '/visual_servo/set_reference')
+    q = np.zeros(6)
+    q[:2] = dq
+    move_joints(graph, joints, q, steps=10)
+    tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
+            what='the object 30 px off')
+    tr.wait_count(len(tr) + 3, timeout=10)
+    off = np.hypot(*(uv(tr.last) - ref))
+    call(graph, '/visual_servo/enable', SetBool, True)
+    settle(tr, ref, status)
+    final = np.hypot(*(uv(tr.last) - ref))
+    print(f'{label}: {off:.1f} px -> {final:.2f} px')
+    status.wait(lambda m: m.message == 'converged', since=len(status) - 1, timeout=20)
+
+
+def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    cam_file = tmp_path / 'camera.yaml'
+    graph.start_node('robot_driver_node')
+    grid = optical_camera(graph, '-p', 'scene:=grid', '-p', GRID_ARGS,
+                          '-p', 'working_distance:=0.05', name='grid_camera')
+    graph.start_node('visual_servo_node', '-p', 'mode:=ibvs_calibrated',
+                     '-p', f'camera_file:={cam_file}', '-p', 'calibration_grid:=4',
+                     '-p', 'calibration_step:=20e-6', '-p', 'feature_radius:=30.0')
+    wait_frames(tr, status)
+    call(graph, '/visual_servo/calibrate')
+    done = status.wait(lambda m: m.message in ('calibrated',) or m.message.startswith('failed'),
+                       since=len(status) - 1, timeout=120, what='calibration')
+    assert done.message == 'calibrated', done.message
+    from visual_servo_node.camera_calibration import AffineCamera
+    cam = AffineCamera.load(cam_file)
+    print(f'affine camera: {cam.pixel_size * 1e6:.4f} µm/px (truth {PX_1X * 1e6:.4f}), '
+          f'residual {cam.residual_px:.3f} px, J = {cam.J.tolist()}')
+    assert cam.pixel_size == pytest.approx(PX_1X, rel=0.01)
+    assert cam.residual_px < 0.3
+    grid.stop()
+    optical_camera(graph, name='cube_camera')
+    tr.wait_count(len(tr) + 40, timeout=60)        # ~1.5 s: discovery of /sim/tcp_pose
+    offset_and_servo(graph, tr, joints, status, 'ibvs_calibrated')
+
+
+def test_uncalibrated_ibvs_converges_from_a_wrong_jacobian(graph):
+    """Initial Jacobian 40 % too small and rotated by 30°: RLS corrects it while servoing."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    a = np.radians(30.0)
+    J0 = 0.6 / PX_1X * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    graph.start_node('robot_driver_node')
+    optical_camera(graph)
+    graph.start_node('visual_servo_node', '-p', 'mode:=ibvs_uncalibrated',
+                     '-p', f'initial_jacobian:={[float(v) for v in J0.ravel()]}',
+                     '-p', 'feature_radius:=30.0')
+    tr.wait_count(40, timeout=60)
+    offset_and_servo(graph, tr, joints, status, 'ibvs_uncalibrated', dq=(20 * PX_1X,
+                                                                         -23 * PX_1X))
+
+
+STEREO = [str(ROOT / 'config' / 'optical' / f'stereo_cam{c}.yaml') for c in (1, 2)]
+PX_STEREO = 2.2e-6
+
+
+def test_stereo_calibration_then_pbvs(graph, tmp_path):
+    trs = [graph.probe.subscribe(f'/cam{c}/sim/sem_truth', JointState) for c in (1, 2)]
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    graph.start_node('robot_driver_node')
+    for c in (1, 2):
+        graph.start_node('sem_camera_node', '--params-file', STEREO[c - 1], '-r',
+                         f'__ns:=/cam{c}', '-p', 'width:=320', '-p', 'height:=240',
+                         name=f'cam{c}')
+    stereo_file = tmp_path / 'stereo.yaml'
+    graph.start_node('visual_servo_node', '-p', 'mode:=pbvs_stereo',
+                     '-p', f'stereo_file:={stereo_file}', '-p', 'feature_radius:=70.0',
+                     '-p', 'stereo_points:=16', '-p', 'stereo_range:=60e-6',
+                     '-p', 'stereo_starts:=5', '-p', 'gain:=1.5')
+    for tr in trs:
+        tr.wait_count(40, timeout=60)
+    wait_frames(trs[0], status)
+    call(graph, '/visual_servo/set_reference')
+    call(graph, '/visual_servo/calibrate')
+    done = status.wait(lambda m: m.message == 'calibrated' or m.message.startswith('failed'),
+                       since=len(status) - 1, timeout=180, what='stereo calibration')
+    assert done.message == 'calibrated', done.message
+    from visual_servo_node.control import StereoCalibration
+    calib = StereoCalibration.load(stereo_file)
+    print(f'stereo calibration residuals {calib.residual[0] * 1e6:.3f}, '
+          f'{calib.residual[1] * 1e6:.3f} µm')
+    assert max(calib.residual) < 1e-6
+    move_joints(graph, joints, np.zeros(6))
+    refs = [uv(tr.last) for tr in trs]
+    call(graph, '/visual_servo/set_reference')
+    q = np.zeros(6)
+    q[:3] = [45e-6, -50e-6, 40e-6]          # ~30 px in camera 1
+    move_joints(graph, joints, q, steps=10)
+    trs[0].wait(lambda m: np.hypot(*(uv(m) - refs[0])) > 29, since=len(trs[0]) - 1,
+                timeout=10, what='the object off in camera 1')
+    trs[1].wait_count(len(trs[1]) + 3, timeout=10)
+    offs = [np.hypot(*(uv(tr.last) - r)) for tr, r in zip(trs, refs, strict=True)]
+    call(graph, '/visual_servo/enable', SetBool, True)
+    for tr, r in zip(trs, refs, strict=True):
+        settle(tr, r, status)
+    finals = [np.hypot(*(uv(tr.last) - r)) for tr, r in zip(trs, refs, strict=True)]
+    print(f'pbvs_stereo: camera 1 {offs[0]:.1f} -> {finals[0]:.2f} px, camera 2 '
+          f'{offs[1]:.1f} -> {finals[1]:.2f} px')
+
+
+def test_lost_object_stops_the_robot(graph):
+    """A wrong camera-to-base rotation (yaw by π) pushes the object away instead of back: it
+    leaves the frame, the node reports lost, sends zero once and commands nothing more."""
+    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
+    tr, joints, status = sem_centring(graph, '-p', 'gain:=5.0',
+                                      '-p', f'base_camera_rpy:={[0.0, -np.pi / 2, np.pi]}')
+    call(graph, '/visual_servo/set_reference')
+    q = np.zeros(6)
+    q[0] = 10 * 0.29 / (4000 * 256)
+    move_joints(graph, joints, q)
+    call(graph, '/visual_servo/enable', SetBool, True)
+    lost = status.wait(lambda m: m.message == 'lost', since=len(status) - 1, timeout=60,
+                       what='lost')
+    assert np.hypot(*(uv(tr.last) - [127.5, 127.5])) > 40    # it did run away
+    n = len(cmds)
+    time.sleep(1.0)
+    after = cmds.messages[n:]
+    assert all(not any(m.data) for m in after), 'a command after lost was not zero'
+    assert cmds.messages[n - 1].data.tolist() == [0.0] * 6 or not any(cmds.last.data)
+    assert np.all(np.abs(joints.last.velocity[:3]) < 1e-7), joints.last.velocity
+    # No reference any more: enabling again moves nothing.
+    print(f'lost: {values(lost)}; {len(after)} commands in the second after, all zero')
+
+
+def _texture(n=256, shift=(0.0, 0.0), seed=5):
+    rng = np.random.default_rng(seed)
+    base = rng.random((n // 8 + 2, n // 8 + 2))
+    import cv2
+    big = cv2.resize(base, (n * 2 + 16, n * 2 + 16), interpolation=cv2.INTER_CUBIC)
+    M = np.float32([[1, 0, shift[0] - n // 2], [0, 1, shift[1] - n // 2]])
+    img = cv2.warpAffine(big.astype(np.float32), M, (n, n))
+    return np.clip(img * 200 + 20, 0, 255).astype(np.uint8)
+
+
+def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
+    """The probe plays the camera: frames stamped 1 s in the past, wrong encodings, sizes
+    that disagree with the state, NaN and out-of-frame targets give no motion; the same
+    frames stamped now do (so the test can fail)."""
+    from rcl_interfaces.msg import Log
+    from sensor_msgs.msg import Image
+
+    from sem_ros.conversions import image_msg, to_stamp
+    rosout = graph.probe.subscribe('/rosout', Log)
+    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
+    graph.start_node('robot_driver_node')
+    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                     '-p', 'use_depth:=false', '-p', 'feature_radius:=80.0')
+    pub_img = graph.probe.publisher('/sem/image', Image)
+    pub_state = graph.probe.publisher('/sem/state', JointState)
+    graph.probe.wait_for_subscriber('/sem/image')
+    graph.probe.wait_for_subscriber('/sem/state')
+    names = ['working_distance', 'magnification', 'pixel_size', 'width', 'height']
+
+    def send(img, age=0.0, encoding='mono8', state_size=None):
+        ns = time.time_ns() - int(age * 1e9)
+        stamp = to_stamp(ns)
+        msg = image_msg(img, 'mono8', stamp, 'sem_image')
+        msg.encoding = encoding
+        w, h = state_size or (img.shape[1], img.shape[0])
+        st = JointState(name=names, position=[9.6e-3, 4000.0, 0.29 / (4000 * 256),
+                                              float(w), float(h)])
+        st.header.stamp = stamp
+        pub_img.publish(msg)
+        pub_state.publish(st)
+        time.sleep(0.05)
+
+    for _ in range(10):                       # the reference frames, themselves 2 s old
+        send(_texture(), age=2.0)
+    call(graph, '/visual_servo/set_reference')
+    call(graph, '/visual_servo/enable', SetBool, True)
+    n = len(cmds)
+    shifted = _texture(shift=(20.0, 0.0))
+    for _ in range(10):
+        send(shifted, age=1.0)                                   # stale
+    for _ in range(5):
+        send(shifted, encoding='rgb8')                           # wrong encoding
+        send(shifted, state_size=(512, 512))                     # size mismatch
+    for point in [(np.nan, 10.0), (1000.0, 10.0), (-5.0, 3.0)]:
+        target = PointStamped()
+        target.point.x, target.point.y = point
+        graph.probe.publish('/visual_servo/target', target)
+    time.sleep(0.3)
+    moving = [m for m in cmds.messages[n:] if any(m.data)]
+    assert not moving, f'{len(moving)} non-zero commands from refused input'
+    said = ' | '.join(m.msg for m in rosout.messages if m.name == 'visual_servo_node')
+    for words in ('old', "'rgb8'", '512×512', 'not finite', 'outside the'):
+        assert words in said, f'no warning with {words!r}: {said}'
+    for _ in range(40):                                          # fresh: it moves
+        send(shifted)
+        if any(any(m.data) for m in cmds.messages[n:]):
+            break
+    cmds.wait(lambda m: any(m.data), since=n, timeout=5, what='a command from fresh frames')
+
+
+def test_target_trajectory_publishes_the_shape(graph):
+    targets = graph.probe.subscribe('/visual_servo/target', PointStamped)
+    graph.start_node('target_trajectory', '-p', 'shape:=circle', '-p', 'size:=60.0',
+                     '-p', 'centre:=[100.0, 80.0]', '-p', 'period:=2.0', '-p', 'rate:=50.0')
+    targets.wait_count(60, timeout=30)
+    pts = np.array([[m.point.x, m.point.y] for m in targets.messages])
+    r = np.hypot(pts[:, 0] - 100.0, pts[:, 1] - 80.0)
+    np.testing.assert_allclose(r, 30.0, atol=1e-6)
+    angles = np.unwrap(np.arctan2(pts[:, 1] - 80.0, pts[:, 0] - 100.0))
+    assert np.ptp(angles) > np.pi                   # more than half a lap in > 1 s
