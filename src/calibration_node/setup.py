@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'calibration_node = calibration_node.node:main',
+            'sem-calibrate = calibration_node.cli:main',
         ],
     },
 )

@@ -1,0 +1,58 @@
+"""Point-link solver benchmark: accuracy and solve time on synthetic acquisitions.
+
+  .venv/bin/python benchmarks/calibration.py
+
+Data sets come from config/robot_true.yaml (calibration_node.point_link.synthetic_dataset:
+random orientations over the paper's ranges Δθx 75°, Δθy 6°, Δθz 7.5°, centring error
+0.1 µm r.m.s. in the image plane and 0.5 µm along the beam); the nominal model is
+config/robot_nominal.yaml. The open-loop error is the largest true TCP displacement over 40
+new orientations when the stages follow the model's inverse kinematics (the paper's rotation
+about the object). Baseline in the same process: the same fit with finite-difference
+Jacobians.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from calibration_node.point_link import PointLinkSolver, open_loop_error, synthetic_dataset
+from sem_core.kinematics import KinematicModel
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
+    nominal = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
+    print(f'nominal model open-loop error: {open_loop_error(nominal, true) * 1e6:.1f} µm '
+          '(paper: hundreds of µm)')
+    print('\n| configurations | identifiable | solve s | held-out µm | spread µm | open-loop '
+          'max µm | target |')
+    print('|---|---|---|---|---|---|---|')
+    for n, target in ((50, 0.5), (10000, 30.0)):
+        q = synthetic_dataset(true, n, seed=n)
+        t0 = time.perf_counter()
+        res = PointLinkSolver(nominal).solve(q, folds=0)
+        dt = time.perf_counter() - t0
+        held = (f'{PointLinkSolver(nominal).solve(q, folds=5).holdout * 1e6:.3f}'
+                if n <= 1000 else '— (not run)')
+        print(f'| {n} | {int(res.identifiable.sum())}/{len(res.names)} | {dt:.3f} | '
+              f'{held} | {res.spread * 1e6:.3f} | '
+              f'{open_loop_error(res.model, true) * 1e6:.3f} | solve ≤ {target} s, open loop '
+              f'≤ 1 µm |')
+    q = synthetic_dataset(true, 50, seed=50)
+    t0 = time.perf_counter()
+    PointLinkSolver(nominal, exact_jacobian=False).solve(q, folds=0)
+    fd = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    PointLinkSolver(nominal).solve(q, folds=0)
+    ex = time.perf_counter() - t0
+    print(f'\n50 configurations: exact Jacobian {ex:.3f} s, finite differences {fd:.3f} s '
+          f'(ratio {fd / ex:.1f}×)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""sem-calibrate: point-link calibration from a data set, without any ROS process.
+
+  sem-calibrate solve --dataset D.csv --nominal config/robot_nominal.yaml --out MODEL.yaml
+                      [--report DIR] [--folds K]
+
+Exit 0 on success; exit 2 with one line on stderr for a missing file, missing columns, a
+non-finite value or too few configurations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from calibration_node.point_link import (
+    CalibrationResult,
+    DatasetError,
+    PointLinkSolver,
+    load_dataset,
+    parameter_table,
+)
+from sem_core.kinematics import KinematicModel, ModelError
+
+
+def calibrated_model(res: CalibrationResult) -> KinematicModel:
+    """The calibrated model with its calibration section (INTERFACES.md: per parameter,
+    identifiable and σ)."""
+    model = res.model
+    model.extra = dict(model.extra)
+    model.extra['calibration'] = {
+        'method': 'point-link',
+        'configurations': int(res.used.sum()),
+        'rejected': [int(i) for i in np.nonzero(~res.used)[0]],
+        'fixed_point': [float(v) for v in res.point],
+        'spread_nominal_m': res.nominal_spread,
+        'spread_calibrated_m': res.spread,
+        'holdout_rms_m': None if math.isnan(res.holdout) else res.holdout,
+        'condition': res.condition,
+        'parameters': {n: {'identifiable': bool(res.identifiable[i]),
+                           'sigma': None if math.isnan(res.sigma[i]) else float(res.sigma[i])}
+                       for i, n in enumerate(res.names)},
+    }
+    return model
+
+
+def write_report(res: CalibrationResult, directory: Path, dataset: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    idx = np.arange(len(res.residuals))
+    ax.bar(idx[res.used], res.residuals[res.used] * 1e6, label='used')
+    if (~res.used).any():
+        ax.bar(idx[~res.used], res.residuals[~res.used] * 1e6, color='tab:red',
+               label='rejected')
+    ax.set_xlabel('configuration')
+    ax.set_ylabel('‖x_c − p‖ [µm]')
+    ax.set_title('point-link residuals, calibrated model')
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(directory / 'residuals.png', dpi=100)
+    plt.close(fig)
+    ok = int(res.identifiable.sum())
+    text = [
+        '# Point-link calibration report', '',
+        f'Data set: `{dataset}`, {len(res.used)} configurations, {int(res.used.sum())} used'
+        f'{", rejected " + str(np.nonzero(~res.used)[0].tolist()) if (~res.used).any() else ""}.',
+        f'Identifiable parameters: {ok} of {len(res.names)}; scaled condition number '
+        f'{res.condition:.3g}. Solve time {res.seconds:.2f} s.', '',
+        '| TCP spread (r.m.s. ‖x_c − mean‖) | µm |', '|---|---|',
+        f'| nominal model | {res.nominal_spread * 1e6:.3f} |',
+        f'| calibrated model | {res.spread * 1e6:.3f} |',
+        f'| held-out (k-fold) | {res.holdout * 1e6:.3f} |', '',
+        parameter_table(res), '', '![residuals](residuals.png)', '']
+    text += [f'Warning: {w}' for w in res.warnings]
+    (directory / 'report.md').write_text('\n'.join(text) + '\n')
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog='sem-calibrate', description=__doc__.split('\n')[0])
+    sub = ap.add_subparsers(dest='command', required=True)
+    s = sub.add_parser('solve', help='calibrate from a point-link data set')
+    s.add_argument('--dataset', required=True, help='CSV with columns j1..j6 (SI units)')
+    s.add_argument('--nominal', required=True, help='nominal model YAML')
+    s.add_argument('--out', required=True, help='calibrated model YAML to write')
+    s.add_argument('--report', help='directory for report.md and residuals.png')
+    s.add_argument('--folds', type=int, default=5, help='k-fold validation (0: none)')
+    a = ap.parse_args(argv)
+    try:
+        q = load_dataset(a.dataset)
+        nominal = KinematicModel.load(a.nominal)
+        res = PointLinkSolver(nominal).solve(q, folds=a.folds)
+    except (DatasetError, ModelError, ValueError, OSError) as exc:
+        print(f'sem-calibrate: {exc}', file=sys.stderr)
+        return 2
+    for w in res.warnings:
+        print(f'sem-calibrate: warning: {w}')
+    model = calibrated_model(res)
+    model.save(a.out, f'Calibrated by point-link from {a.dataset} ({int(res.used.sum())} '
+                      f'configurations); base frame and p as in the nominal model.')
+    if a.report:
+        write_report(res, Path(a.report), a.dataset)
+    print(f'{int(res.identifiable.sum())} of {len(res.names)} parameters identifiable; TCP '
+          f'spread {res.nominal_spread * 1e6:.2f} µm nominal -> {res.spread * 1e6:.3f} µm '
+          f'calibrated, held-out {res.holdout * 1e6:.3f} µm; {res.seconds:.2f} s -> {a.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

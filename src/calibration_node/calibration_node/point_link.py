@@ -1,0 +1,367 @@
+"""Point-link calibration (ROS-free): the robot's kinematics from configurations that all
+hold the TCP on one fixed point.
+
+The acquisition keeps the object at the same 3-D point (image centre, reference depth) for
+every orientation of the revolute joints, so the true TCP positions x(q_c) coincide. With
+the model's TCP x(q_c, ξ), the paper's pairwise cost Σ_{a<b} ‖x_a − x_b‖² equals
+N · Σ_c ‖x_c − p‖² at its minimum over p; we solve the second form, one residual per
+configuration and the fixed point p as three extra unknowns (O(N)).
+
+- Forward kinematics and the exact Jacobian with respect to every Khalil–Kleinfinger
+  parameter are computed vectorised over configurations: each joint is the product of five
+  elementary motions rot(y, β) rot(x, α) trans(x, d) rot(z, θ) trans(z, r); the derivative
+  of a product with respect to the amplitude of one factor E_k = exp(a G_k) is
+  P_k G_k S_k (prefix and suffix products). It agrees with Pinocchio's forward kinematics
+  (``sem_core.kinematics``, the model file) to machine precision (tested).
+- Identifiability: the Jacobian at the nominal model, with p projected out and columns scaled
+  to unit norm, is factorised by QR with column pivoting; parameters whose pivots fall below
+  ``rank_tol`` of the largest are unidentifiable and kept at nominal.
+- Levenberg–Marquardt (scipy ``least_squares``, method ``lm``) on the identifiable set and p;
+  outlier configurations (robust z-score of their residual > ``outlier_z``) removed and the
+  fit repeated; standard deviations from the covariance s² (JᵀJ)⁻¹; k-fold validation of the
+  predicted TCP spread on held-out configurations.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import qr
+from scipy.optimize import least_squares
+
+from sem_core.kinematics import PARAMS, KinematicModel
+
+__all__ = ['PAPER_RANGES', 'CalibrationResult', 'DatasetError', 'PointLinkSolver', 'forward',
+           'load_dataset', 'open_loop_error', 'random_orientations', 'save_dataset',
+           'synthetic_dataset']
+
+# The paper's rotation ranges: j4 = ry 6°, j5 = rz 7.5°, j6 = rx 75° (peak to peak).
+PAPER_RANGES = np.radians([6.0, 7.5, 75.0])
+
+JOINT_COLUMNS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+
+# Generators of the elementary motions (4 × 4, homogeneous).
+_G = {name: np.zeros((4, 4)) for name in ('rx', 'ry', 'rz', 'tx', 'tz')}
+_G['rx'][1, 2], _G['rx'][2, 1] = -1.0, 1.0
+_G['ry'][0, 2], _G['ry'][2, 0] = 1.0, -1.0
+_G['rz'][0, 1], _G['rz'][1, 0] = -1.0, 1.0
+_G['tx'][0, 3] = 1.0
+_G['tz'][2, 3] = 1.0
+_KINDS = ('ry', 'rx', 'tx', 'rz', 'tz')          # the order of β, α, d, θ, r
+
+
+class DatasetError(ValueError):
+    """A data set that cannot be used; the message says why."""
+
+
+def load_dataset(path: str | Path) -> np.ndarray:
+    """(N, 6) joint positions from the CSV of INTERFACES.md (header j1..j6, SI units)."""
+    path = Path(path)
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
+    except OSError as exc:
+        raise DatasetError(f'{path}: {exc.strerror or exc}') from None
+    if not lines:
+        raise DatasetError(f'{path}: empty file')
+    header = [h.strip() for h in lines[0].split(',')]
+    missing = [c for c in JOINT_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f'{path}: missing column(s) {", ".join(missing)} (header: '
+                           f'{",".join(header)})')
+    idx = [header.index(c) for c in JOINT_COLUMNS]
+    rows = []
+    for n, ln in enumerate(lines[1:], start=2):
+        cells = ln.split(',')
+        try:
+            vals = [float(cells[i]) for i in idx]
+        except (IndexError, ValueError):
+            raise DatasetError(f'{path}:{n}: not {len(header)} numbers: {ln!r}') from None
+        if not all(math.isfinite(v) for v in vals):
+            raise DatasetError(f'{path}:{n}: non-finite value in {ln!r}')
+        rows.append(vals)
+    return np.array(rows, dtype=float).reshape(-1, 6)
+
+
+def save_dataset(path: str | Path, q: np.ndarray, extra: dict[str, np.ndarray] | None = None):
+    """Write configurations (and optional extra columns) as the INTERFACES.md CSV."""
+    q = np.asarray(q, dtype=float)
+    cols = list(JOINT_COLUMNS) + list(extra or {})
+    data = np.column_stack([q] + [np.asarray(v, dtype=float) for v in (extra or {}).values()])
+    lines = [','.join(cols)] + [','.join(repr(float(v)) for v in row) for row in data]
+    Path(path).write_text('\n'.join(lines) + '\n')
+
+
+# -- vectorised kinematics -------------------------------------------------------------------
+
+def _elementary(kind: str, a: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) elementary transforms of amplitudes a (N,)."""
+    n = len(a)
+    E = np.tile(np.eye(4), (n, 1, 1))
+    c, s = np.cos(a), np.sin(a)
+    if kind == 'rx':
+        E[:, 1, 1], E[:, 1, 2], E[:, 2, 1], E[:, 2, 2] = c, -s, s, c
+    elif kind == 'ry':
+        E[:, 0, 0], E[:, 0, 2], E[:, 2, 0], E[:, 2, 2] = c, s, -s, c
+    elif kind == 'rz':
+        E[:, 0, 0], E[:, 0, 1], E[:, 1, 0], E[:, 1, 1] = c, -s, s, c
+    elif kind == 'tx':
+        E[:, 0, 3] = a
+    else:
+        E[:, 2, 3] = a
+    return E
+
+
+def forward(xi: np.ndarray, types: list[str], q: np.ndarray, jacobian: bool = False):
+    """TCP positions (N, 3) for parameters ξ (5 per joint, then the tool) and joints q (N, n);
+    with ``jacobian``, also ∂x/∂ξ (N, 3, len ξ)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n_cfg, n_j = q.shape
+    xi = np.asarray(xi, dtype=float)
+    factors, kinds = [], []
+    for j in range(n_j):
+        p = xi[5 * j:5 * j + 5]
+        for m, kind in enumerate(_KINDS):
+            a = np.full(n_cfg, p[m])
+            if (kind == 'rz' and types[j] == 'revolute') or \
+                    (kind == 'tz' and types[j] == 'prismatic'):
+                a = a + q[:, j]
+            factors.append(_elementary(kind, a))
+            kinds.append(kind)
+    tool = np.append(xi[5 * n_j:5 * n_j + 3], 1.0)
+    prefix = []
+    P = np.tile(np.eye(4), (n_cfg, 1, 1))
+    for E in factors:
+        P = P @ E
+        prefix.append(P)
+    x = (P @ tool)[:, :3]
+    if not jacobian:
+        return x
+    J = np.zeros((n_cfg, 3, len(xi)))
+    s = np.tile(tool, (n_cfg, 1))                     # suffix · tool, from the end
+    for k in range(len(factors) - 1, -1, -1):
+        g = _G[kinds[k]]
+        J[:, :, k] = np.einsum('nij,jk,nk->ni', prefix[k], g, s)[:, :3]
+        s = np.einsum('nij,nj->ni', factors[k], s)
+    J[:, :, 5 * n_j:5 * n_j + 3] = P[:, :3, :3]
+    return x, J
+
+
+# -- the solver ------------------------------------------------------------------------------
+
+@dataclass
+class CalibrationResult:
+    model: KinematicModel
+    names: list[str]
+    nominal: np.ndarray
+    xi: np.ndarray
+    sigma: np.ndarray                  # NaN for parameters kept at nominal
+    identifiable: np.ndarray           # bool per parameter
+    point: np.ndarray                  # the fixed point p (base frame)
+    residuals: np.ndarray              # (N,) ‖x_c − p‖ of every configuration [m]
+    used: np.ndarray                   # bool per configuration (False: rejected outlier)
+    nominal_spread: float              # r.m.s. ‖x_c − mean‖ with the nominal model [m]
+    spread: float                      # same with the calibrated model, used configurations
+    condition: float                   # scaled condition number of the identifiable set
+    holdout: float = math.nan          # k-fold r.m.s. held-out spread [m]
+    seconds: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+
+class PointLinkSolver:
+    def __init__(self, nominal: KinematicModel, rank_tol: float = 1e-6,
+                 outlier_z: float = 5.0, free_gains: bool = False,
+                 known_length: float | None = None, exact_jacobian: bool = True):
+        if free_gains and known_length is None:
+            raise ValueError('freeing the stage gains needs a known length: with all gains '
+                             'free the point-link cost has an exact scale symmetry (every '
+                             'TCP distance shrinks with the robot) and the solver would shrink '
+                             'it; give known_length or keep the gains fixed')
+        if free_gains:
+            raise ValueError('free stage gains with a known length are not implemented; '
+                             'the gains stay fixed at 1')
+        self.nominal = nominal
+        self.types = [j.type for j in nominal.joints]
+        self.names = KinematicModel.parameter_names(nominal.names)
+        self.xi0 = nominal.parameter_vector()
+        self.rank_tol, self.outlier_z = rank_tol, outlier_z
+        self.exact_jacobian = exact_jacobian        # False: finite differences (a baseline)
+
+    # -- pieces ----------------------------------------------------------------------------
+
+    def tcp(self, xi: np.ndarray, q: np.ndarray) -> np.ndarray:
+        return forward(xi, self.types, q)
+
+    def identifiable(self, q: np.ndarray) -> tuple[np.ndarray, float]:
+        """Identifiable parameters for the revolute angles of q (bool mask), and the scaled
+        condition number of that set (p projected out).
+
+        The structure is analysed where the problem is consistent: the nominal model with its
+        stages solved so that its own TCP stays on one point for every configuration (as
+        they are at the solution). Analysed at the raw nominal residuals instead, a rotation
+        of the whole robot would look observable through the spread of a wrong model.
+        """
+        p = self.nominal.tcp_position(q[0])
+        qc = np.array([self.nominal.inverse_position(p, qi) for qi in q])
+        _, J = forward(self.xi0, self.types, qc, jacobian=True)
+        Jc = J - J.mean(axis=0, keepdims=True)          # p absorbs the mean of each row
+        A = Jc.reshape(-1, J.shape[2])
+        norms = np.linalg.norm(A, axis=0)
+        live = norms > 1e-12 * max(norms.max(), 1e-300)
+        As = np.where(live, A / np.where(live, norms, 1.0), 0.0)
+        _, R, piv = qr(As, mode='economic', pivoting=True)
+        diag = np.abs(np.diag(R))
+        rank = int(np.sum(diag > self.rank_tol * diag[0]))
+        mask = np.zeros(len(self.xi0), dtype=bool)
+        mask[piv[:rank]] = True
+        mask &= live
+        sv = np.linalg.svd(As[:, mask], compute_uv=False)
+        return mask, float(sv[0] / sv[-1]) if len(sv) else math.inf
+
+    def _fit(self, q: np.ndarray, mask: np.ndarray, xi_start: np.ndarray):
+        free = np.nonzero(mask)[0]
+        scale = np.where(np.isin(np.arange(len(self.xi0)) % 5, [2, 4]) |
+                         (np.arange(len(self.xi0)) >= 5 * len(self.types)), 1e-3, 1.0)[free]
+        p0 = self.tcp(xi_start, q).mean(axis=0)
+
+        def unpack(z):
+            xi = xi_start.copy()
+            xi[free] = z[:len(free)] * scale
+            return xi, z[len(free):] * 1e-3
+
+        def fun(z):
+            xi, p = unpack(z)
+            return (self.tcp(xi, q) - p).ravel() * 1e6          # µm
+
+        def jac(z):
+            xi, _ = unpack(z)
+            _, J = forward(xi, self.types, q, jacobian=True)
+            out = np.zeros((3 * len(q), len(z)))
+            out[:, :len(free)] = (J[:, :, free] * scale).reshape(3 * len(q), -1)
+            out[:, len(free):] = np.tile(-np.eye(3), (len(q), 1)) * 1e-3
+            return out * 1e6
+
+        z0 = np.r_[xi_start[free] / scale, p0 * 1e3]
+        res = least_squares(fun, z0, jac=jac if self.exact_jacobian else '2-point',
+                            method='lm', xtol=1e-12, ftol=1e-12,
+                            gtol=1e-12, max_nfev=200)
+        xi, p = unpack(res.x)
+        Jz = res.jac / 1e6
+        dof = max(3 * len(q) - len(z0), 1)
+        s2 = float(np.sum((res.fun / 1e6) ** 2) / dof)
+        try:
+            cov = np.linalg.inv(Jz.T @ Jz) * s2
+            sig = np.sqrt(np.clip(np.diag(cov)[:len(free)], 0, None)) * scale
+        except np.linalg.LinAlgError:
+            sig = np.full(len(free), math.nan)
+        return xi, p, sig
+
+    # -- the whole calibration ---------------------------------------------------------------
+
+    def solve(self, q: np.ndarray, folds: int = 5, seed: int = 0) -> CalibrationResult:
+        t0 = time.perf_counter()
+        q = np.asarray(q, dtype=float)
+        warnings = []
+        mask, cond = self.identifiable(q)
+        n_free = int(mask.sum())
+        if len(q) < n_free or 3 * (len(q) - 1) <= n_free:
+            raise ValueError(f'{len(q)} configurations for {n_free} identifiable parameters '
+                             f'(+3 for the fixed point): need more configurations than '
+                             f'parameters')
+        if cond > 1e4:
+            warnings.append(f'scaled condition number {cond:.3g} of the identifiable set: '
+                            'weakly observable parameters; widen the joint ranges')
+        used = np.ones(len(q), dtype=bool)
+        xi, p, sig = self._fit(q, mask, self.xi0)
+        for _ in range(3):                               # outlier rejection, then refit
+            r = np.linalg.norm(self.tcp(xi, q) - p, axis=1)
+            med = np.median(r[used])
+            mad = 1.4826 * np.median(np.abs(r[used] - med)) or 1e-30
+            out = used & ((r - med) / mad > self.outlier_z)
+            if not out.any() or used.sum() - out.sum() < n_free:
+                break
+            used &= ~out
+            xi, p, sig = self._fit(q[used], mask, xi)
+        r = np.linalg.norm(self.tcp(xi, q) - p, axis=1)
+        if (~used).any():
+            warnings.append(f'rejected {int((~used).sum())} outlier configuration(s): '
+                            f'{np.nonzero(~used)[0].tolist()}')
+        sigma = np.full(len(self.xi0), math.nan)
+        sigma[mask] = sig
+        x_nom = self.tcp(self.xi0, q)
+        x_cal = self.tcp(xi, q[used])
+        result = CalibrationResult(
+            self.nominal.from_vector(xi), self.names, self.xi0.copy(), xi, sigma, mask, p, r,
+            used, _spread(x_nom), _spread(x_cal), cond, warnings=warnings)
+        if folds >= 2 and used.sum() >= 2 * folds and used.sum() // folds >= 1:
+            result.holdout = self._kfold(q[used], mask, folds, seed)
+        result.seconds = time.perf_counter() - t0
+        return result
+
+    def _kfold(self, q: np.ndarray, mask: np.ndarray, folds: int, seed: int) -> float:
+        """r.m.s. distance of held-out configurations' predicted TCP from the fixed point
+        fitted on the other folds."""
+        idx = np.random.default_rng(seed).permutation(len(q))
+        errs = []
+        for k in range(folds):
+            test = idx[k::folds]
+            train = np.setdiff1d(idx, test)
+            xi, p, _ = self._fit(q[train], mask, self.xi0)
+            errs.append(np.linalg.norm(self.tcp(xi, q[test]) - p, axis=1))
+        return float(np.sqrt(np.mean(np.concatenate(errs) ** 2)))
+
+
+def random_orientations(n: int, seed: int = 0, ranges=PAPER_RANGES) -> np.ndarray:
+    """(n, 6) configurations with the revolute joints uniform over ±ranges/2 (prismatic 0)."""
+    q = np.zeros((n, 6))
+    q[:, 3:] = np.random.default_rng(seed).uniform(-0.5, 0.5, (n, 3)) * ranges
+    return q
+
+
+def synthetic_dataset(true: KinematicModel, n: int, seed: int = 0, xy_noise: float = 0.1e-6,
+                      z_noise: float = 0.5e-6, ranges=PAPER_RANGES) -> np.ndarray:
+    """What a point-link acquisition records with a robot whose kinematics are ``true``: for
+    random orientations, the stages that hold the TCP on its home point up to a centring
+    error (``xy_noise`` in the image plane, ``z_noise`` along the beam, from focus)."""
+    rng = np.random.default_rng(seed + 1)
+    p = true.tcp_position(np.zeros(6))
+    return np.array([true.inverse_position(p + rng.normal(0, [xy_noise, xy_noise, z_noise]), q)
+                     for q in random_orientations(n, seed, ranges)])
+
+
+def open_loop_error(model: KinematicModel, true: KinematicModel, n: int = 40,
+                    seed: int = 99, ranges=PAPER_RANGES) -> float:
+    """Open-loop rotation about the object: the largest distance of the true TCP from its
+    start when the stages come from ``model``'s inverse kinematics (its own TCP held still)
+    over ``n`` new orientations [m]."""
+    q0 = np.zeros(6)
+    p_model, p_true = model.tcp_position(q0), true.tcp_position(q0)
+    worst = 0.0
+    for q in random_orientations(n, seed, ranges):
+        q = model.inverse_position(p_model, q)
+        worst = max(worst, float(np.linalg.norm(true.tcp_position(q) - p_true)))
+    return worst
+
+
+def _spread(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
+
+
+def parameter_table(res: CalibrationResult) -> str:
+    """Markdown table in the style of the paper's Table II."""
+    lines = ['| parameter | nominal | calibrated | σ | identifiable |', '|---|---|---|---|---|']
+    for i, name in enumerate(res.names):
+        unit = 'rad' if _is_angle(i, len(res.model.joints)) else 'm'
+        sig = '' if math.isnan(res.sigma[i]) else f'{res.sigma[i]:.3g}'
+        lines.append(f'| {name} [{unit}] | {res.nominal[i]:.6g} | {res.xi[i]:.6g} | {sig} | '
+                     f'{"yes" if res.identifiable[i] else "no (nominal)"} |')
+    return '\n'.join(lines)
+
+
+def _is_angle(i: int, n_joints: int) -> bool:
+    """Parameter i of the vector is β, α or θ of a joint (else a length)."""
+    n = len(PARAMS)
+    return i < n * n_joints and PARAMS[i % n] in ('beta', 'alpha', 'theta')

@@ -1,0 +1,122 @@
+"""Point-link calibration without ROS: kinematics, identifiability, solver, CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration_node.point_link import (
+    PointLinkSolver,
+    forward,
+    load_dataset,
+    open_loop_error,
+    save_dataset,
+    synthetic_dataset,
+)
+from sem_core.kinematics import KinematicModel
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUE = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
+NOMINAL = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
+
+
+def synthetic(n, seed=0):
+    return synthetic_dataset(TRUE, n, seed), TRUE.tcp_position(np.zeros(6))
+
+
+def open_loop(model):
+    return open_loop_error(model, TRUE)
+
+
+def test_vectorised_kinematics_match_pinocchio_and_the_jacobian_is_exact():
+    q, _ = synthetic(5)
+    xi = TRUE.parameter_vector()
+    types = [j.type for j in TRUE.joints]
+    x, J = forward(xi, types, q, jacobian=True)
+    for i in range(len(q)):
+        np.testing.assert_allclose(x[i], TRUE.tcp_position(q[i]), atol=1e-12)
+    h = 1e-7
+    for k in range(len(xi)):
+        d = np.zeros_like(xi)
+        d[k] = h
+        num = (forward(xi + d, types, q) - forward(xi - d, types, q)) / (2 * h)
+        np.testing.assert_allclose(J[:, :, k], num, atol=1e-7)
+
+
+def test_calibration_predicts_held_out_positions_within_a_micrometre():
+    q, _ = synthetic(50)
+    res = PointLinkSolver(NOMINAL).solve(q)
+    nominal_err = open_loop(NOMINAL)
+    calibrated_err = open_loop(res.model)
+    print(f'{int(res.identifiable.sum())} of {len(res.names)} identifiable, condition '
+          f'{res.condition:.3g}; spread {res.nominal_spread * 1e6:.1f} -> '
+          f'{res.spread * 1e6:.3f} µm; held-out {res.holdout * 1e6:.3f} µm; open loop '
+          f'{nominal_err * 1e6:.1f} -> {calibrated_err * 1e6:.3f} µm; {res.seconds:.2f} s')
+    assert nominal_err > 100e-6
+    assert calibrated_err < 1e-6
+    assert res.holdout < 1e-6
+    # unidentifiable parameters stay exactly at nominal
+    np.testing.assert_array_equal(res.xi[~res.identifiable], res.nominal[~res.identifiable])
+    assert 12 <= res.identifiable.sum() <= 24
+
+
+def test_the_stages_constants_and_the_base_are_not_identifiable():
+    q, _ = synthetic(30)
+    mask, _ = PointLinkSolver(NOMINAL).identifiable(q)
+    names = KinematicModel.parameter_names(NOMINAL.names)
+    for name in ('j1.beta', 'j1.alpha', 'j1.d', 'j1.r', 'j2.r', 'j3.r'):
+        assert not mask[names.index(name)], name
+
+
+def test_an_outlier_configuration_is_rejected():
+    q, _ = synthetic(40, seed=3)
+    q[7, 0] += 30e-6                                  # a bad centring: 30 µm off
+    res = PointLinkSolver(NOMINAL).solve(q, folds=0)
+    assert not res.used[7] and res.used.sum() == 39
+    assert open_loop(res.model) < 1e-6
+
+
+def test_free_stage_gains_without_a_length_are_refused():
+    with pytest.raises(ValueError, match='scale symmetry'):
+        PointLinkSolver(NOMINAL, free_gains=True)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, '-m', 'calibration_node.cli', *args],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+def test_cli_solves_a_dataset_and_writes_model_and_report(tmp_path):
+    q, _ = synthetic(30, seed=4)
+    save_dataset(tmp_path / 'd.csv', q)
+    np.testing.assert_allclose(load_dataset(tmp_path / 'd.csv'), q)
+    out = tmp_path / 'model.yaml'
+    r = _cli('solve', '--dataset', str(tmp_path / 'd.csv'), '--nominal',
+             str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(out), '--report',
+             str(tmp_path / 'report'))
+    assert r.returncode == 0, r.stderr
+    model = KinematicModel.load(out)
+    assert open_loop(model) < 1e-6
+    assert 'calibration' in model.extra
+    text = (tmp_path / 'report' / 'report.md').read_text()
+    assert '| j6.alpha' in text and (tmp_path / 'report' / 'residuals.png').stat().st_size > 0
+
+
+@pytest.mark.parametrize('content,words', [
+    (None, 'No such file'),
+    ('j1,j2,j3,j4,j5\n0,0,0,0,0\n', 'missing column'),
+    ('j1,j2,j3,j4,j5,j6\n0,0,0,0,0,nan\n', 'non-finite'),
+    ('j1,j2,j3,j4,j5,j6\n0,0,0,0,0,0\n0,0,0,0.1,0,0\n', 'configurations'),
+])
+def test_cli_bad_inputs_exit_2_with_one_line(tmp_path, content, words):
+    path = tmp_path / 'd.csv'
+    if content is not None:
+        path.write_text(content)
+    r = _cli('solve', '--dataset', str(path), '--nominal',
+             str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(tmp_path / 'm.yaml'))
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
