@@ -52,7 +52,7 @@ SCENES = ROOT / 'config' / 'scenes'
 ROT_MAG, ROT_RADIUS = 4000.0, 30.0   # centring while rotating: magnification, feature radius
 _SERVO = yaml.safe_load((ROOT / 'config' / 'visual_servo_node.yaml').read_text())[
     '/**']['ros__parameters']
-UNIT = float(_SERVO['velocity_unit'])          # the node's defaults: px/s per unit of u
+UNIT = float(_SERVO['step_unit'])              # the node's defaults: px per frame of u
 VMAX = np.array(_SERVO['max_velocity'], dtype=float)
 GRID_ARGS = {'pitch': '300e-6', 'diameter': '150e-6', 'size': '200e-6', 'extent': '3e-3',
              'resolution': '5e-6', 'texture': '2e-3', 'z': '0.05', 'floor': '0.055'}
@@ -125,16 +125,25 @@ def grab(cam: SimBackend, w: int, h: int):
 
 # -- calibration -----------------------------------------------------------------------------
 
-def affine_calibration(cfg: dict, pattern: str, w=640, h=480, grid=5, step=30e-6, seed=0):
+def _optical(cfg: dict) -> bool:
+    return cfg.get('instrument', 'sem') == 'optical'
+
+
+def affine_calibration(cfg: dict, pattern: str, w=640, h=480, grid=5, step_px=4.8, seed=0):
+    """The node's calibration walk on the grid target, ``step_px`` image pixels per step.
+    Optical: the grid scaled to the zoom; SEM: the scene's own 6 µm-pitch grid."""
     rig = Rig(seed)
     scene = 'grid' if pattern == 'circles' else 'grid_squares'
-    scale = 1.59 / cfg['magnification']            # a finer target for a higher zoom
-    args = {k: (v if k in ('z', 'floor') else f'{float(v) * scale:.6g}')
-            for k, v in GRID_ARGS.items()
-            if k != ('diameter' if pattern == 'squares' else 'size')}
-    cam = camera(cfg, rig.clock, rig.tcp, scene=scene, args=args, working_distance=0.05)
+    if _optical(cfg):
+        scale = 1.59 / cfg['magnification']        # a finer target for a higher zoom
+        args = {k: (v if k in ('z', 'floor') else f'{float(v) * scale:.6g}')
+                for k, v in GRID_ARGS.items()
+                if k != ('diameter' if pattern == 'squares' else 'size')}
+        cam = camera(cfg, rig.clock, rig.tcp, scene=scene, args=args, working_distance=0.05)
+    else:
+        cam = camera(cfg, rig.clock, rig.tcp, scene=scene)
     q0 = rig.q()
-    job = AffineCalibrationJob(q0, grid, step * 1.59 / cfg['magnification'], 5e-6, pattern,
+    job = AffineCalibrationJob(q0, grid, step_px * cam.pixel_size(w), 5e-6, pattern,
                                settle=0.05)
     while not job.walk.done:
         rig.move_to(job.walk.setpoint())
@@ -182,10 +191,10 @@ def ibvs_run(cfg: dict, J_cal: np.ndarray, mode: str, shape: str, duration: floa
     Q, L = np.diag(_SERVO['q_weights']), np.diag(_SERVO['l_weights'])
     if mode == 'calibrated':
         law = OptimalIbvs(J_cal[:, :2], [0, 1], Q, L, UNIT)
-    else:   # the nominal optics (pitch / M) without any axis knowledge: 20 % off, no rotation
-        J0 = np.eye(2) * 0.8 * cfg['magnification'] / cfg['pixel_pitch']
+    else:   # the nominal optics (pixel size) without any axis knowledge: 20 % off, no rotation
+        J0 = np.eye(2) * 0.8 / cam.pixel_size(w)
         law = OptimalIbvs(J0, [0, 1], Q, L, UNIT, RlsJacobian(J0, 0.95, 1e12))
-    T = 1.0 / cfg['frame_rate']
+    T = cam.frame_period(w, h, 180e-9)
     t0 = t
     rows = []
     while t - t0 < duration:
@@ -234,6 +243,14 @@ def section_micropositioning(cfgs, cams, quick):
             p = paper[(zoom, mode)]
             print(f'| {zoom} | {mode} | {ts:.2f} ({p[0]}) | {acc:.2f} ({p[1]}) | '
                   f'{prec:.2f} ({p[2]}) |')
+    # Once on the SEM: ×1000, 512², sphere (its beam gives the features), 180 ns dwell.
+    sem = {**_yaml(ROOT / 'config' / 'sem_camera_node.yaml'), 'magnification': 1000.0}
+    J = affine_calibration(sem, 'circles', 512, 512, grid=4 if quick else 6).J
+    for mode in ('calibrated', 'uncalibrated'):
+        rows, px = ibvs_run(sem, J, mode, 'step', 2.5, 50.0, 1e9, 512, 512, radius=40.0)
+        ts, acc, prec = step_metrics(rows, px, 50.0)
+        print(f'| SEM ×1000 ({px * 1e6:.3f} µm/px) | {mode} | {ts:.2f} | {acc:.3f} | '
+              f'{prec:.3f} |')
 
 
 def section_tracking(cfgs, cams, quick):

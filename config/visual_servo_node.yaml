@@ -12,7 +12,7 @@
     depth_timeout: 1.0
     q_weights: [0.9, 0.9]
     l_weights: [0.025, 0.05]
-    velocity_unit: 7.0
+    step_unit: 0.21212121212121213     # px per frame period: 7 px/s at 33 frames/s
     ibvs_joints: [0, 1]
     camera_file: runs/affine_camera.yaml
     initial_jacobian: [0.0]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -145,3 +146,27 @@ def test_trajectories_are_periodic_and_of_their_size(shape):
     assert np.ptp(pts[:, 0]) == pytest.approx(0.0 if shape == 'step' else 40.0, abs=0.5)
     with pytest.raises(ValueError):
         target_at('spiral', 0.0, (0, 0), 1.0, 1.0)
+
+
+def test_centring_moves_the_tcp_against_the_camera_frame_error_including_depth():
+    """The SEM frame: camera x, y = world x, y, z along the beam (WD); the robot base is
+    rotated by pitch π/2 in it (config/sem_camera_node.yaml), so ⁰R_c = Ry(−π/2). An object
+    seen 10 px right, 5 px low and 3 µm too deep must move left, up and towards the lens."""
+    from sem_core.kinematics import KinematicModel
+    from visual_servo_node.servo import HomographyCentering
+
+    model = KinematicModel.load(Path(__file__).resolve().parents[1] / 'config'
+                                / 'robot_nominal.yaml')
+    R_world_base = Rotation.from_euler('xyz', [0.0, np.pi / 2, 0.0]).as_matrix()
+    law = HomographyCentering(model, R_world_base.T, gain=2.0, depth_gain=1.0)
+    q = np.zeros(6)
+    cmd = law.command((137.5, 132.5), (127.5, 127.5), 1e-7, q, 3e-6)
+    _, A = model.prismatic_map(q)
+    v_world = R_world_base @ (A @ cmd.qdot[:3])
+    np.testing.assert_allclose(v_world, -2.0 * np.array([10e-7, 5e-7, 3e-6]), atol=1e-15)
+    assert not np.any(cmd.qdot[3:])
+    # with revolute motion, the feed-forward cancels the TCP velocity it causes
+    qd = np.array([0, 0, 0, 0.0, 0.0, 0.01])
+    still = law.command((127.5, 127.5), (127.5, 127.5), 1e-7, q, 0.0, qd)
+    J = model.jacobian(q)[:3]
+    np.testing.assert_allclose(J @ (still.qdot + qd), 0.0, atol=1e-15)

@@ -206,7 +206,8 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
     graph.start_node('visual_servo_node', '-p', 'mode:=pbvs_stereo',
                      '-p', f'stereo_file:={stereo_file}', '-p', 'feature_radius:=70.0',
                      '-p', 'stereo_points:=16', '-p', 'stereo_range:=60e-6',
-                     '-p', 'stereo_starts:=5', '-p', 'gain:=1.5')
+                     '-p', 'stereo_starts:=5', '-p', 'gain:=1.5',
+                     '-p', 'max_features:=150', '-p', 'min_inliers:=8')
     for tr in trs:
         tr.wait_count(40, timeout=60)
     wait_frames(trs[0], status)

@@ -71,8 +71,9 @@ class VisualServoNode(Node):
                   validate=_positive(2))
         p.declare('l_weights', [0.025, 0.05], 'IBVS: diagonal of L (velocity weights), one '
                   'per driven joint', validate=_positive(None))
-        p.declare('velocity_unit', 7.0, 'IBVS: u is in units of this many image pixels per '
-                  'second [px/s]', lo=1e-3, hi=1e5)
+        p.declare('step_unit', 7.0 / 33.0, 'IBVS: u is in units of this many image pixels '
+                  'per frame period (7/33: 7 px/s on the paper\'s 33 Hz camera)', lo=1e-4,
+                  hi=1e3)
         p.declare('ibvs_joints', [0, 1], 'IBVS: driven joints (indices of j1-j3)',
                   read_only=True)
         p.declare('camera_file', 'runs/affine_camera.yaml', 'affine camera YAML (written by '
@@ -470,7 +471,7 @@ class VisualServoNode(Node):
         rls = None
         if mode == 'ibvs_uncalibrated':
             rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'])
-        return OptimalIbvs(J0, joints, Q, L, p['velocity_unit'], rls)
+        return OptimalIbvs(J0, joints, Q, L, p['step_unit'], rls)
 
     def _on_enable(self, request, response):
         if not request.data:

@@ -79,23 +79,26 @@ class HomographyCentering:
 
 
 class OptimalIbvs:
-    """u = −(T Jᵀ Q T J + L)⁻¹ T Jᵀ Q (f − f*) with u in units of ``velocity_unit`` image
-    pixels per second (converted to m/s with the mean pixel size that J itself implies), so
-    that the paper's Q and L weigh alike at every magnification."""
+    """u = −(T Jᵀ Q T J + L)⁻¹ T Jᵀ Q (f − f*) with u in units of ``step_unit`` image pixels
+    per frame period (converted to m/s with the frame period and the mean pixel size that J
+    itself implies), so that the paper's Q and L weigh alike at every magnification and
+    frame rate: the loop moves the same fraction of the error per frame on a 33 Hz camera and
+    on a 17 Hz SEM."""
 
     def __init__(self, J0: np.ndarray, joints: list[int], Q: np.ndarray, L: np.ndarray,
-                 velocity_unit: float, rls: RlsJacobian | None = None):
+                 step_unit: float, rls: RlsJacobian | None = None):
         self.J = np.asarray(J0, dtype=float)
         if self.J.shape != (2, len(joints)):
             raise ValueError(f'the image Jacobian must be 2 × {len(joints)}, not '
                              f'{self.J.shape[0]} × {self.J.shape[1]}')
         self.joints, self.Q, self.L = list(joints), Q, L
-        self.velocity_unit = velocity_unit
+        self.step_unit = step_unit
         self.rls = rls
 
-    def metres_per_unit(self) -> float:
+    def metres_per_unit(self, T: float) -> float:
+        """m/s of one unit of u: ``step_unit`` px per frame period T at J's pixel size."""
         s = np.linalg.svd(self.J, compute_uv=False)
-        return self.velocity_unit * 2.0 / max(s[0] + s[-1], 1e-30)
+        return self.step_unit / T * 2.0 / max(s[0] + s[-1], 1e-30)
 
     def command(self, centre_px, target_px, q: np.ndarray, t: float, T: float,
                 pixel_size: float, next_target_px=None) -> Command:
@@ -106,7 +109,7 @@ class OptimalIbvs:
         e = f - f_star
         if self.rls is not None:
             self.J = self.rls.update(np.asarray(q)[self.joints], e, f_star, t)
-        unit = self.metres_per_unit()
+        unit = self.metres_per_unit(T)
         u = optimal_control(self.J * unit, f - f_next, T, self.Q, self.L)
         return Command(_six(u * unit, self.joints), np.array([*(e * pixel_size), 0.0]),
                        float(np.hypot(*e)))
