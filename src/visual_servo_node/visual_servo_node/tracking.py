@@ -55,7 +55,6 @@ class HomographyTracker:
         self.ref_pts = pts                   # (n, 2) in the reference frame
         self.cur_pts = pts.copy()            # the same features in the last frame
         self.prev = ref
-        self.ref_img = ref                   # the reference image, for drift-free refinement
         self.H = np.eye(3)
         self.centre = tuple(self.centre_ref)
         self.redetections = 0
@@ -88,39 +87,11 @@ class HomographyTracker:
             return TrackResult(False, centre, n_in, H, f'{n_in} inliers (< {self.min_inliers})')
         if not (0 <= centre[0] < w and 0 <= centre[1] < h):
             return TrackResult(False, centre, n_in, H, 'object left the frame')
-        ref, cur = ref[inl], cur[inl]
-        H, ref, cur = self._refine(img, H, ref, cur)
-        c = H @ np.array([*self.centre_ref, 1.0])
-        centre = (float(c[0] / c[2]), float(c[1] / c[2]))
         self.H, self.centre, self.prev = H, centre, img
-        self.ref_pts, self.cur_pts = ref, cur
+        self.ref_pts, self.cur_pts = ref[inl], cur[inl]
         if n_in < max(self.min_inliers * 2, self.max_features // 2):
             self._redetect(img, H)
         return TrackResult(True, centre, n_in, H)
-
-    def _refine(self, img, H, ref, cur):
-        """Drift-free correction: track the reference frame's own features from the reference
-        image into this one, starting from where H puts them; frame-to-frame KLT slowly
-        drifts, this does not while the object looks as it did. Kept only when it agrees
-        (enough inliers, small corrections); else the frame-to-frame result stands."""
-        if self.ref_img is None or len(ref) < self.min_inliers:
-            return H, ref, cur
-        guess = cv2.perspectiveTransform(ref.reshape(-1, 1, 2).astype(np.float32), H)
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(self.ref_img, img, ref.reshape(-1, 1, 2),
-                                              guess.copy(), winSize=(21, 21), maxLevel=1,
-                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        good = st.reshape(-1).astype(bool)
-        moved = np.linalg.norm(nxt.reshape(-1, 2) - guess.reshape(-1, 2), axis=1)
-        good &= moved < 3.0
-        if good.sum() < self.min_inliers:
-            return H, ref, cur
-        H2, inl = cv2.findHomography(ref[good], nxt.reshape(-1, 2)[good], cv2.RANSAC,
-                                     self.ransac_px)
-        if H2 is None or inl.sum() < max(self.min_inliers, 0.5 * len(ref)):
-            return H, ref, cur
-        refined = cur.copy()
-        refined[good] = nxt.reshape(-1, 2)[good]
-        return H2, ref, refined
 
     def _redetect(self, img: np.ndarray, H: np.ndarray) -> None:
         """New features around the current centre, mapped back into the reference frame."""
