@@ -39,6 +39,7 @@ def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, steps=1):
     """Position set-point q; with ``steps``, a ramp of that many set-points 0.1 s apart from
     the current joints (slow enough for the trackers whatever the machine's load)."""
     graph.probe.wait_for_subscriber('/position_controller/commands')
+    joints.wait_count(1, timeout=30)
     q = np.asarray(q, dtype=float)
     q_start = np.array(joints.last.position) if steps > 1 else q
     for k in range(1, steps + 1):
