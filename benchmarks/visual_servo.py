@@ -24,30 +24,26 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'tests'))
-
-from helpers.focus_sim import VirtualClock  # noqa: E402
-
-from robot_driver_node.backends.base import JointLimits  # noqa: E402
-from robot_driver_node.backends.sim import SimRobot, SimRobotConfig  # noqa: E402
-from sem_camera_node.backends.sim import SimBackend, SimSettings  # noqa: E402
-from sem_core.kinematics import KinematicModel  # noqa: E402
-from sem_core.transforms import Pose  # noqa: E402
-from visual_servo_node.calibration_jobs import (  # noqa: E402
+from robot_driver_node.backends.base import JointLimits
+from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
+from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
+from sem_core.kinematics import KinematicModel
+from sem_core.transforms import Pose
+from visual_servo_node.calibration_jobs import (
     AffineCalibrationJob,
     StereoCalibrationJob,
 )
-from visual_servo_node.control import RlsJacobian, clamp  # noqa: E402
-from visual_servo_node.servo import (  # noqa: E402
+from visual_servo_node.control import RlsJacobian, clamp
+from visual_servo_node.servo import (
     HomographyCentering,
     OptimalIbvs,
     StereoPbvs,
     image_to_camera,
 )
-from visual_servo_node.tracking import HomographyTracker  # noqa: E402
-from visual_servo_node.trajectories import target_at  # noqa: E402
+from visual_servo_node.tracking import HomographyTracker
+from visual_servo_node.trajectories import target_at
 
+ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / 'config' / 'scenes'
 ROT_MAG, ROT_RADIUS = 4000.0, 30.0   # centring while rotating: magnification, feature radius
 _SERVO = yaml.safe_load((ROOT / 'config' / 'visual_servo_node.yaml').read_text())[
@@ -149,7 +145,7 @@ def affine_calibration(cfg: dict, pattern: str, w=640, h=480, grid=5, step_px=4.
         rig.move_to(job.walk.setpoint())
         qm, qd = rig.robot.read()
         job.walk.joints(qm, qd, rig.clock.now())
-        if job.walk.setpoint() is not None and job.walk._arrived is not None:
+        if job.walk.setpoint() is not None and job.walk.arrived:
             rig.wait(0.06)
             img, _, t, px = grab(cam, w, h)
             job.frame(t, img, px)
@@ -324,7 +320,7 @@ def section_pbvs(quick):
             rig.move_to(sp)
             qm, qd = rig.robot.read()
             job.walk.joints(qm, qd, rig.clock.now())
-            if job.walk._arrived is not None:
+            if job.walk.arrived:
                 rig.wait(0.06)
             frames = both()
             xy = track(frames)

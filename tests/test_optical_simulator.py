@@ -6,9 +6,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from helpers.focus_sim import VirtualClock
 
-from sem_camera_node.backends.sim import SimBackend, SimSettings
+from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.transforms import Pose
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sem_camera_node.backends.sim import SimBackend, SimClock, SimSettings
+from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_camera_node.scene import SceneError, load_scene
 from sem_core.optics import FocusStepScale, depth_of_field
 from sem_core.transforms import Pose, rpy_matrix
@@ -23,17 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / 'config' / 'scenes'
 TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
 
-
-class VirtualClock(SimClock):
-    def __init__(self):
-        self.t = 1000.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> bool:
-        self.t = max(self.t, t)
-        return True
 
 
 def backend(scene: Path, **kw) -> SimBackend:

@@ -13,22 +13,11 @@ from autofocus_node.depth import TopographySweep
 from autofocus_node.job import FocusJob
 from autofocus_node.laws import LAWS, FocusContext, Sample
 from autofocus_node.sharpness import sharpness
-from sem_camera_node.backends.sim import SimBackend, SimClock, SimSettings
+from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.optics import depth_of_field
 
 ROOT = Path(__file__).resolve().parents[2]
 
-
-class VirtualClock(SimClock):
-    def __init__(self):
-        self.t = 1000.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> bool:
-        self.t = max(self.t, t)
-        return True
 
 
 def column(scene: str, magnification: float, seed: int = 0, scenes_dir: Path | None = None,

@@ -27,7 +27,7 @@ from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
-from sem_ros.conversions import image_msg, stamp_ns
+from sem_ros.conversions import image_msg
 from sem_ros.frames import Frame, FrameSync, RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import run_node
@@ -83,7 +83,8 @@ class AutofocusNode(Node):
         self.scale = FocusStepScale()
 
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        self.sync = FrameSync(self._frame, self._warn_once,
+        self._warn = RateLimitedLog(self.get_logger().warning)   # one per kind every 10 s
+        self.sync = FrameSync(self._frame, self._warn,
                               required=('working_distance', 'pixel_size', 'aperture',
                                         'magnification'))
         self.create_subscription(Image, 'sem/image', self.sync.image, qos)
@@ -110,7 +111,6 @@ class AutofocusNode(Node):
         self.init_law: ServoLaw | None = None        # the last initialization phase
         self.last_sharpness = math.nan
         self.frames = 0
-        self._warn = RateLimitedLog(self.get_logger().warning)
         self.status.publish('idle', method=p['method'], phase='', frames=0,
                             sharpness=math.nan, working_distance=math.nan)
 
@@ -148,16 +148,12 @@ class AutofocusNode(Node):
 
     # -- frames --------------------------------------------------------------------------
 
-    def _warn_once(self, kind: str, text: str) -> None:
-        """One warning per kind of skipped frame, at most every 10 s of wall time."""
-        self._warn(kind, text)
-
     def _frame(self, frame: Frame) -> None:
         img, state, arr = frame.msg, frame.state, frame.image
         self.frame_size = (img.width, img.height)
         self.wd = state['working_distance']
         self.frames += 1
-        t = stamp_ns(img.header.stamp) * 1e-9
+        t = frame.t
         if self.mode == 'idle':
             self._report('idle', state)
             return

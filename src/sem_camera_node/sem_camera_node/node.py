@@ -33,7 +33,7 @@ from sem_core.optics import SCREEN_WIDTH, FocusStepScale
 from sem_core.transforms import Pose
 from sem_ros.conversions import image_msg, stamp_ns
 from sem_ros.graph import find_root
-from sem_ros.params import Parameters
+from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
@@ -175,10 +175,10 @@ class SemCameraNode(Node):
         p.declare('seed', 0, 'random seed of the simulator', read_only=True)
         base = p.declare('robot_base_pose', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                          'robot base in the SEM frame [x, y, z (m), roll, pitch, yaw (rad)]',
-                         read_only=True, validate=_six_finite)
+                         read_only=True, validate=numbers(6))
         cam_pose = p.declare('camera_pose', [0.0] * 6, 'the camera in the SEM (world) frame '
                              '[x, y, z (m), roll, pitch, yaw (rad)]: a second microscope '
-                             'looks along another axis', read_only=True, validate=_six_finite)
+                             'looks along another axis', read_only=True, validate=numbers(6))
         pitch = p.declare('pixel_pitch', 9.9e-6, 'optical: sensor pixel pitch [m]', lo=1e-7,
                           hi=1e-3, read_only=True)
         na = p.declare('numerical_aperture', 0.035, 'optical: numerical aperture [-]',
@@ -424,12 +424,6 @@ class SemCameraNode(Node):
         self.backend.abort()
         self._thread.join(timeout=1.5)
         self.backend.close()
-
-
-def _six_finite(value) -> str | None:
-    if len(value) != 6 or not all(math.isfinite(v) for v in value):
-        return 'needs 6 finite numbers [x, y, z, roll, pitch, yaw]'
-    return None
 
 
 def main() -> int:

@@ -21,6 +21,8 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
+from sem_core.yamlfile import write_yaml
+
 __all__ = ['JointParams', 'KinematicModel', 'ModelError', 'kk_transform']
 
 PARAMS = ('beta', 'alpha', 'd', 'theta', 'r')
@@ -201,10 +203,7 @@ class KinematicModel:
         return doc
 
     def save(self, path: str | Path, header: str = '') -> None:
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None,
-                              width=1000)
-        lines = [f'# {ln}' if ln else '#' for ln in header.splitlines()]
-        Path(path).write_text('\n'.join([*lines, text]) if lines else text)
+        write_yaml(path, self.to_dict(), header, flow=True)
 
     def to_urdf(self, limits: dict[str, tuple[float, float]] | None = None,
                 name: str = 'sem_robot') -> str:

@@ -7,6 +7,7 @@ out-of-range update is rejected through the callback's result and changes nothin
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -22,7 +23,7 @@ from rclpy.parameter import Parameter
 
 from sem_ros.runner import StartupError
 
-__all__ = ['Parameters']
+__all__ = ['Parameters', 'numbers']
 
 Validator = Callable[[Any], str | None]   # returns the reason for refusal, or None
 
@@ -117,4 +118,19 @@ def _choice_validator(name: str, choices: Sequence[str]) -> Validator:
             return f'unknown {name} {value!r}; valid: {", ".join(allowed)}'
         return None
 
+    return check
+
+
+def numbers(n: int | None, kind: str = 'finite'):
+    """Validator of a list parameter: ``n`` values (any number ≥ 1 when None), all finite,
+    and ``positive`` (> 0) or ``non-negative`` (≥ 0) when ``kind`` says so."""
+    ok = {'finite': lambda x: True, 'positive': lambda x: x > 0,
+          'non-negative': lambda x: x >= 0}[kind]
+    what = 'finite' if kind == 'finite' else f'finite {kind}'
+
+    def check(v):
+        if (n is not None and len(v) != n) or not v or \
+                not all(math.isfinite(x) and ok(x) for x in v):
+            return f'needs {n if n is not None else "one or more"} {what} values'
+        return None
     return check

@@ -42,6 +42,11 @@ class StageWalk:
     def progress(self) -> tuple[int, int]:
         return len(self.samples), len(self.setpoints)
 
+    @property
+    def arrived(self) -> bool:
+        """At a set-point where a frame is to be taken, waiting for one."""
+        return self._arrived is not None
+
     def setpoint(self) -> np.ndarray | None:
         return None if self.done else self._plan[self._i][0]
 

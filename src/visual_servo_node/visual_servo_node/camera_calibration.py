@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 import yaml
 
+from sem_core.yamlfile import write_yaml
+
 __all__ = ['AffineCamera', 'detect_points', 'fit_affine_camera', 'serpentine']
 
 
@@ -98,12 +100,11 @@ class AffineCamera:
     def save(self, path: str | Path) -> None:
         doc = {'camera': {'pattern': self.pattern, 'frames': self.frames,
                           'points': self.points},
-               'jacobian_px_per_m': [[float(v) for v in row] for row in self.J],
+               'jacobian_px_per_m': np.asarray(self.J, dtype=float).tolist(),
                'pixel_size': self.pixel_size, 'rotation': self.rotation,
                'residual_rms_px': self.residual_px, 'residual_rms_m': self.residual_m}
-        Path(path).write_text('# Affine camera: image px per metre of the prismatic joints '
-                              'j1, j2, j3 (visual_servo_node)\n'
-                              + yaml.safe_dump(doc, sort_keys=False))
+        write_yaml(path, doc, 'Affine camera: image px per metre of the prismatic joints j1, '
+                              'j2, j3 (visual_servo_node)')
 
     @staticmethod
     def load(path: str | Path) -> AffineCamera:

@@ -22,6 +22,8 @@ import yaml
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from sem_core.yamlfile import write_yaml
+
 __all__ = ['RlsJacobian', 'StereoCalibration', 'centering_velocity', 'clamp',
            'optimal_control', 'pbvs_velocity']
 
@@ -158,12 +160,11 @@ class StereoCalibration:
         return np.array([*c1_xy, self.depth(c1_xy, c2_xy)])
 
     def save(self, path: str | Path, points: int = 0) -> None:
-        doc = {'c1_M_w': [[float(v) for v in row] for row in self.c1_M_w],
-               'c2_M_w': [[float(v) for v in row] for row in self.c2_M_w],
+        doc = {'c1_M_w': np.asarray(self.c1_M_w, dtype=float).tolist(),
+               'c2_M_w': np.asarray(self.c2_M_w, dtype=float).tolist(),
                'residual_rms_m': [float(r) for r in self.residual], 'points': int(points)}
-        Path(path).write_text('# Stereo calibration: world (robot base) -> camera 1, camera 2 '
-                              '(visual_servo_node, metres)\n'
-                              + yaml.safe_dump(doc, sort_keys=False))
+        write_yaml(path, doc, 'Stereo calibration: world (robot base) -> camera 1, camera 2 '
+                              '(visual_servo_node, metres)')
 
     @staticmethod
     def load(path: str | Path) -> StereoCalibration:

@@ -33,7 +33,7 @@ from sem_core.kinematics import KinematicModel, ModelError
 from sem_ros.background import Background, repo_path
 from sem_ros.conversions import stamp_ns
 from sem_ros.frames import Frame, FrameSync, RateLimitedLog
-from sem_ros.params import Parameters
+from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 from visual_servo_node.calibration_jobs import AffineCalibrationJob, StereoCalibrationJob
@@ -68,9 +68,9 @@ class VisualServoNode(Node):
         p.declare('depth_timeout', 1.0, 'autofocus/depth older than this is not used [s]',
                   lo=0.01, hi=60.0)
         p.declare('q_weights', [0.9, 0.9], 'IBVS: diagonal of Q (image error weights)',
-                  validate=_positive(2))
+                  validate=numbers(2, 'positive'))
         p.declare('l_weights', [0.025, 0.05], 'IBVS: diagonal of L (velocity weights), one '
-                  'per driven joint', validate=_positive(None))
+                  'per driven joint', validate=numbers(None, 'positive'))
         p.declare('step_unit', 7.0 / 33.0, 'IBVS: u is in units of this many image pixels '
                   'per frame period (7/33: 7 px/s on the paper\'s 33 Hz camera)', lo=1e-4,
                   hi=1e3)
@@ -94,7 +94,7 @@ class VisualServoNode(Node):
         p.declare('ransac_px', 1.5, 'RANSAC reprojection threshold [px]', lo=0.1, hi=50.0)
         p.declare('max_velocity', [0.5e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0],
                   'per-joint velocity limits [m/s, rad/s]; the command is scaled into them',
-                  validate=_nonneg(6))
+                  validate=numbers(6, 'non-negative'))
         p.declare('converge_px', 1.0, 'converged when the image error stays below [px]',
                   lo=0.0, hi=1000.0)
         p.declare('converge_frames', 5, 'for this many frames', lo=1, hi=1000)
@@ -103,7 +103,7 @@ class VisualServoNode(Node):
         p.declare('model_file', 'config/robot_nominal.yaml', 'kinematic model (nominal)',
                   read_only=True)
         p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera (1) '
-                  'frame in the robot base frame, roll-pitch-yaw [rad]', validate=_finite(3))
+                  'frame in the robot base frame, roll-pitch-yaw [rad]', validate=numbers(3))
         p.declare('stereo_cameras', ['cam1', 'cam2'], 'pbvs_stereo: camera namespaces',
                   read_only=True)
         p.declare('stereo_file', 'runs/stereo_calibration.yaml', 'pbvs_stereo: camera-to-world '
@@ -320,11 +320,10 @@ class VisualServoNode(Node):
             self._zero_once()
             return
         centre = self.tracked[0][1]
-        h, w = frame.image.shape
         px = frame.state['pixel_size']
         tgt = self.target if self.target is not None else self.reference['target']
         try:
-            cmd = self._command(frame, centre, tgt, q, T, px, (w, h))
+            cmd = self._command(frame, centre, tgt, q, T, px)
         except (np.linalg.LinAlgError, ValueError) as exc:
             self._fail(f'control law: {exc}')
             return
@@ -350,7 +349,7 @@ class VisualServoNode(Node):
         self.state = 'converged' if self.converged_frames >= self.params['converge_frames'] \
             else 'servoing'
 
-    def _command(self, frame: Frame, centre, tgt, q, T, px, size) -> Command | None:
+    def _command(self, frame: Frame, centre, tgt, q, T, px) -> Command | None:
         if self.mode == 'center_homography':
             depth_error = None
             ref_depth = self.reference.get('depth')
@@ -373,13 +372,9 @@ class VisualServoNode(Node):
             self._warn('stereo', 'no recent frame of camera 2: no command')
             self._zero_once()
             return None
-        f2 = self.last[1]
-        c1 = image_to_camera(centre, size, px)
-        c2 = image_to_camera(other[1], (f2.image.shape[1], f2.image.shape[0]),
-                             f2.state['pixel_size'])
-        s_star = np.array([*image_to_camera(tgt[:2], size, px),
-                           self.reference['z1'] + tgt[2]])
-        return self.law.command(c1, c2, s_star, q, px)
+        s_star = np.array([*self._camera_xy(0, tgt[:2]), self.reference['z1'] + tgt[2]])
+        return self.law.command(self._camera_xy(0, centre), self._camera_xy(1, other[1]),
+                                s_star, q, px)
 
     # -- services --------------------------------------------------------------------------
 
@@ -415,28 +410,29 @@ class VisualServoNode(Node):
                                               ransac_px=p['ransac_px']))
         f0 = self.last[0]
         h, w = f0.image.shape
-        ref = {'centre': trackers[0].centre, 'target': np.array([(w - 1) / 2, (h - 1) / 2, 0.0]),
-               't': f0.t}
-        if self.mode == 'center_homography':
-            ref['target'] = np.array([(w - 1) / 2, (h - 1) / 2, 0.0])
-            if p['use_depth']:
-                if self.depth is not None and abs(self.depth[1] - f0.t) <= p['depth_timeout']:
-                    ref['depth'] = self.depth[0]
-                else:
-                    self.get_logger().warning('no recent autofocus/depth at the reference: the '
-                                              'depth axis will not be driven')
+        ref = {'centre': trackers[0].centre, 'target': np.array([(w - 1) / 2, (h - 1) / 2, 0.0])}
+        if self.mode == 'center_homography' and p['use_depth']:
+            if self.depth is not None and abs(self.depth[1] - f0.t) <= p['depth_timeout']:
+                ref['depth'] = self.depth[0]
+            else:
+                self.get_logger().warning('no recent autofocus/depth at the reference: the '
+                                          'depth axis will not be driven')
         self.trackers = trackers
         self.tracked = [(f.t, np.array(t.centre)) for f, t in zip(self.last, trackers,
                                                                    strict=True)]
         if self.mode == 'pbvs_stereo':
-            ref['cams'] = [image_to_camera(t.centre, (f.image.shape[1], f.image.shape[0]),
-                                           f.state['pixel_size'])
-                           for f, t in zip(self.last, trackers, strict=True)]
+            ref['cams'] = [self._camera_xy(i, t.centre) for i, t in enumerate(trackers)]
         self.reference = ref
         self._reference_depth()
         self.converged_frames = 0
-        if self.state in ('lost',) or self.state.startswith('failed'):
+        if self.state == 'lost' or self.state.startswith('failed'):
             self.state = 'servoing' if self.enabled else 'idle'
+
+    def _camera_xy(self, cam: int, uv) -> np.ndarray:
+        """An image position of camera ``cam`` in its camera frame [m] (its last frame's
+        size and pixel size)."""
+        f = self.last[cam]
+        return image_to_camera(uv, (f.image.shape[1], f.image.shape[0]), f.state['pixel_size'])
 
     def _reference_depth(self) -> None:
         """pbvs_stereo: camera 1's depth of the reference, once the calibration is known."""
@@ -579,13 +575,9 @@ class VisualServoNode(Node):
             other = self.tracked[1]
             taken = False
             if cam == 0 and other is not None and abs(other[0] - frame.t) <= max(T, 1e-3) * 2:
-                f1 = self.last[1]
-                h, w = frame.image.shape
-                c1 = image_to_camera(self.tracked[0][1], (w, h), frame.state['pixel_size'])
-                c2 = image_to_camera(other[1], (f1.image.shape[1], f1.image.shape[0]),
-                                     f1.state['pixel_size'])
                 # the camera-2 frame must also be taken after arrival: its stamp is close
-                taken = job.frame(min(start, other[0]), c1, c2)
+                taken = job.frame(min(start, other[0]), self._camera_xy(0, self.tracked[0][1]),
+                                  self._camera_xy(1, other[1]))
         if taken:
             done, total = job.walk.progress
             self.detail['calibration'] = f'{done}/{total}'
@@ -694,32 +686,6 @@ class VisualServoNode(Node):
                             calibration=d.get('calibration', ''),
                             reference=self.reference is not None,
                             joints=bool(self.joint_history))
-
-
-def _positive(n: int | None):
-    def check(v):
-        if n is not None and len(v) != n:
-            return f'needs {n} values'
-        if not v or not all(math.isfinite(x) and x > 0 for x in v):
-            return 'values must be finite and positive'
-        return None
-    return check
-
-
-def _nonneg(n: int):
-    def check(v):
-        if len(v) != n or not all(math.isfinite(x) and x >= 0 for x in v):
-            return f'needs {n} finite non-negative values'
-        return None
-    return check
-
-
-def _finite(n: int):
-    def check(v):
-        if len(v) != n or not all(math.isfinite(x) for x in v):
-            return f'needs {n} finite values'
-        return None
-    return check
 
 
 def main() -> int:

@@ -37,7 +37,7 @@ from sem_camera_node.scene import Scene, load_scene
 from sem_core.optics import FocusStepScale, pixel_size, primaries_per_pixel
 from sem_core.transforms import Pose
 
-__all__ = ['SimBackend', 'SimClock', 'SimSettings']
+__all__ = ['SimBackend', 'SimClock', 'SimSettings', 'VirtualClock']
 
 DRIFT_CORRELATION = 60.0   # s
 
@@ -50,6 +50,21 @@ class SimClock:
 
     def sleep_until(self, t: float) -> bool:  # pragma: no cover - interface
         raise NotImplementedError
+
+
+class VirtualClock(SimClock):
+    """Simulated time that jumps instead of sleeping: offline runs (tests, benchmarks) take
+    as long as the rendering, not as the scans."""
+
+    def __init__(self, t0: float = 1000.0):
+        self.t = t0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> bool:
+        self.t = max(self.t, t)
+        return True
 
 
 @dataclass
@@ -105,6 +120,7 @@ class SimBackend(SemBackend):
         self._t_last: float | None = None
         self._t_end: float | None = None
         self._aborted = False
+        self._distortion_maps: tuple | None = None       # ((w, h), map_x, map_y)
 
     # -- column ------------------------------------------------------------------------
 
@@ -220,13 +236,15 @@ class SimBackend(SemBackend):
 
     def _distort(self, img: np.ndarray) -> np.ndarray:
         h, w = img.shape
-        cx, cy, p = (w - 1) / 2, (h - 1) / 2, self.s.pixel_pitch
-        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
-        dx, dy = (u - cx) * p, (v - cy) * p
-        # inverse of the model to first order: x_u = x_d / (1 + κ₁ r_d²)
-        f = 1.0 / (1.0 + self.s.kappa1 * (dx * dx + dy * dy))
-        map_x = (cx + dx * f / p).astype(np.float32)
-        map_y = (cy + dy * f / p).astype(np.float32)
+        if self._distortion_maps is None or self._distortion_maps[0] != (w, h):
+            cx, cy, p = (w - 1) / 2, (h - 1) / 2, self.s.pixel_pitch
+            v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+            dx, dy = (u - cx) * p, (v - cy) * p
+            # inverse of the model to first order: x_u = x_d / (1 + κ₁ r_d²)
+            f = 1.0 / (1.0 + self.s.kappa1 * (dx * dx + dy * dy))
+            self._distortion_maps = ((w, h), (cx + dx * f / p).astype(np.float32),
+                                     (cy + dy * f / p).astype(np.float32))
+        _, map_x, map_y = self._distortion_maps          # built once per frame size
         return cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def _tcp_in_sem(self, t: float) -> Pose:
