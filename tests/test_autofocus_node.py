@@ -128,6 +128,10 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
         pt = JointTrajectoryPoint(positions=[0.0, 0.0, k * 10e-6, 0.0, 0.0, 0.0])
         pt.time_from_start = Duration(sec=2 * k)
         traj.points.append(pt)
+    # Tracking first settles on the ROI (its first estimates start from the global focus);
+    # what is judged is the tracking while the object moves.
+    depth.wait_count(len(depth) + 8, timeout=30)
+    d0 = len(depth)
     t0 = time.monotonic()
     graph.probe.publish('/joint_trajectory_controller/joint_trajectory', traj)
     n0 = len(tr)
@@ -136,7 +140,7 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
     samples = [truth(m) for m in tr.messages[n0:]]
     by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): truth(m) for m in tr.messages}
     est = np.array([(d.range, by_stamp[(d.header.stamp.sec, d.header.stamp.nanosec)]
-                     ['best_focus_wd']) for d in depth.messages
+                     ['best_focus_wd']) for d in depth.messages[d0:]
                     if (d.header.stamp.sec, d.header.stamp.nanosec) in by_stamp])
     moved = samples[-1]['best_focus_wd'] - samples[0]['best_focus_wd']
     lens = np.array([s['lens_wd'] - s['best_focus_wd'] for s in samples])
