@@ -17,7 +17,15 @@ import sys
 import time
 from pathlib import Path
 
-from calibration_node.point_link import PointLinkSolver, open_loop_error, synthetic_dataset
+import numpy as np
+
+from calibration_node.acquisition import design_orientations
+from calibration_node.point_link import (
+    PAPER_RANGES,
+    PointLinkSolver,
+    open_loop_error,
+    synthetic_dataset,
+)
 from sem_core.kinematics import KinematicModel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +59,30 @@ def main() -> int:
     ex = time.perf_counter() - t0
     print(f'\n50 configurations: exact Jacobian {ex:.3f} s, finite differences {fd:.3f} s '
           f'(ratio {fd / ex:.1f}×)')
+    designs(nominal, true)
     return 0
+
+
+def designs(nominal: KinematicModel, true: KinematicModel) -> None:
+    """The acquisition's design (calibration_node.acquisition.design_orientations): the
+    Lissajous path against a Latin hypercube in nearest-neighbour order, 50 configurations,
+    centring error 0.1 µm in the image plane and 5 µm along the beam (depth from focus), 3
+    seeds of that error; and the step between consecutive configurations."""
+    print('\n| design | open-loop max µm (3 seeds) | mean step ° | largest step ° |')
+    print('|---|---|---|---|')
+    p = true.tcp_position(np.zeros(6))
+    for kind in ('lissajous', 'random'):
+        errs = []
+        for seed in range(3):
+            th = design_orientations(50, PAPER_RANGES, seed, kind=kind)
+            rng = np.random.default_rng(seed + 10)
+            q = np.array([true.inverse_position(p + rng.normal(0.0, [0.1e-6, 0.1e-6, 5e-6]),
+                                                np.r_[0.0, 0.0, 0.0, t]) for t in th])
+            errs.append(open_loop_error(PointLinkSolver(nominal).solve(q, folds=0).model,
+                                        true) * 1e6)
+        steps = np.degrees(np.abs(np.diff(np.vstack([np.zeros(3), th]), axis=0)).max(axis=1))
+        print(f'| {kind} | {", ".join(f"{e:.1f}" for e in errs)} | {steps.mean():.2f} | '
+              f'{steps.max():.2f} |')
 
 
 if __name__ == '__main__':

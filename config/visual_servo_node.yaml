@@ -6,6 +6,7 @@
     use_sim_time: false
     mode: center_homography
     gain: 1.0
+    max_step: 0.5
     depth_gain: 1.0
     use_depth: true
     feed_forward: true

@@ -3,4 +3,4 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 "$ROOT/scripts/setup.sh"
-exec "$ROOT/scripts/experiment.sh" graph "$@"
+exec "$ROOT/scripts/experiment.sh" calibration "$@"

@@ -1,4 +1,5 @@
-"""calibration_node over ROS: solve on a data set file (acquisition is not implemented yet)."""
+"""calibration_node over ROS: solve on a data set file; the acquisition, solve and open-loop
+validation on the simulated graph (the calibration experiment's start-up, shortened)."""
 
 from __future__ import annotations
 
@@ -32,10 +33,57 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     assert int(values['configurations_done']) == 40
     assert open_loop_error(KinematicModel.load(model_file), true) < 1e-6
     assert (tmp_path / 'r' / 'report.md').exists()
-    # not implemented parts refuse clearly; a missing data set is refused
+    # without joint states there is nothing to acquire; a missing data set is refused
     acq = graph.probe.call('/calibration/acquire', Trigger)
-    assert not acq.success and 'not implemented' in acq.message
+    assert not acq.success and 'joint_states' in acq.message
     ok = graph.probe.set_parameters('/calibration_node', dataset_file=str(tmp_path / 'no.csv'))
     assert ok[0].successful
     bad = graph.probe.call('/calibration/solve', Trigger)
     assert not bad.success and 'No such file' in bad.message
+
+
+@pytest.mark.timeout(720)
+def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
+    """16 configurations over the paper's ranges at real-time factor 4 (3 frames to converge,
+    5 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 × better than
+    the nominal one in open loop (against the simulator's truth), and the open-loop rotation
+    with it drifts far less than with the nominal model."""
+    from calibration_node.point_link import load_dataset
+    from sem_core.bag import BagReader
+    from sem_ros.experiments.calibration import (
+        acquire,
+        global_focus,
+        number,
+        solve,
+        start_graph,
+        validate,
+        wait_state,
+    )
+
+    st = start_graph(graph, tmp_path, 16, 4.0, extra={'calibration_node': [
+        '-p', 'converge_frames:=3', '-p', 'average_frames:=5']})
+    for node, inbox in st.items():
+        inbox.wait(timeout=90, what=f'status of {node}')
+    wait_state(st['sem_camera_node'], lambda m: number(m, 'frames') >= 5, 120, 'frames', 0)
+    global_focus(graph, st, print)
+    got = acquire(graph, st, print)
+    assert got['configurations_recorded'] >= 15, got     # the solver needs > 15
+    q = load_dataset(tmp_path / 'point_link.csv')
+    assert q.shape == (got['configurations_recorded'], 6)
+    with BagReader(tmp_path / 'bag') as bag:
+        counts = {t.name: t.count for t in bag.topics()}
+    for topic in ('/joint_states', '/sem/image', '/visual_servo/error', '/autofocus/depth',
+                  '/joint_trajectory_controller/joint_trajectory', '/calibration/status'):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+    solved = solve(graph, st, print)
+    true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
+    nominal = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
+    err = open_loop_error(KinematicModel.load(tmp_path / 'robot_calibrated.yaml'), true)
+    err0 = open_loop_error(nominal, true)
+    print(f'open-loop error (truth): nominal {err0 * 1e6:.1f} µm, calibrated {err * 1e6:.2f} µm '
+          f'from {solved["configurations_used"]} configurations')
+    assert err * 10 <= err0
+    drift = validate(graph, st, print)
+    assert drift['open_loop_max_error_calibrated_m'] * 10 < \
+        drift['open_loop_max_error_nominal_m']
+    assert (tmp_path / 'report' / 'open_loop_drift.png').exists()

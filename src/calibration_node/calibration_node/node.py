@@ -1,29 +1,75 @@
-"""calibration_node: point-link calibration.
+"""calibration_node: point-link calibration over ROS.
 
-Today: ``/calibration/solve`` calibrates from the data set ``dataset_file`` (the CSV of
-INTERFACES.md, from an acquisition or any other source) with the ROS-free solver of
-``calibration_node.point_link`` in a worker thread, writes ``model_file`` (with its
-calibration section) and a report into ``report_dir``, and reports the results on
-``/calibration/status``. ``/calibration/acquire`` and ``/calibration/validate`` (the
-acquisition with the visual servo and autofocus, and the open-loop rotation) are not
-implemented yet and say so.
+- ``/calibration/acquire`` runs the point-link acquisition of ``calibration_node.acquisition``
+  on the live graph: autofocus tracking on (``/autofocus/track``), the visual servo's reference
+  taken (``/visual_servo/set_reference``, the depth from ``/autofocus/depth``), then for each
+  configuration legs of the revolute joints as timed trajectories
+  (``/joint_trajectory_controller/joint_trajectory``, servo off) and re-centring by the servo
+  (``/visual_servo/enable``); converged configurations are averaged and written to
+  ``dataset_file`` (the CSV of INTERFACES.md) as they come, and the whole acquisition is
+  recorded as a bag into ``bag_dir`` (``scripts/record.sh``).
+- ``/calibration/solve`` calibrates from ``dataset_file`` with ``calibration_node.point_link``
+  in a worker thread, writes ``model_file`` and a report into ``report_dir``.
+- ``/calibration/validate`` drives the open-loop sinusoidal rotation for the nominal and the
+  calibrated model (servo and autofocus off, re-centred before each), measures the object's
+  drift in the image (``/visual_servo/object``) and, in simulation, the true TCP's
+  (``/sim/tcp_pose``), and writes the Fig. 6-style plot into ``report_dir``.
+- ``/calibration/cancel`` stops the running job: the robot is halted and held, what was
+  collected is kept.
+
+Jobs are generators advanced by a wall-clock timer, so that services and topics keep being
+served; progress on ``/calibration/status``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
 import sys
+import time
+from collections.abc import Callable, Iterator
 
+import numpy as np
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from std_srvs.srv import Trigger
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState, Range
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from calibration_node.acquisition import (
+    AcquisitionSettings,
+    Convergence,
+    PointLinkAcquisition,
+    sinusoid_trajectory,
+)
 from calibration_node.cli import calibrated_model, write_report
-from calibration_node.point_link import DatasetError, PointLinkSolver, load_dataset
+from calibration_node.point_link import (
+    DatasetError,
+    PointLinkSolver,
+    load_dataset,
+    save_dataset,
+)
+from calibration_node.validation import ValidationRun, write_validation
 from sem_core.kinematics import KinematicModel, ModelError
+from sem_core.processes import ManagedProcess
 from sem_ros.background import Background, repo_path
-from sem_ros.params import Parameters
+from sem_ros.conversions import stamp_ns
+from sem_ros.graph import find_root
+from sem_ros.params import Parameters, numbers
 from sem_ros.runner import run_node
 from sem_ros.status import StatusPublisher
+
+JOINTS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+
+
+class JobFailed(Exception):
+    """A job cannot go on; the message says why."""
 
 
 class CalibrationNode(Node):
@@ -31,48 +77,225 @@ class CalibrationNode(Node):
         super().__init__('calibration_node')
         self.params = p = Parameters(self)
         p.declare('n_configurations', 50, 'configurations to acquire', lo=1, hi=100000)
+        p.declare('seed', 0, 'seed of the acquisition design', lo=0, hi=2 ** 31 - 1)
+        p.declare('ranges', np.radians([6.0, 7.5, 75.0]).tolist(), 'peak-to-peak ranges of '
+                  'j4, j5, j6 about the start, acquisition and validation [rad]',
+                  validate=numbers(3, 'non-negative'))
+        p.declare('max_leg', math.radians(0.5), 'largest revolute motion between two '
+                  're-centrings [rad]', lo=1e-4, hi=1.0)
+        p.declare('max_leg_refined', math.radians(3.0), 'the same once the legs\' model is '
+                  'refined from the first configurations [rad]', lo=1e-4, hi=1.0)
+        p.declare('refine_after', 3, 'configurations recorded before the legs\' model is '
+                  'refined (0: never)', lo=0, hi=100000)
+        p.declare('leg_speed', math.radians(1.0), 'revolute speed of a leg [rad/s]',
+                  lo=1e-4, hi=0.5)
+        p.declare('recentre_px', 3.0, 'between legs: the servo re-centres within [px]',
+                  lo=0.1, hi=100.0)
+        p.declare('converge_px', 0.5, 'a configuration is converged within [px] …',
+                  lo=0.01, hi=100.0)
+        p.declare('depth_tolerance', 3e-6, '… and within this of the reference depth [m] …',
+                  lo=1e-8, hi=1e-3)
+        p.declare('converge_frames', 5, '… on this many consecutive servo frames', lo=1,
+                  hi=1000)
+        p.declare('average_frames', 10, 'joints averaged over this many frames', lo=1,
+                  hi=10000)
+        p.declare('configuration_timeout', 60.0, 'a configuration not converged within '
+                  'this is skipped [s]', lo=1.0, hi=3600.0)
+        p.declare('depth_age', 3.0, 'a servo frame\'s depth error counts only when an '
+                  'autofocus/depth this recent exists [s]', lo=0.01, hi=60.0)
+        p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera frame '
+                  'in the robot base frame, roll-pitch-yaw [rad] (as the visual servo\'s): the '
+                  'residual centring error is removed from the recorded joints through it',
+                  validate=numbers(3))
+        p.declare('use_autofocus', True, 'acquisition: autofocus tracking holds the depth')
+        p.declare('settle_depths', 20, 'autofocus depths to wait for after tracking starts, '
+                  'before the reference depth is taken', lo=1, hi=10000)
+        p.declare('set_reference', True, 'acquisition: take the servo reference at the start')
+        p.declare('bag_dir', '', 'acquisition: record the graph into this bag directory '
+                  '(empty: no bag)')
+        p.declare('validate_period', 60.0, 'validation: period of the sinusoids [s]',
+                  lo=1.0, hi=3600.0)
+        p.declare('step_timeout', 60.0, 'a step of a job (service answer, re-centring, '
+                  'first depth) that takes longer fails the job [s]', lo=1.0, hi=3600.0)
         p.declare('nominal_model', 'config/robot_nominal.yaml', 'nominal kinematic model')
-        p.declare('dataset_file', 'runs/point_link.csv', 'point-link data set (CSV j1..j6)')
+        p.declare('dataset_file', 'runs/point_link.csv', 'point-link data set (CSV j1..j6): '
+                  'written by acquire, read by solve')
         p.declare('model_file', 'runs/robot_calibrated.yaml', 'calibrated model written by '
-                  'solve')
-        p.declare('report_dir', 'runs/calibration_report', 'report of solve (Markdown, PNG); '
-                  'empty: none')
+                  'solve, validated by validate')
+        p.declare('report_dir', 'runs/calibration_report', 'report of solve and validate '
+                  '(Markdown, PNG); empty: none')
         p.declare('folds', 5, 'k-fold validation of solve (0: none)', lo=0, hi=50)
         self.status = StatusPublisher(self, 'calibration/status')
         self.create_service(Trigger, 'calibration/solve', self._on_solve)
-        self.create_service(Trigger, 'calibration/acquire', self._not_yet('acquire'))
-        self.create_service(Trigger, 'calibration/validate', self._not_yet('validate'))
+        self.create_service(Trigger, 'calibration/acquire', self._on_acquire)
+        self.create_service(Trigger, 'calibration/validate', self._on_validate)
         self.create_service(Trigger, 'calibration/cancel', self._on_cancel)
+        self.create_subscription(JointState, 'joint_states', self._joints, 50)
+        self.create_subscription(JointState, 'sem/state', self._sem_state, 10)
+        self.create_subscription(Vector3Stamped, 'visual_servo/error', self._servo_error, 50)
+        self.create_subscription(PointStamped, 'visual_servo/object', self._object, 50)
+        latched = QoSProfile(depth=5, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(DiagnosticStatus, 'visual_servo/status', self._servo_status,
+                                 latched)
+        self.create_subscription(DiagnosticStatus, 'robot/status', self._robot_status, latched)
+        self.create_subscription(Range, 'autofocus/depth', self._depth, 10)
+        self.sub_truth = None                  # sim/tcp_pose, while validating only
+        self.pub_traj = self.create_publisher(
+            JointTrajectory, 'joint_trajectory_controller/joint_trajectory', 10)
+        self.cli_enable = self.create_client(SetBool, 'visual_servo/enable')
+        self.cli_reference = self.create_client(Trigger, 'visual_servo/set_reference')
+        self.cli_track = self.create_client(SetBool, 'autofocus/track')
+        self.cli_stop = self.create_client(Trigger, 'robot/stop')
         self.solving = Background('solve')
         self.state = 'idle'
+        self.q: np.ndarray | None = None
+        self.pixel_size = math.nan
+        self.servo_state = ''
+        self.servo_reference = False
+        self.robot_refused = 0                 # the robot's count of refused commands …
+        self.refused_before: int | None = None  # … when our last trajectory was sent
+        self.depths = 0
+        self.depth_t = -math.inf
+        self.truth: tuple[float, np.ndarray] | None = None
+        self.job: Iterator | None = None
+        self.job_name = ''
+        self.acq: PointLinkAcquisition | None = None
+        self.acquisition_start: np.ndarray | None = None
+        self.convergence: Convergence | None = None
+        self.run: ValidationRun | None = None
+        self.recorder: ManagedProcess | None = None
         self.values = dict(configurations_done=0, configurations_total=p['n_configurations'],
+                           skipped=0, residual_px=math.nan, depth_error=math.nan,
                            rms_residual=math.nan, max_open_loop_error=math.nan,
                            model_file='')
-        self.create_timer(0.5, self._tick)
-        self._tick()
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._tick, clock=wall)
+        self.create_timer(0.5, self._report, clock=wall)
+        self._report()
 
-    def _not_yet(self, what: str):
-        def refuse(request, response):
+    # -- inputs ----------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _joints(self, msg: JointState) -> None:
+        try:
+            pos = dict(zip(msg.name, msg.position, strict=True))
+            q = np.array([pos[n] for n in JOINTS], dtype=float)
+        except (KeyError, ValueError):
+            self.get_logger().error(f'joint_states without {JOINTS}: ignored',
+                                    throttle_duration_sec=5.0)
+            return
+        if np.all(np.isfinite(q)):
+            self.q = q
+            if self.run is not None:
+                self.run.joints(q)
+
+    def _sem_state(self, msg: JointState) -> None:
+        s = dict(zip(msg.name, msg.position, strict=False))
+        px = s.get('pixel_size', math.nan)
+        if math.isfinite(px) and px > 0:
+            self.pixel_size = px
+
+    def _robot_status(self, msg: DiagnosticStatus) -> None:
+        for kv in msg.values:
+            if kv.key == 'refused':
+                with contextlib.suppress(ValueError):
+                    self.robot_refused = int(float(kv.value))
+
+    def _servo_status(self, msg: DiagnosticStatus) -> None:
+        self.servo_state = msg.message
+        self.servo_reference = any(kv.key == 'reference' and kv.value == 'True'
+                                   for kv in msg.values)
+
+    def _depth(self, msg: Range) -> None:
+        self.depths += 1
+        self.depth_t = max(self.depth_t, stamp_ns(msg.header.stamp) * 1e-9)
+
+    def _servo_error(self, msg: Vector3Stamped) -> None:
+        e = msg.vector
+        if self.q is None or not math.isfinite(self.pixel_size):
+            return
+        err_px = math.hypot(e.x, e.y) / self.pixel_size
+        t = stamp_ns(msg.header.stamp) * 1e-9
+        fresh = self.params['use_autofocus'] and t - self.depth_t <= self.params['depth_age']
+        err = np.array([e.x, e.y, e.z if fresh else math.nan])
+        if self.acq is not None:
+            self.acq.servo_frame(err_px, err, self.q)
+        if self.convergence is not None:
+            self.convergence.frame(err_px, err, self.q)
+        self.values.update(residual_px=err_px, depth_error=float(err[2]))
+
+    def _object(self, msg: PointStamped) -> None:
+        if self.run is not None and math.isfinite(self.pixel_size):
+            self.run.image(stamp_ns(msg.header.stamp) * 1e-9,
+                           np.array([msg.point.x, msg.point.y]) * self.pixel_size)
+
+    def _truth(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        t = stamp_ns(msg.header.stamp) * 1e-9
+        self.truth = (t, np.array([p.x, p.y, p.z]))
+        if self.run is not None:
+            self.run.truth(t, self.truth[1])
+
+    # -- services --------------------------------------------------------------------------
+
+    def _busy(self, response) -> bool:
+        if self.job is not None or self.solving.busy:
             response.success = False
-            response.message = (f'calibration/{what} is not implemented yet; use '
-                                'calibration/solve on a data set')
-            self.get_logger().warning(response.message)
+            response.message = f'busy ({self.job_name or "solving"}); cancel first'
+            return True
+        return False
+
+    def _refuse(self, response, what: str, reason: str):
+        response.success, response.message = False, reason
+        self.get_logger().error(f'{what} refused: {reason}')
+        return response
+
+    def _launch(self, response, name: str, job: Iterator, message: str):
+        if self.q is None:
+            job.close()
+            return self._refuse(response, name, 'no joint_states yet')
+        self._start_job(name, job)
+        response.success, response.message = True, message
+        self.get_logger().info(message)
+        return response
+
+    def _on_acquire(self, request, response):
+        if self._busy(response):
             return response
-        return refuse
+        try:
+            self._nominal()
+        except ModelError as exc:
+            return self._refuse(response, 'acquire', str(exc))
+        return self._launch(response, 'acquiring', self._acquire_job(),
+                            f'acquiring {self.params["n_configurations"]} configurations')
+
+    def _on_validate(self, request, response):
+        if self._busy(response):
+            return response
+        try:
+            models = [('nominal', self._nominal())]
+            path = repo_path(self.params['model_file'])
+            if path.exists():
+                models.append(('calibrated', KinematicModel.load(path)))
+            else:
+                self.get_logger().warning(f'no calibrated model {path}: validating the '
+                                          'nominal model only')
+        except ModelError as exc:
+            return self._refuse(response, 'validate', str(exc))
+        return self._launch(response, 'validating', self._validate_job(models),
+                            'validating ' + ' and '.join(n for n, _ in models))
 
     def _on_solve(self, request, response):
-        if self.solving.busy:
-            response.success, response.message = False, 'a solve is already running'
+        if self._busy(response):
             return response
         p = self.params
         try:
             q = load_dataset(repo_path(p['dataset_file']))
-            nominal = KinematicModel.load(repo_path(p['nominal_model']))
-            solver = PointLinkSolver(nominal)
+            solver = PointLinkSolver(self._nominal())
         except (DatasetError, ModelError, ValueError, OSError) as exc:
-            response.success, response.message = False, str(exc)
-            self.get_logger().error(f'solve refused: {exc}')
-            return response
+            return self._refuse(response, 'solve', str(exc))
         self.values['configurations_total'] = len(q)
         self.state = 'solving'
         self.solving.start(solver.solve, q, p['folds'])
@@ -82,16 +305,319 @@ class CalibrationNode(Node):
         return response
 
     def _on_cancel(self, request, response):
-        was = self.solving.busy
+        what = self.job_name if self.job is not None else ('solve' if self.solving.busy
+                                                           else '')
+        if self.job is not None:
+            self._end_job('cancelled')
         self.solving.drop()                    # a running solve finishes unused
-        self.state = 'idle'
-        response.success, response.message = True, 'cancelled' if was else 'nothing to cancel'
+        if what == 'solve':
+            self.state = 'cancelled'
+        response.success = True
+        response.message = f'{what} cancelled' if what else 'nothing to cancel'
+        self.get_logger().info(response.message)
         return response
+
+    def _nominal(self) -> KinematicModel:
+        return KinematicModel.load(repo_path(self.params['nominal_model']))
+
+    # -- jobs ------------------------------------------------------------------------------
+
+    def _start_job(self, name: str, job: Iterator) -> None:
+        self.job, self.job_name, self.state = job, name, name
 
     def _tick(self) -> None:
         done = self.solving.poll()
         if done is not None:
             self._solved(*done[1:])
+        if self.job is None:
+            return
+        try:
+            next(self.job)
+        except StopIteration as stop:
+            self._end_job(stop.value or 'done')
+        except JobFailed as exc:
+            self._end_job(f'failed: {exc}')
+
+    def _end_job(self, state: str) -> None:
+        job, self.job = self.job, None
+        if job is not None:
+            job.close()                        # its finally: robot held, files closed
+        self.state = state
+        (self.get_logger().error if state.startswith('failed') else
+         self.get_logger().info)(f'{self.job_name}: {state}')
+        self._report()
+
+    def _call(self, client, request, what: str) -> Iterator:
+        """Call a service and yield until it answers; JobFailed unless it succeeds."""
+        t_end = time.monotonic() + 10.0
+        while not client.service_is_ready():
+            if time.monotonic() > t_end:
+                raise JobFailed(f'{what}: service {client.srv_name} is not available')
+            yield
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > t_end + self.params['step_timeout']:
+                raise JobFailed(f'{what}: no answer from {client.srv_name}')
+            yield
+        res = future.result()
+        if res is None or not res.success:
+            raise JobFailed(f'{what}: {client.srv_name} refused: '
+                            f'{getattr(res, "message", "no response")}')
+        return res
+
+    def _servo(self, on: bool) -> Iterator:
+        yield from self._call(self.cli_enable, SetBool.Request(data=on),
+                              'servo on' if on else 'servo off')
+
+    def _wait(self, condition: Callable[[], bool], what: str, servo: bool = True) -> Iterator:
+        t_end = self._now() + self.params['step_timeout']
+        while not condition():
+            if servo:
+                self._check_servo()
+            if self._now() > t_end:
+                raise JobFailed(f'{what} within {self.params["step_timeout"]:.0f} s')
+            yield
+
+    def _check_servo(self) -> None:
+        if self.servo_state == 'lost' or self.servo_state.startswith('failed'):
+            raise JobFailed(f'visual servo: {self.servo_state}')
+        self._check_robot()
+
+    def _check_robot(self) -> None:
+        if self.refused_before is not None and self.robot_refused > self.refused_before:
+            self.refused_before = None
+            raise JobFailed('the robot refused our trajectory (beyond a stroke or a limit? '
+                            'the robot log names the point and joint)')
+
+    def _send_trajectory(self, points) -> None:
+        msg = JointTrajectory(joint_names=JOINTS)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        for t, q in points:
+            pt = JointTrajectoryPoint(positions=[float(v) for v in q])
+            pt.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))
+            msg.points.append(pt)
+        self.refused_before = self.robot_refused
+        self.pub_traj.publish(msg)
+
+    def _hold(self) -> None:
+        """Robot halted and held, servo off (fire and forget: the node may be stopping)."""
+        if self.cli_enable.service_is_ready():
+            self.cli_enable.call_async(SetBool.Request(data=False))
+        if self.cli_stop.service_is_ready():
+            self.cli_stop.call_async(Trigger.Request())
+
+    def _recentre(self, what: str) -> Iterator:
+        """Servo on until the image error is within converge_px (and the depth within
+        tolerance) on converge_frames frames."""
+        conv = Convergence(self._settings())
+        self.convergence = conv
+        try:
+            yield from self._servo(True)
+            yield from self._wait(lambda: conv.converged, what)
+        finally:
+            self.convergence = None
+
+    def _settings(self) -> AcquisitionSettings:
+        p = self.params
+        return AcquisitionSettings(
+            n_configurations=p['n_configurations'], ranges=tuple(p['ranges']), seed=p['seed'],
+            max_leg=p['max_leg'], speed=p['leg_speed'], max_leg_refined=p['max_leg_refined'],
+            refine_after=p['refine_after'] or 10 ** 9, recentre_px=p['recentre_px'],
+            converge_px=p['converge_px'], depth_tolerance=p['depth_tolerance'],
+            converge_frames=p['converge_frames'], average_frames=p['average_frames'],
+            timeout=p['configuration_timeout'])
+
+    def _start_recorder(self) -> None:
+        bag = self.params['bag_dir']
+        if not bag:
+            return
+        bag = repo_path(bag)
+        root = find_root()
+        self.recorder = ManagedProcess('recorder', [root / 'scripts' / 'record.sh', bag],
+                                       bag.parent / f'{bag.name}.log', cwd=root).start()
+        self.get_logger().info(f'recording the acquisition into {bag}')
+
+    def _stop_recorder(self) -> None:
+        rec, self.recorder = self.recorder, None
+        if rec is None:
+            return
+        rec.signal(signal.SIGINT)
+        code = rec.wait(10.0)
+        if code != 0:
+            rec.stop()
+            self.get_logger().error(f'the recorder exited with {code}; see {rec.log_path}')
+        else:
+            self.get_logger().info(f'bag closed: {self.params["bag_dir"]}')
+
+    def _reference(self) -> Iterator:
+        yield from self._call(self.cli_reference, Trigger.Request(), 'servo reference')
+        self.servo_state, self.servo_reference = 'idle', True    # ahead of its next status
+
+    def _prepare(self, reference: bool) -> Iterator:
+        """Autofocus tracking on (and settle_depths depths seen: it starts from the global
+        focus, which may be a fraction of a DOF off the ROI's), the servo's reference taken when
+        asked (or when it has none), the object re-centred."""
+        if self.params['use_autofocus']:
+            yield from self._call(self.cli_track, SetBool.Request(data=True),
+                                  'autofocus tracking')
+            n0, n = self.depths, self.params['settle_depths']
+            yield from self._wait(lambda: self.depths >= n0 + n, f'{n} autofocus depths')
+        if reference or not self.servo_reference:
+            yield from self._reference()
+        yield from self._recentre('the servo to converge on the reference')
+
+    def _move_to(self, theta, model: KinematicModel, what: str, leg: float) -> Iterator:
+        """The revolute joints to ``theta`` by legs of at most ``leg`` and re-centring (the
+        acquisition's moves with ``model``, no refinement), the object held."""
+        s = self._settings()
+        s.refine_after, s.max_leg_refined = 10 ** 9, leg
+        R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
+        move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
+        move.nominal, move.refined = model, 'given'       # long legs: the model is good
+        self.acq = move
+        try:
+            while move.phase != 'done':
+                self._check_servo()
+                action = move.step(self._now(), self.q)
+                if action is None:
+                    yield
+                elif action.kind == 'trajectory':
+                    yield from self._servo(False)
+                    self._send_trajectory(action.value)
+                elif action.kind == 'servo':
+                    yield from self._servo(True)
+                elif action.kind == 'skipped':
+                    raise JobFailed(f'{what}: {action.value}')
+        finally:
+            self.acq = None
+
+    def _acquire_job(self) -> Iterator:
+        p = self.params
+        out = repo_path(p['dataset_file'])
+        out.parent.mkdir(parents=True, exist_ok=True)
+        log = self.get_logger()
+        self._start_recorder()
+        acq = None
+        try:
+            if self.recorder is not None:
+                t_rec = time.monotonic() + 2.0          # the recorder discovers the topics
+                while time.monotonic() < t_rec:
+                    yield
+            yield from self._prepare(p['set_reference'])
+            R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
+            acq = PointLinkAcquisition(self._nominal(), self._settings(), self.q, R)
+            self.acq = acq
+            self.acquisition_start = self.q.copy()
+            self.values.update(configurations_total=acq.total, configurations_done=0,
+                               skipped=0)
+            log.info(f'point-link acquisition: {acq.total} configurations over ranges '
+                     f'{np.degrees(p["ranges"]).round(2).tolist()} deg -> {out}')
+            servo_on = True
+            while acq.phase != 'done':
+                self._check_servo()
+                action = acq.step(self._now(), self.q)
+                self.values['phase'] = acq.phase
+                if action is None:
+                    yield
+                    continue
+                if action.kind == 'trajectory':
+                    if servo_on:
+                        yield from self._servo(False)
+                        servo_on = False
+                    self._send_trajectory(action.value)
+                elif action.kind == 'servo':
+                    yield from self._servo(True)
+                    servo_on = True
+                elif action.kind == 'recorded':
+                    save_dataset(out, np.array(acq.recorded))
+                    e = acq.convergence_residual * 1e6
+                    log.info(f'configuration {acq.index} of {acq.total} recorded '
+                             f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '
+                             f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
+                             f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
+                             + (f'; legs now by the {acq.refined}' if acq.refined else ''))
+                elif action.kind == 'skipped':
+                    log.warning(action.value)
+                self.values.update(configurations_done=len(acq.recorded),
+                                   skipped=len(acq.skipped))
+                yield
+            return f'acquired: {acq.reason}'
+        finally:
+            self.acq = None
+            if acq is not None and acq.recorded:
+                save_dataset(out, np.array(acq.recorded))
+                self.values.update(configurations_done=len(acq.recorded),
+                                   skipped=len(acq.skipped))
+            self._hold()
+            self._stop_recorder()
+
+    def _validate_job(self, models) -> Iterator:
+        p = self.params
+        log = self.get_logger()
+        runs: list[ValidationRun] = []
+        self.sub_truth = self.create_subscription(PoseStamped, 'sim/tcp_pose', self._truth, 50)
+        try:
+            yield from self._prepare(False)
+            centre = (self.acquisition_start if self.acquisition_start is not None
+                      else np.zeros(6))[3:]
+            if np.max(np.abs(self.q[3:] - centre)) > 1e-4:
+                log.info(f'back to the centre of the ranges, θ = '
+                         f'{np.degrees(centre).round(3).tolist()} deg')
+                name, model = models[-1]         # a calibrated model moves in long legs
+                leg = math.radians(10.0) if name == 'calibrated' else p['max_leg']
+                yield from self._move_to(centre, model, 'the move to the centre', leg)
+            for name, model in models:
+                yield from self._recentre(f'the servo to re-centre before the {name} run')
+                yield from self._servo(False)
+                if p['use_autofocus']:
+                    yield from self._call(self.cli_track, SetBool.Request(data=False),
+                                          'autofocus tracking off')
+                q0 = self.q.copy()
+                traj = sinusoid_trajectory(model, q0, p['ranges'], p['validate_period'])
+                run = ValidationRun(name, self._now())
+                self.run = run
+                self._send_trajectory(traj)
+                log.info(f'open-loop rotation with the {name} model: {p["validate_period"]:.0f} '
+                         f's of sinusoids over {np.degrees(p["ranges"]).round(2).tolist()} deg')
+                t_end = self._now() + traj[-1][0] + 1.0
+                while self._now() < t_end:             # losing the object is measured here
+                    self._check_robot()
+                    self.values[f'open_loop_error_{name}'] = run.max_error()
+                    yield
+                self.run = None
+                moved = run.revolute_span()
+                if moved < 0.5 * float(np.max(p['ranges'])):
+                    raise JobFailed(f'the robot did not follow the {name} run (its revolute '
+                                    f'joints spanned {math.degrees(moved):.2f}°): refused? '
+                                    'see the robot log')
+                runs.append(run)
+                log.info(f'{name} model: {run.summary()}')
+                self.values[f'open_loop_error_{name}'] = run.max_error()
+                if p['use_autofocus']:
+                    yield from self._call(self.cli_track, SetBool.Request(data=True),
+                                          'autofocus tracking')
+                    n0 = self.depths
+                    yield from self._wait(lambda n0=n0: self.depths >= n0 + 5,
+                                          'autofocus depths', servo=False)
+                if self.servo_state == 'lost' or not self.servo_reference:
+                    # the object left the field in open loop (the nominal model): it is back
+                    # near the start now; a fresh reference there
+                    log.info(f'the object was lost during the {name} run; new reference')
+                    yield from self._reference()
+            self.values['max_open_loop_error'] = runs[-1].max_error()
+            if p['report_dir']:
+                write_validation(runs, repo_path(p['report_dir']))
+            return 'validated: ' + '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm'
+                                             for r in runs)
+        finally:
+            self.run = None
+            self.destroy_subscription(self.sub_truth)
+            self.sub_truth = None
+            self._hold()
+
+    # -- solve -----------------------------------------------------------------------------
+
+    def _report(self) -> None:
         self.status.publish(self.state, 'error' if self.state.startswith('failed') else 'ok',
                             **self.values)
 
@@ -119,6 +645,11 @@ class CalibrationNode(Node):
             f'identifiable, TCP spread {res.nominal_spread * 1e6:.2f} -> '
             f'{res.spread * 1e6:.3f} µm, held-out {res.holdout * 1e6:.3f} µm, '
             f'{res.seconds:.2f} s -> {out}')
+        self._report()
+
+    def shutdown(self) -> None:
+        if self.job is not None:
+            self._end_job('stopped')
 
 
 def main() -> int:

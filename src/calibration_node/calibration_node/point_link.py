@@ -221,6 +221,14 @@ class PointLinkSolver:
         sv = np.linalg.svd(As[:, mask], compute_uv=False)
         return mask, float(sv[0] / sv[-1]) if len(sv) else math.inf
 
+    def fit_subset(self, q: np.ndarray, prefixes: tuple[str, ...] = ('tool.',)) -> KinematicModel:
+        """The nominal model with only the parameters named by ``prefixes`` fitted to q (by
+        default the tool: three parameters plus the fixed point, from as few as three
+        configurations) — the acquisition's running model between legs."""
+        mask = np.array([n.startswith(prefixes) for n in self.names])
+        xi, _, _ = self._fit(np.asarray(q, dtype=float), mask, self.xi0)
+        return self.nominal.from_vector(xi)
+
     def _fit(self, q: np.ndarray, mask: np.ndarray, xi_start: np.ndarray):
         free = np.nonzero(mask)[0]
         scale = np.where(np.isin(np.arange(len(self.xi0)) % 5, [2, 4]) |

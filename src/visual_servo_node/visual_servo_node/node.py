@@ -49,7 +49,7 @@ from visual_servo_node.servo import (
 from visual_servo_node.tracking import HomographyTracker
 
 MODES = ['center_homography', 'ibvs_calibrated', 'ibvs_uncalibrated', 'pbvs_stereo']
-JOINT_HISTORY_S = 1.0
+JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time factor
 
 
 class VisualServoNode(Node):
@@ -60,6 +60,9 @@ class VisualServoNode(Node):
                               read_only=True)
         p.declare('gain', 1.0, 'proportional gain λ of centring and PBVS [1/s] (the stereo '
                   'paper\'s per-frame λ is λ·frame rate)', lo=0.0, hi=100.0)
+        p.declare('max_step', 0.5, 'centring: at most this fraction of the error is corrected '
+                  'per frame period (caps gain × period: a loop one frame late rings near 1)',
+                  lo=0.01, hi=10.0)
         p.declare('depth_gain', 1.0, 'centring: relative gain of the depth axis', lo=0.0,
                   hi=10.0)
         p.declare('use_depth', True, 'centring: drive the depth axis from autofocus/depth')
@@ -152,6 +155,8 @@ class VisualServoNode(Node):
         self.pub_pos = self.create_publisher(Float64MultiArray, 'position_controller/commands',
                                              10)
         self.pub_err = self.create_publisher(Vector3Stamped, 'visual_servo/error', 10)
+        # every tracked frame of camera 1, servoing or not: the object's image position [px]
+        self.pub_obj = self.create_publisher(PointStamped, 'visual_servo/object', 10)
         self.status = StatusPublisher(self, 'visual_servo/status')
         self.create_service(SetBool, 'visual_servo/enable', self._on_enable)
         self.create_service(Trigger, 'visual_servo/set_reference', self._on_set_reference)
@@ -299,6 +304,11 @@ class VisualServoNode(Node):
                            else res.reason)
                 return
             self.tracked[cam] = (frame.t, np.array(res.centre))
+            if cam == 0:
+                obj = PointStamped()
+                obj.header = frame.msg.header
+                obj.point.x, obj.point.y = float(res.centre[0]), float(res.centre[1])
+                self.pub_obj.publish(obj)
         T, limit = self.period(cam), self.max_age(cam)
         age = self._age(frame.t, cam, now)
         if limit is not None and age > limit:
@@ -361,7 +371,7 @@ class VisualServoNode(Node):
                     self._warn('depth', 'autofocus/depth is missing or stale: the depth axis '
                                         'is held')
             qd = self._velocities_at(frame.t) if self.params['feed_forward'] else None
-            return self.law.command(centre, tgt[:2], px, q, depth_error, qd)
+            return self.law.command(centre, tgt[:2], px, q, depth_error, qd, period=T)
         if self.mode.startswith('ibvs'):
             return self.law.command(centre, tgt[:2], q, frame.t, T, px,
                                     self.next_target(tgt, T)[:2])
@@ -445,7 +455,8 @@ class VisualServoNode(Node):
         mode = self.mode
         if mode == 'center_homography':
             R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
-            return HomographyCentering(self.model, R, p['gain'], p['depth_gain'])
+            return HomographyCentering(self.model, R, p['gain'], p['depth_gain'],
+                                       p['max_step'])
         if mode == 'pbvs_stereo':
             calib = StereoCalibration.load(repo_path(p['stereo_file']))
             return StereoPbvs(self.model, calib, p['gain'])
@@ -637,7 +648,8 @@ class VisualServoNode(Node):
 
     def _lose(self, reason: str) -> None:
         was_moving = self.last_cmd is not None
-        self._send(np.zeros(6))
+        if self.enabled or self.job is not None or was_moving:
+            self._send(np.zeros(6))       # (disabled, it commands nothing: others may move)
         self.last_cmd = None
         self.trackers = [None] * len(self.trackers)
         self.tracked = [None] * len(self.tracked)

@@ -16,6 +16,7 @@ j1–j3; the revolute joints are never driven by a servo law. The node clamps th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,12 +57,14 @@ def _six(prismatic_velocity: np.ndarray, idx=PRISMATIC) -> np.ndarray:
 
 class HomographyCentering:
     def __init__(self, model: KinematicModel, R_base_cam: np.ndarray, gain: float,
-                 depth_gain: float):
+                 depth_gain: float, max_step: float = math.inf):
         self.model, self.R = model, np.asarray(R_base_cam, dtype=float)
         self.gain, self.depth_gain = gain, depth_gain
+        self.max_step = max_step
 
     def command(self, centre_px, target_px, pixel_size: float, q: np.ndarray,
-                depth_error: float | None, qdot: np.ndarray | None = None) -> Command:
+                depth_error: float | None, qdot: np.ndarray | None = None,
+                period: float | None = None) -> Command:
         """``qdot``: measured joint velocities; the TCP motion the revolute joints cause
         (by the kinematic model) is compensated on the stages as a feed-forward, so that the
         feedback only corrects the model's error (the calibration paper: "the revolute axes
@@ -70,7 +73,10 @@ class HomographyCentering:
         e_px = np.asarray(centre_px, dtype=float) - np.asarray(target_px, dtype=float)
         e = np.array([*(e_px * pixel_size), 0.0 if depth_error is None else depth_error])
         _, A = self.model.prismatic_map(q)
-        v = centering_velocity(e * [1.0, 1.0, self.depth_gain], self.gain, self.R, A)
+        # A sampled loop with a frame of delay rings when λT nears 1: with slow frames (a
+        # loaded machine, a high real-time factor) the gain is capped at max_step per frame.
+        gain = self.gain if not period else min(self.gain, self.max_step / period)
+        v = centering_velocity(e * [1.0, 1.0, self.depth_gain], gain, self.R, A)
         if qdot is not None:
             rev = [i for i in range(6) if i not in PRISMATIC]
             v_rev = self.model.jacobian(q)[:3, rev] @ np.asarray(qdot, dtype=float)[rev]

@@ -24,7 +24,8 @@ from sem_core.kinematics import KinematicModel
 
 __all__ = ['SimRobot', 'SimRobotConfig']
 
-SUBSTEP = 1e-3        # s
+MAX_GAP = 1.0       # s: a larger step of time is a clock jump, not motion
+SUBSTEP = 2.5e-3      # s (the lag is exact per step; the braking curve is discrete)
 TRACK_GAIN = 50.0     # 1/s, proportional gain of set-point tracking
 
 
@@ -104,6 +105,14 @@ class SimRobot(RobotBackend):
         dt_total = t - self.t
         if dt_total <= 0:
             return
+        if dt_total > MAX_GAP:
+            # A jump of the clock (the first /clock after start-up under use_sim_time, or a
+            # clock reset), not elapsed motion: the axes resume from where they are.
+            self.t = t
+            return
+        if self._at_rest():
+            self.t = t                  # nothing moves: no need to integrate
+            return
         n = max(1, math.ceil(dt_total / SUBSTEP - 1e-9))
         dt = dt_total / n
         for _ in range(n):
@@ -111,6 +120,13 @@ class SimRobot(RobotBackend):
         self.t = t
 
     # -- dynamics ------------------------------------------------------------------------
+
+    def _at_rest(self) -> bool:
+        if np.any(self.v):
+            return False
+        if self.mode == 'hold':
+            return bool(np.array_equal(self.x, self.target))
+        return (self.mode == 'velocity' and not np.any(self.v_cmd)) or not self._enabled
 
     def _velocity_target(self, dt: float) -> np.ndarray:
         lim = self.lim

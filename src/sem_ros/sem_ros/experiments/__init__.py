@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -20,6 +21,9 @@ __all__ = ['EXPERIMENTS', 'ExperimentFailed', 'main', 'write_summary']
 
 # name -> (module, one-line description)
 EXPERIMENTS: dict[str, tuple[str, str]] = {
+    'calibration': ('sem_ros.experiments.calibration',
+                    'the point-link calibration paper end to end: autofocus, acquisition of '
+                    'N configurations, solve, open-loop validation (main job)'),
     'graph': ('sem_ros.experiments.graph_check',
               'start every node and the recorder, record the graph, list what was recorded'),
 }
@@ -39,7 +43,13 @@ def say(text: str) -> None:
     print(f'[{time.strftime("%H:%M:%S")}] {text}', flush=True)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
 def main(argv: list[str] | None = None) -> int:
+    # SIGTERM (a CI timeout, kill) stops every process of the graph as Ctrl-C does
+    signal.signal(signal.SIGTERM, _interrupt)
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] in ('--list', '-l'):
         for name, (_, text) in EXPERIMENTS.items():

@@ -1,0 +1,340 @@
+"""Point-link acquisition and open-loop validation (ROS-free): what to command and when.
+
+Acquisition (``PointLinkAcquisition``). For every configuration of the design the three
+revolute joints are moved to their new angles in legs of at most ``max_leg``, each leg a timed
+trajectory whose stages come from the (nominal) model's inverse kinematics so that the model's
+TCP stays where it is; the visual servo is off during a leg (the robot obeys the last command
+kind) and on between legs, re-centring the object before the next leg starts (within
+``recentre_px``). After the last leg the servo and the autofocus tracking hold the object on the
+fixed 3-D point (image centre, reference depth); once the image error is within
+``converge_px`` and the depth error within ``depth_tolerance`` on ``converge_frames``
+consecutive servo frames, the joints are averaged over the next ``average_frames`` frames (a
+frame out of tolerance restarts the count) and recorded. The legs' model is refined as
+configurations come in (the tool first, then the full point-link solution), so that later legs
+can be longer. A configuration that does not get there within ``timeout`` (ROS seconds, from
+its first leg) is skipped and counted, never recorded. The recorded joints are corrected by the
+mean residual centring error measured over the averaged frames (``Convergence.record``).
+
+Design (``design_orientations``): a Lissajous path through the paper's ranges (default) or
+a Latin hypercube in nearest-neighbour order; the nominal model's error grows with the
+rotation (tens of µm per degree), so consecutive configurations must be close.
+
+Validation (``sinusoid_trajectory``). The paper's open-loop test: each revolute joint follows
+θ_i(t) = (Δθ_i / 2) sin(2π k_i φ(t) / T) with Δθ = (6°, 7.5°, 75°), k = (2, 3, 1) and a phase
+φ that starts and ends at rest, the stages
+computed by the model's inverse kinematics so that its TCP stays on its start point; the
+drift of the object is measured (image, and truth in simulation) for each model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from calibration_node.point_link import PointLinkSolver
+from sem_core.kinematics import KinematicModel
+
+MAX_TOOL_CHANGE = 5e-3      # m: a refined tool farther than this from nominal is not trusted
+
+__all__ = ['AcquisitionSettings', 'Convergence', 'PointLinkAcquisition', 'design_orientations',
+           'leg_trajectory', 'sinusoid_trajectory']
+
+
+def design_orientations(n: int, ranges, seed: int = 0, start=(0.0, 0.0, 0.0),
+                        kind: str = 'lissajous') -> np.ndarray:
+    """(n, 3) revolute angles about ``start`` within ±ranges/2.
+
+    ``lissajous`` (default): a closed-form path through the whole box, the rotation stage (the
+    widest range) sweeping 0 → +Δ/2 → −Δ/2 while the goniometer axes run 3.5 and 2.5 sine
+    periods, all starting at the start pose: every joint covers its full range several times
+    (each axis' direction and offset is observed) and consecutive configurations are a few
+    degrees apart (the shortest path that still fills the box, so the object stays in view
+    between re-centrings with nothing better than the nominal model). ``random``: a Latin
+    hypercube (each joint's range in n strata, each hit once) in nearest-neighbour order from
+    the start.
+    """
+    ranges = np.asarray(ranges, dtype=float)
+    start = np.asarray(start, dtype=float)
+    if kind == 'lissajous':
+        s = np.arange(1, n + 1) / n
+        u = np.stack([np.sin(2 * math.pi * 3.5 * s), np.sin(2 * math.pi * 2.5 * s),
+                      np.sin(1.5 * math.pi * s)], axis=1)
+        return start + 0.5 * ranges * u
+    if kind != 'random':
+        raise ValueError(f'unknown design {kind!r} (lissajous, random)')
+    rng = np.random.default_rng(seed)
+    u = np.stack([(rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n
+                  for _ in range(len(ranges))], axis=1)
+    pts = start + (u - 0.5) * ranges
+    scale = np.where(ranges > 0, ranges, 1.0)
+    left = list(range(n))
+    here = start
+    order = []
+    while left:
+        d = np.linalg.norm((pts[left] - here) / scale, axis=1)
+        k = left.pop(int(np.argmin(d)))
+        order.append(k)
+        here = pts[k]
+    return pts[order]
+
+
+def leg_trajectory(model: KinematicModel, q_now, theta_end, speed: float,
+                   points: int = 5) -> list[tuple[float, np.ndarray]]:
+    """Timed joint positions (time from start [s], q) from q_now to the revolute angles
+    theta_end, the model's TCP held where it is at q_now; the largest revolute motion runs at
+    ``speed`` [rad/s]."""
+    q_now = np.asarray(q_now, dtype=float)
+    p = model.tcp_position(q_now)
+    th0, th1 = q_now[3:], np.asarray(theta_end, dtype=float)
+    duration = max(float(np.max(np.abs(th1 - th0))) / speed, 0.05)
+    out = []
+    for k in range(1, points + 1):
+        s = k / points
+        q = q_now.copy()
+        q[3:] = th0 + (th1 - th0) * s
+        out.append((duration * s, model.inverse_position(p, q)))
+    return out
+
+
+def sinusoid_trajectory(model: KinematicModel, q_start, ranges, period: float,
+                        harmonics=(2, 3, 1), dt: float = 0.25) -> list[tuple[float, np.ndarray]]:
+    """The open-loop validation motion: one period of the three sinusoids, stages from the
+    model's inverse kinematics holding its TCP on its position at q_start. The phase runs
+    through the warp φ(t) = t − (T/2π) sin(2πt/T), so that the motion starts and ends at rest
+    (a step of velocity at the start would be an acceleration transient, not a model error)."""
+    q_start = np.asarray(q_start, dtype=float)
+    p = model.tcp_position(q_start)
+    amp = np.asarray(ranges, dtype=float) / 2
+    k = np.asarray(harmonics, dtype=float)
+    n = max(int(math.ceil(period / dt)), 2)
+    out = []
+    for i in range(1, n + 1):
+        t = period * i / n
+        phase = t - period / (2 * math.pi) * math.sin(2 * math.pi * t / period)
+        q = q_start.copy()
+        q[3:] = q_start[3:] + amp * np.sin(2 * math.pi * k * phase / period)
+        out.append((t, model.inverse_position(p, q)))
+    return out
+
+
+@dataclass
+class AcquisitionSettings:
+    n_configurations: int = 50
+    ranges: tuple[float, float, float] = tuple(np.radians([6.0, 7.5, 75.0]).tolist())
+    seed: int = 0
+    max_leg: float = math.radians(0.5)      # largest revolute motion of one leg [rad] …
+    max_leg_refined: float = math.radians(3.0)   # … once the running model is refined
+    refine_after: int = 3                   # recorded configurations before refining
+    speed: float = math.radians(1.0)        # revolute speed along a leg [rad/s]
+    recentre_px: float = 3.0                # between legs: re-centred within [px]
+    converge_px: float = 0.5                # recorded when within [px] …
+    depth_tolerance: float = 3e-6           # … and within this of the reference depth [m] …
+    converge_frames: int = 5                # … for this many frames
+    average_frames: int = 10                # joints averaged over this many frames
+    timeout: float = 60.0                   # per configuration [s]
+    arrive_tol: float = 1e-5                # a leg has arrived when within [rad]
+
+
+@dataclass
+class Action:
+    """What the node must do now: ``kind`` is ``trajectory`` (servo off, then the timed
+    joints ``value``: list of (t, q)), ``servo`` (on), ``recorded`` (``value`` the averaged
+    joints) or ``skipped`` (``value`` the reason)."""
+    kind: str
+    value: object = None
+
+
+class Convergence:
+    """The convergence rule on servoed frames: the image error within ``converge_px`` on each
+    of ``converge_frames`` consecutive frames and their mean depth error within
+    ``depth_tolerance`` (depth from focus is noisy frame to frame; NaN: depth not driven);
+    then the joints and the camera-frame errors of the next ``average_frames`` such frames
+    are collected. A frame beyond ``converge_px`` restarts the count."""
+
+    def __init__(self, s: AcquisitionSettings):
+        self.s = s
+        self.reset()
+
+    def reset(self) -> None:
+        self.window: list[float] = []          # depth errors of the good frames so far
+        self.samples: list[np.ndarray] = []
+        self.errors: list[np.ndarray] = []
+
+    @property
+    def converged(self) -> bool:
+        w = self.window[-self.s.converge_frames:]
+        if len(w) < self.s.converge_frames:
+            return False
+        d = [v for v in w if not math.isnan(v)]
+        return not d or abs(float(np.mean(d))) <= self.s.depth_tolerance
+
+    @property
+    def averaged(self) -> bool:
+        return len(self.samples) >= self.s.average_frames
+
+    def frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray) -> None:
+        """``error_cam``: the servo's error in the camera frame [m] (x, y image, z depth;
+        z NaN when the depth is not measured)."""
+        if not error_px <= self.s.converge_px:
+            self.reset()
+        elif not self.converged:
+            self.window.append(float(error_cam[2]))
+        else:
+            self.samples.append(np.asarray(q, dtype=float))
+            self.errors.append(np.asarray(error_cam, dtype=float))
+
+    def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
+        """The averaged joints, with the averaged residual centring error removed through
+        the model's stage axes: q_p − A⁻¹ ⁰R_c ē (the TCP was at the fixed point plus
+        ⁰R_c ē). The stage axes' error is second order here (ē is µm)."""
+        q = np.mean(self.samples, axis=0)
+        e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
+        e = np.where(np.isfinite(e), e, 0.0)
+        _, A = model.prismatic_map(q)
+        out = q.copy()
+        out[:3] -= np.linalg.solve(A, np.asarray(R_base_cam, dtype=float) @ e)
+        return out
+
+    def residual(self) -> np.ndarray:
+        """Mean camera-frame error over the collected frames [m]."""
+        e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
+        return np.where(np.isfinite(e), e, 0.0)
+
+
+@dataclass
+class PointLinkAcquisition:
+    model: KinematicModel
+    settings: AcquisitionSettings
+    start: np.ndarray                       # joints at the start
+    R_base_cam: np.ndarray = field(default_factory=lambda: np.eye(3))
+    design: np.ndarray | None = None        # (n, 3) revolute angles; None: the settings' design
+    recorded: list[np.ndarray] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    index: int = 0
+    phase: str = 'move'                     # move, travel, recentre, converge, done
+    error_px: float = math.nan
+    error_depth: float = math.nan
+    reason: str = ''
+
+    def __post_init__(self):
+        s = self.settings
+        if self.design is None:
+            self.design = design_orientations(s.n_configurations, s.ranges, s.seed,
+                                              np.asarray(self.start, dtype=float)[3:])
+        self.design = np.atleast_2d(np.asarray(self.design, dtype=float))
+        self._t_config: float | None = None
+        self._leg_end: np.ndarray | None = None
+        self._t_leg_end = 0.0
+        self.convergence = Convergence(s)
+        self.convergence_residual = np.zeros(3)
+        self.nominal = self.model
+        self.refined = ''                   # how the running model was refined, if it was
+
+    @property
+    def total(self) -> int:
+        return len(self.design)
+
+    @property
+    def target(self) -> np.ndarray:
+        return self.design[min(self.index, self.total - 1)]
+
+    def cancel(self, reason: str = 'cancelled') -> None:
+        self.phase, self.reason = 'done', reason
+
+    # -- events --------------------------------------------------------------------------
+
+    def servo_frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray) -> None:
+        """One servoed frame: its image error [px], camera-frame error [m] (z: depth, NaN
+        when not measured) and the joints at the time."""
+        self.error_px, self.error_depth = error_px, float(error_cam[2])
+        if self.phase == 'converge':
+            self.convergence.frame(error_px, error_cam, q)
+
+    def step(self, t: float, q: np.ndarray) -> Action | None:
+        """Advance at ROS time t with the measured joints q; the action to take, if any."""
+        s = self.settings
+        if self.phase == 'done':
+            return None
+        if self._t_config is None:
+            self._t_config = t
+        if t - self._t_config > s.timeout and self.phase != 'move':
+            self.skipped.append(self.index)
+            reason = (f'configuration {self.index + 1} did not converge within {s.timeout:.0f} '
+                      f's (last error {self.error_px:.2f} px, depth '
+                      f'{self.error_depth * 1e6:+.2f} µm): skipped')
+            self._next()
+            return Action('skipped', reason)
+        q = np.asarray(q, dtype=float)
+        if self.phase == 'move':
+            th = self.target
+            d = th - q[3:]
+            big = float(np.max(np.abs(d)))
+            leg = s.max_leg_refined if self.refined else s.max_leg
+            end = th if big <= leg else q[3:] + d * (leg / big)
+            traj = leg_trajectory(self.model, q, end, s.speed)
+            self._leg_end, self._t_leg_end = end, t + traj[-1][0]
+            self.phase = 'travel'
+            return Action('trajectory', traj)
+        if self.phase == 'travel':
+            arrived = np.max(np.abs(q[3:] - self._leg_end)) <= s.arrive_tol
+            if arrived or t > self._t_leg_end + 2.0:
+                self.phase = 'recentre'
+                self.error_px = math.nan
+                return Action('servo', True)
+            return None
+        if self.phase == 'recentre':
+            last = np.max(np.abs(self.target - q[3:])) <= s.arrive_tol
+            if last:
+                self.phase = 'converge'
+                self.convergence.reset()
+                return None
+            if self.error_px <= s.recentre_px:
+                self.phase = 'move'           # the node turns the servo off for each leg
+            return None
+        if self.phase == 'converge' and self.convergence.averaged:
+            q_mean = self.convergence.record(self.nominal, self.R_base_cam)
+            self.convergence_residual = self.convergence.residual()
+            self.recorded.append(q_mean)
+            self._refine()
+            self._next()
+            return Action('recorded', q_mean)
+        return None
+
+    def _refine(self) -> None:
+        """The running model of the legs: the nominal one with its tool fitted once
+        ``refine_after`` configurations are recorded, the full point-link solution once
+        there are enough for it. The nominal model's error is dominated by where the object
+        sits on the tool (mm); fitting it lets the legs grow from ``max_leg`` to
+        ``max_leg_refined``. The recorded joints never depend on it."""
+        n = len(self.recorded)
+        if n < max(self.settings.refine_after, 3):     # 3: the tool and p over-determined
+            return
+        solver = PointLinkSolver(self.nominal)
+        q = np.array(self.recorded)
+        try:
+            if n >= 20:
+                model, how = solver.solve(q, folds=0).model, f'point-link solution of {n}'
+            else:
+                model, how = solver.fit_subset(q), f'tool fitted to {n}'
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self.reason = f'refinement failed ({exc}); legs keep the previous model'
+            return
+        change = np.linalg.norm(model.tool - self.nominal.tool)
+        if change > MAX_TOOL_CHANGE:                      # an ill-conditioned early fit
+            self.reason = (f'refinement rejected: the tool moved {change * 1e3:.1f} mm from '
+                           'nominal; legs keep the previous model')
+            return
+        self.model, self.refined = model, how + ' configurations'
+
+    def _next(self) -> None:
+        self.index += 1
+        self._t_config = None
+        self.convergence.reset()
+        if self.index >= self.total:
+            self.phase = 'done'
+            self.reason = (f'{len(self.recorded)} of {self.total} configurations recorded, '
+                           f'{len(self.skipped)} skipped')
+        else:
+            self.phase = 'move'

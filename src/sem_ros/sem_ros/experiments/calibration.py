@@ -1,0 +1,233 @@
+"""The ``calibration`` experiment: the point-link calibration paper end to end, simulated.
+
+Starts the simulation clock and the five nodes (scripts/run_node.sh, the node defaults plus
+``config/calibration_experiment.yaml``, simulated time at ``--real-time-factor``), then: global
+autofocus on the sphere; autofocus tracking in an ROI on it and the visual servo's reference
+(both by ``/calibration/acquire``); the point-link acquisition of ``--configurations``
+orientations (recorded as a bag); the solve; the open-loop validation with the nominal and the
+calibrated model; every process stopped. Progress is printed as it goes; the output directory
+gets the bag, the data set, the calibrated model, the reports and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_srvs.srv import Trigger
+
+from sem_ros.experiments import ExperimentFailed
+from sem_ros.graph import Graph, Inbox, WaitTimeout
+
+STAGES = ('focus', 'acquire', 'solve', 'validate')
+NODES = {'robot_driver_node': '/robot/status', 'sem_camera_node': '/sem/status',
+         'autofocus_node': '/autofocus/status', 'visual_servo_node': '/visual_servo/status',
+         'calibration_node': '/calibration/status'}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--configurations', type=int, default=50,
+                        help='point-link configurations to acquire (default 50)')
+    parser.add_argument('--real-time-factor', type=float, default=4.0,
+                        help='simulated seconds per wall second (default 4)')
+    parser.add_argument('--stop-after', choices=STAGES, default='validate',
+                        help='last stage to run (default: all)')
+
+
+def values(msg: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def number(msg: DiagnosticStatus, key: str) -> float:
+    try:
+        return float(values(msg).get(key, 'nan'))
+    except ValueError:
+        return math.nan
+
+
+def start_graph(graph: Graph, out: Path, n_configurations: int, rtf: float,
+                extra: dict[str, list[str]] | None = None) -> dict[str, Inbox]:
+    """The calibration graph on simulated time; the status inbox of every node."""
+    params = str(graph.root / 'config' / 'calibration_experiment.yaml')
+    extra = extra or {}
+    inboxes = {n: graph.probe.subscribe(t, DiagnosticStatus, latched=True)
+               for n, t in NODES.items()}
+    graph.start_node('sem_clock', '--params-file', params, '-p', f'real_time_factor:={rtf}')
+    args = {
+        'calibration_node': ['-p', f'n_configurations:={n_configurations}',
+                             '-p', f'dataset_file:={out / "point_link.csv"}',
+                             '-p', f'model_file:={out / "robot_calibrated.yaml"}',
+                             '-p', f'report_dir:={out / "report"}',
+                             '-p', f'bag_dir:={out / "bag"}'],
+    }
+    for node in NODES:
+        graph.start_node(node, '--params-file', params, *args.get(node, []),
+                         *extra.get(node, []))
+    return inboxes
+
+
+def wait_state(inbox: Inbox, done, timeout: float, what: str, since: int,
+               progress=None) -> DiagnosticStatus:
+    """The first status from index ``since`` for which done(msg) holds; ``progress(msg)`` on
+    every other one."""
+    t_end = time.monotonic() + timeout
+    i = since
+    while True:
+        left = t_end - time.monotonic()
+        if left <= 0:
+            raise ExperimentFailed(f'{what}: not within {timeout:.0f} s')
+        try:
+            msg = inbox.wait(timeout=min(left, 5.0), since=i, what=what)
+        except WaitTimeout:
+            continue
+        i = inbox.messages.index(msg, i) + 1
+        if done(msg):
+            return msg
+        if progress is not None:
+            progress(msg)
+
+
+def run(args, out: Path, say) -> dict:
+    t_start = time.monotonic()
+    last = STAGES.index(args.stop_after)
+    summary: dict = {'configurations_requested': args.configurations,
+                     'real_time_factor': args.real_time_factor, 'stages': {}}
+    with Graph(out / 'logs') as graph:
+        say(f'ROS_DOMAIN_ID {graph.domain_id}; real-time factor {args.real_time_factor:g}')
+        st = start_graph(graph, out, args.configurations, args.real_time_factor)
+        for node, inbox in st.items():
+            try:
+                inbox.wait(timeout=60, what=f'status of {node}')
+            except WaitTimeout as exc:
+                raise ExperimentFailed(f'{node} did not start: {exc}') from None
+        say(f'{len(st)} nodes up')
+        wait_state(st['sem_camera_node'], lambda m: number(m, 'frames') >= 5, 120,
+                   'five SEM frames', 0)
+        summary.update(global_focus(graph, st, say))
+        summary['stages']['focus'] = round(time.monotonic() - t_start, 1)
+        if last >= 1:
+            summary.update(acquire(graph, st, say))
+            summary['stages']['acquire'] = round(time.monotonic() - t_start, 1)
+        if last >= 2:
+            summary.update(solve(graph, st, say))
+            summary['stages']['solve'] = round(time.monotonic() - t_start, 1)
+        if last >= 3:
+            summary.update(validate(graph, st, say))
+            summary['stages']['validate'] = round(time.monotonic() - t_start, 1)
+        results = graph.close()
+    unclean = [n for n, r in results.items() if r.returncode != 0 or r.seconds > 2.0]
+    say('stopped every process' + (f'; not cleanly: {", ".join(unclean)}' if unclean else ''))
+    summary['wall_s'] = round(time.monotonic() - t_start, 1)
+    summary['bag'] = str(out / 'bag')
+    _print_summary(summary, say)
+    if unclean:
+        raise ExperimentFailed(f'not stopped cleanly within 2 s: {", ".join(unclean)}')
+    return summary
+
+
+def _call(graph: Graph, name: str) -> str:
+    res = graph.probe.call(name, Trigger, timeout=30)
+    if not res.success:
+        raise ExperimentFailed(f'{name} refused: {res.message}')
+    return res.message
+
+
+def global_focus(graph, st, say) -> dict:
+    af = st['autofocus_node']
+    n0 = len(af)
+    _call(graph, '/autofocus/run')
+    say('global autofocus on the sphere')
+    msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
+                     m.message.startswith('failed'), 300, 'global autofocus', n0)
+    if msg.message != 'converged':
+        raise ExperimentFailed(f'global autofocus: {msg.message}')
+    frames = int(number(msg, 'frames'))
+    wd = number(msg, 'working_distance')
+    say(f'in focus after {frames} frames at WD {wd * 1e3:.4f} mm')
+    cam = yaml.safe_load((graph.root / 'config' / 'calibration_experiment.yaml').read_text())
+    cam = cam['sem_camera_node']['ros__parameters']
+    w, h = int(cam['width']), int(cam['height'])
+    half = w * 40 // 256                    # 80 px of 256: the sphere and a margin
+    ok = graph.probe.set_parameters('/autofocus_node',
+                                    roi=[w // 2 - half, h // 2 - half, 2 * half, 2 * half])
+    if not ok[0].successful:
+        raise ExperimentFailed(f'autofocus ROI refused: {ok[0].reason}')
+    return {'frames_to_focus': frames, 'focus_working_distance_m': wd}
+
+
+def acquire(graph, st, say) -> dict:
+    cal = st['calibration_node']
+    n0 = len(cal)
+    say(_call(graph, '/calibration/acquire'))
+    shown = {'done': -1, 't': 0.0}
+
+    def progress(m):
+        v = values(m)
+        done = int(float(v.get('configurations_done', 0)))
+        if done != shown['done'] or time.monotonic() - shown['t'] > 15:
+            shown.update(done=done, t=time.monotonic())
+            say(f'acquisition: {done}/{v.get("configurations_total")} configurations, '
+                f'{v.get("skipped", 0)} skipped; {v.get("phase", m.message)}; error '
+                f'{number(m, "residual_px"):.2f} px, depth {number(m, "depth_error") * 1e6:+.1f}'
+                f' µm')
+
+    started = wait_state(cal, lambda m: m.message.startswith('acquiring'), 60, 'acquisition '
+                         'start', n0)
+    msg = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 3600,
+                     'acquisition', cal.messages.index(started), progress)
+    if not msg.message.startswith('acquired'):
+        raise ExperimentFailed(f'acquisition: {msg.message}')
+    say(msg.message)
+    done = int(number(msg, 'configurations_done'))
+    return {'configurations_recorded': done,
+            'configurations_skipped': int(number(msg, 'skipped'))}
+
+
+def solve(graph, st, say) -> dict:
+    cal = st['calibration_node']
+    n0 = len(cal)
+    say(_call(graph, '/calibration/solve'))
+    msg = wait_state(cal, lambda m: m.message == 'solved' or m.message.startswith('failed'),
+                     300, 'solve', n0)
+    if msg.message != 'solved':
+        raise ExperimentFailed(f'solve: {msg.message}')
+    v = {k: number(msg, k) for k in ('configurations_done', 'rms_residual', 'holdout',
+                                     'spread_nominal', 'spread', 'identifiable')}
+    say(f'solved: {int(v["configurations_done"])} configurations used, '
+        f'{int(v["identifiable"])} parameters identifiable, r.m.s. residual '
+        f'{v["rms_residual"] * 1e6:.2f} µm, held-out {v["holdout"] * 1e6:.2f} µm')
+    return {'configurations_used': int(v['configurations_done']),
+            'rms_residual_m': v['rms_residual'], 'holdout_rms_m': v['holdout'],
+            'identifiable_parameters': int(v['identifiable'])}
+
+
+def validate(graph, st, say) -> dict:
+    cal = st['calibration_node']
+    n0 = len(cal)
+    say(_call(graph, '/calibration/validate'))
+    started = wait_state(cal, lambda m: m.message.startswith('validating'), 60,
+                         'validation start', n0)
+    msg = wait_state(cal, lambda m: not m.message.startswith('validating'), 1800,
+                     'validation', cal.messages.index(started))
+    if not msg.message.startswith('validated'):
+        raise ExperimentFailed(f'validation: {msg.message}')
+    say(msg.message)
+    return {'open_loop_max_error_nominal_m': number(msg, 'open_loop_error_nominal'),
+            'open_loop_max_error_calibrated_m': number(msg, 'open_loop_error_calibrated')}
+
+
+def _print_summary(s: dict, say) -> None:
+    def um(key):
+        v = s.get(key)
+        return '–' if v is None or (isinstance(v, float) and math.isnan(v)) else \
+            f'{v * 1e6:.2f} µm'
+    say('summary: frames to focus {}, configurations used {} of {}, r.m.s. residual {}, '
+        'open-loop max error nominal {} → calibrated {}; {:.0f} s wall'.format(
+            s.get('frames_to_focus', '–'), s.get('configurations_used', '–'),
+            s.get('configurations_requested'), um('rms_residual_m'),
+            um('open_loop_max_error_nominal_m'), um('open_loop_max_error_calibrated_m'),
+            s.get('wall_s', 0.0)))

@@ -1,0 +1,160 @@
+"""The point-link acquisition logic (ROS-free), closed on an ideal simulated servo.
+
+The fake loop stands for the camera, the servo and the robot of the graph: the robot has the
+true kinematics, the servo sees the true TCP's offset from the fixed point (in the camera
+frame, with a little noise) and removes half of it per frame on the stages, as the real one
+does over several frames. The acquisition only sees the joints and those errors.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration_node.acquisition import (
+    AcquisitionSettings,
+    Convergence,
+    PointLinkAcquisition,
+    design_orientations,
+    leg_trajectory,
+    sinusoid_trajectory,
+)
+from calibration_node.point_link import PAPER_RANGES, PointLinkSolver, open_loop_error
+from sem_core.kinematics import KinematicModel
+
+ROOT = Path(__file__).resolve().parents[1]
+R_CAM = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])   # rpy (0, −π/2, 0)
+PX = 0.29 / (4000 * 256)
+
+
+@pytest.fixture(scope='module')
+def models():
+    return (KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml'),
+            KinematicModel.load(ROOT / 'config' / 'robot_true.yaml'))
+
+
+def test_designs_cover_the_ranges_in_short_steps():
+    th = design_orientations(50, PAPER_RANGES)
+    assert th.shape == (50, 3)
+    assert np.all(np.abs(th) <= PAPER_RANGES / 2 + 1e-12)
+    # every joint reaches (nearly) both ends of its range
+    assert np.all(th.max(axis=0) > 0.45 * PAPER_RANGES)
+    assert np.all(th.min(axis=0) < -0.45 * PAPER_RANGES)
+    steps = np.abs(np.diff(np.vstack([np.zeros(3), th]), axis=0)).max(axis=1)
+    assert math.degrees(steps.max()) < 4.0
+    lhs = design_orientations(40, PAPER_RANGES, seed=3, kind='random')
+    for j in range(3):       # a Latin hypercube: each of the 40 strata of each joint once
+        strata = np.floor((lhs[:, j] / PAPER_RANGES[j] + 0.5) * 40).astype(int)
+        assert sorted(strata.tolist()) == list(range(40))
+    with pytest.raises(ValueError):
+        design_orientations(5, PAPER_RANGES, kind='grid')
+
+
+def test_legs_and_validation_motion_hold_the_model_tcp(models):
+    nominal, _ = models
+    q0 = np.array([1e-4, -2e-4, 3e-4, 0.01, -0.02, 0.1])
+    p = nominal.tcp_position(q0)
+    leg = leg_trajectory(nominal, q0, q0[3:] + np.array([0.0, 0.0, math.radians(2.0)]),
+                         speed=math.radians(1.0))
+    assert leg[-1][0] == pytest.approx(2.0)
+    assert leg[-1][1][5] == pytest.approx(q0[5] + math.radians(2.0))
+    for _, q in leg:
+        assert np.linalg.norm(nominal.tcp_position(q) - p) < 1e-12
+    motion = sinusoid_trajectory(nominal, q0, PAPER_RANGES, period=60.0)
+    times = np.array([t for t, _ in motion])
+    qs = np.array([q for _, q in motion])
+    assert times[-1] == pytest.approx(60.0)
+    assert np.allclose(qs[-1], q0, atol=1e-12)                 # back where it started
+    assert np.abs(qs[0, 3:] - q0[3:]).max() < math.radians(0.01)   # starts at rest
+    span = qs[:, 3:].max(axis=0) - qs[:, 3:].min(axis=0)
+    assert np.all(span > 0.95 * PAPER_RANGES)
+    for q in qs[::20]:
+        assert np.linalg.norm(nominal.tcp_position(q) - p) < 1e-12
+
+
+def test_convergence_needs_consecutive_good_frames_and_corrects_the_record(models):
+    nominal, _ = models
+    s = AcquisitionSettings(converge_px=0.5, depth_tolerance=3e-6, converge_frames=3,
+                            average_frames=4)
+    c = Convergence(s)
+    q = np.array([0.0, 0.0, 0.0, 0.02, 0.01, 0.3])
+    for _ in range(2):
+        c.frame(0.2, np.array([0.0, 0.0, 1e-6]), q)
+    c.frame(0.9, np.zeros(3), q)                              # one bad frame: start again
+    assert not c.converged and not c.window
+    for _ in range(3):
+        c.frame(0.2, np.array([0.0, 0.0, 10e-6]), q)          # depth mean 10 µm: not yet
+    assert not c.converged
+    c.reset()
+    e = np.array([0.05e-6, -0.03e-6, 2e-6])
+    for _ in range(3):
+        c.frame(0.3, np.array([0.0, 0.0, math.nan]), q)       # depth not measured
+    assert c.converged
+    for _ in range(4):
+        c.frame(0.3, e, q)
+    assert c.averaged
+    rec = c.record(nominal, R_CAM)
+    # the model's TCP at the record is where the TCP was minus its measured offset
+    assert np.linalg.norm(nominal.tcp_position(rec) - (nominal.tcp_position(q) - R_CAM @ e)) \
+        < 1e-12
+    assert np.allclose(rec[3:], q[3:])
+
+
+def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000):
+    """Drive the acquisition with an ideal servo on the true robot; returns the steps."""
+    rng = np.random.default_rng(seed)
+    q = np.array(acq.start, dtype=float)
+    servo, t, dt = False, 0.0, 0.5
+    for step in range(max_steps):
+        t += dt
+        if servo:
+            e_base = true.tcp_position(q) - p
+            e_cam = R_CAM.T @ e_base + rng.normal(0.0, noise, 3)
+            acq.servo_frame(float(np.hypot(*e_cam[:2]) / PX), e_cam, q)
+            if not stuck:
+                _, A = true.prismatic_map(q)
+                q[:3] -= gain * np.linalg.solve(A, R_CAM @ e_cam)
+        action = acq.step(t, q)
+        if action is None:
+            if acq.phase == 'done':
+                return step
+            continue
+        if action.kind == 'trajectory':
+            servo = False
+            q = np.array(action.value[-1][1], dtype=float)    # the robot follows the leg
+        elif action.kind == 'servo':
+            servo = True
+    raise AssertionError(f'not done after {max_steps} steps (phase {acq.phase})')
+
+
+def test_acquisition_on_an_ideal_loop_calibrates_the_robot(models):
+    nominal, true = models
+    start = np.zeros(6)
+    p = true.tcp_position(start)
+    s = AcquisitionSettings(n_configurations=30, converge_px=0.5, converge_frames=3,
+                            average_frames=5)
+    acq = PointLinkAcquisition(nominal, s, start, R_CAM)
+    _run(acq, true, p, noise=0.02e-6)
+    assert len(acq.recorded) == 30 and not acq.skipped
+    assert acq.refined.startswith('point-link')              # the legs' model was refined
+    q = np.array(acq.recorded)
+    spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in q]) - p, axis=1)
+    assert spread.max() < 0.1e-6                              # the records hold the point
+    res = PointLinkSolver(nominal).solve(q, folds=0)
+    err = open_loop_error(res.model, true)
+    print(f'ideal loop, 30 configurations: open-loop error {err * 1e6:.3f} µm '
+          f'(nominal {open_loop_error(nominal, true) * 1e6:.1f} µm)')
+    assert err < 1e-6
+
+
+def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):
+    nominal, true = models
+    start = np.zeros(6)
+    s = AcquisitionSettings(n_configurations=3, timeout=20.0)
+    acq = PointLinkAcquisition(nominal, s, start, R_CAM)
+    _run(acq, true, true.tcp_position(start) + np.array([5e-6, 0.0, 0.0]), stuck=True)
+    assert acq.recorded == [] and acq.skipped == [0, 1, 2]
+    assert acq.reason.startswith('0 of 3 configurations recorded, 3 skipped')
