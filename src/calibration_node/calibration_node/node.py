@@ -275,10 +275,11 @@ class CalibrationNode(Node):
         if self._busy(response):
             return response
         try:
+            # the calibrated model first: the nominal one loses the object in open loop
             models = [('nominal', self._nominal())]
             path = repo_path(self.params['model_file'])
             if path.exists():
-                models.append(('calibrated', KinematicModel.load(path)))
+                models.insert(0, ('calibrated', KinematicModel.load(path)))
             else:
                 self.get_logger().warning(f'no calibrated model {path}: validating the '
                                           'nominal model only')
@@ -343,8 +344,10 @@ class CalibrationNode(Node):
         if job is not None:
             job.close()                        # its finally: robot held, files closed
         self.state = state
-        (self.get_logger().error if state.startswith('failed') else
-         self.get_logger().info)(f'{self.job_name}: {state}')
+        if state.startswith('failed'):          # (rclpy: one severity per call site)
+            self.get_logger().error(f'{self.job_name}: {state}')
+        else:
+            self.get_logger().info(f'{self.job_name}: {state}')
         self._report()
 
     def _call(self, client, request, what: str) -> Iterator:
@@ -449,8 +452,19 @@ class CalibrationNode(Node):
         else:
             self.get_logger().info(f'bag closed: {self.params["bag_dir"]}')
 
-    def _reference(self) -> Iterator:
-        yield from self._call(self.cli_reference, Trigger.Request(), 'servo reference')
+    def _reference(self, attempts: int = 5) -> Iterator:
+        """The servo's reference on the current frame; retried on later frames (a frame
+        with a feature or two too few is refused)."""
+        for k in range(attempts):
+            try:
+                yield from self._call(self.cli_reference, Trigger.Request(), 'servo reference')
+                break
+            except JobFailed:
+                if k == attempts - 1:
+                    raise
+                t_next = self._now() + 1.0
+                while self._now() < t_next:
+                    yield
         self.servo_state, self.servo_reference = 'idle', True    # ahead of its next status
 
     def _prepare(self, reference: bool) -> Iterator:
@@ -563,10 +577,13 @@ class CalibrationNode(Node):
             if np.max(np.abs(self.q[3:] - centre)) > 1e-4:
                 log.info(f'back to the centre of the ranges, θ = '
                          f'{np.degrees(centre).round(3).tolist()} deg')
-                name, model = models[-1]         # a calibrated model moves in long legs
+                name, model = models[0]          # a calibrated model moves in long legs
                 leg = math.radians(10.0) if name == 'calibrated' else p['max_leg']
                 yield from self._move_to(centre, model, 'the move to the centre', leg)
-            for name, model in models:
+            for k, (name, model) in enumerate(models):
+                if k > 0 and (self.servo_state == 'lost' or not self.servo_reference):
+                    log.info('the object was lost during the last run; new reference')
+                    yield from self._reference()
                 yield from self._recentre(f'the servo to re-centre before the {name} run')
                 yield from self._servo(False)
                 if p['use_autofocus']:
@@ -599,12 +616,7 @@ class CalibrationNode(Node):
                     n0 = self.depths
                     yield from self._wait(lambda n0=n0: self.depths >= n0 + 5,
                                           'autofocus depths', servo=False)
-                if self.servo_state == 'lost' or not self.servo_reference:
-                    # the object left the field in open loop (the nominal model): it is back
-                    # near the start now; a fresh reference there
-                    log.info(f'the object was lost during the {name} run; new reference')
-                    yield from self._reference()
-            self.values['max_open_loop_error'] = runs[-1].max_error()
+            self.values['max_open_loop_error'] = runs[0].max_error()
             if p['report_dir']:
                 write_validation(runs, repo_path(p['report_dir']))
             return 'validated: ' + '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm'

@@ -129,11 +129,17 @@ def run(args, out: Path, say) -> dict:
     return summary
 
 
-def _call(graph: Graph, name: str) -> str:
-    res = graph.probe.call(name, Trigger, timeout=30)
-    if not res.success:
-        raise ExperimentFailed(f'{name} refused: {res.message}')
-    return res.message
+def _call(graph: Graph, name: str, retry_on: str = '', patience: float = 60.0) -> str:
+    """Call a Trigger service; a refusal containing ``retry_on`` (a node not ready yet) is
+    retried for ``patience`` seconds."""
+    t_end = time.monotonic() + patience
+    while True:
+        res = graph.probe.call(name, Trigger, timeout=30)
+        if res.success:
+            return res.message
+        if not retry_on or retry_on not in res.message or time.monotonic() > t_end:
+            raise ExperimentFailed(f'{name} refused: {res.message}')
+        time.sleep(0.5)
 
 
 def global_focus(graph, st, say) -> dict:
@@ -162,7 +168,7 @@ def global_focus(graph, st, say) -> dict:
 def acquire(graph, st, say) -> dict:
     cal = st['calibration_node']
     n0 = len(cal)
-    say(_call(graph, '/calibration/acquire'))
+    say(_call(graph, '/calibration/acquire', retry_on='no joint_states'))
     shown = {'done': -1, 't': 0.0}
 
     def progress(m):
@@ -208,7 +214,7 @@ def solve(graph, st, say) -> dict:
 def validate(graph, st, say) -> dict:
     cal = st['calibration_node']
     n0 = len(cal)
-    say(_call(graph, '/calibration/validate'))
+    say(_call(graph, '/calibration/validate', retry_on='no joint_states'))
     started = wait_state(cal, lambda m: m.message.startswith('validating'), 60,
                          'validation start', n0)
     msg = wait_state(cal, lambda m: not m.message.startswith('validating'), 1800,
