@@ -133,7 +133,7 @@ def offset_and_servo(graph, tr, joints, status, label, dq=(30 * PX_1X, 0.0)):
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[:2] = dq
-    move_joints(graph, joints, q, steps=10)
+    move_joints(graph, joints, q, steps=30)       # 1 px per set-point: KLT keeps every feature
     tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
             what='the object 30 px off')
     tr.wait_count(len(tr) + 3, timeout=10)
