@@ -156,7 +156,6 @@ class CalibrationNode(Node):
         self.refused_before: int | None = None  # … when our last trajectory was sent
         self.depths = 0
         self.depth_t = -math.inf
-        self.truth: tuple[float, np.ndarray] | None = None
         self.job: Iterator | None = None
         self.job_name = ''
         self.acq: PointLinkAcquisition | None = None
@@ -233,10 +232,8 @@ class CalibrationNode(Node):
 
     def _truth(self, msg: PoseStamped) -> None:
         p = msg.pose.position
-        t = stamp_ns(msg.header.stamp) * 1e-9
-        self.truth = (t, np.array([p.x, p.y, p.z]))
         if self.run is not None:
-            self.run.truth(t, self.truth[1])
+            self.run.truth(stamp_ns(msg.header.stamp) * 1e-9, np.array([p.x, p.y, p.z]))
 
     # -- services --------------------------------------------------------------------------
 
