@@ -37,4 +37,6 @@ calibration_node:
     recentre_px: 10.0             # between legs the object only has to stay well in view
     converge_px: 1.0
     depth_tolerance: 1.0e-4       # the depth residual is measured and removed, not waited out
+    average_frames: 20            # 10 s: the window of autofocus/depth_fit (10 samples, one
+                                  # every other frame), whose last value is recorded
     configuration_timeout: 180.0

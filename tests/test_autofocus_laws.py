@@ -14,7 +14,7 @@ from helpers.focus_sim import ROOT, column, run_law, sweep
 
 from autofocus_node.depth import levels
 from autofocus_node.job import FocusJob
-from autofocus_node.laws import AdamLaw, FocusContext, Sample
+from autofocus_node.laws import AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, sharpness
 
 TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
@@ -137,3 +137,38 @@ def test_orientation_of_an_inclined_surface():
 def test_levels_are_the_modes_of_the_depths():
     lv = levels(np.array([1.0, 1.01, 1.02, 2.0, 2.02, 5.0]), bandwidth=0.05)
     assert [round(x.depth, 2) for x in lv] == [1.01, 2.01]
+
+
+def test_tracking_peak_is_less_noisy_than_the_tracking_estimate():
+    """Dithered Adam tracking of the still sphere (×4000, 256², Brenner in an ROI): the peak
+    of the parabola through the last 10 samples scatters far less than ξ, about the same
+    mean; flat, rising or too few samples give no peak."""
+    sem = column('sphere', 4000.0, seed=5)
+    first = sem.acquire(256, 256, 7.5e-6)
+    best = first.truth['best_focus_wd']
+    dof = 4 * first.state.pixel_size * best / sem.s.aperture
+    ctx = FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale)
+    law = AdamLaw(ctx, converge=False, dither=0.3 * dof, alpha=0.1 * dof)
+    roi = (88, 88, 80, 80)
+    d = law.start(Sample(best, sharpness(first.image, 'brenner', roi)))
+    xi, fit = [], []
+    for k in range(70):
+        sem.set_working_distance(d.wd)
+        wd = d.wd
+        d = law.update(Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
+                                            roi)))
+        if k >= 20:
+            xi.append(law.estimate)
+            fit.append(tracking_peak(law.samples, 10, dof))
+    assert all(f is not None for f in fit)
+    xi, fit = np.array(xi), np.array(fit)
+    print(f'DOF {dof * 1e6:.1f} µm: ξ {np.mean(xi - best) * 1e6:+.2f} ± '
+          f'{np.std(xi) * 1e6:.2f} µm, parabola {np.mean(fit - best) * 1e6:+.2f} ± '
+          f'{np.std(fit) * 1e6:.2f} µm')
+    assert np.std(fit) < np.std(xi) / 4
+    assert abs(np.mean(fit) - np.mean(xi)) < 0.05 * dof
+    flat = [Sample(best + k * 1e-6, 1.0) for k in range(10)]
+    rising = [Sample(best + k * 1e-6, 1.0 + k ** 2) for k in range(10)]
+    assert tracking_peak(flat, 10, dof) is None
+    assert tracking_peak(rising, 10, dof) is None
+    assert tracking_peak(law.samples[-2:], 10, dof) is None

@@ -37,6 +37,7 @@ __all__ = [
     'ServoLaw',
     'bracketed',
     'parabola_peak',
+    'tracking_peak',
 ]
 
 
@@ -104,6 +105,30 @@ def parabola_peak(samples: list[Sample], k: int, lorentz: bool = False) -> float
     if a >= 0:
         return best.wd
     return float(np.clip(best.wd - b / (2 * a), lo.wd, hi.wd))
+
+
+def tracking_peak(samples: list[Sample], n: int, dof: float) -> float | None:
+    """Tracking's measured depth: the vertex of a least-squares parabola s(W) through the
+    last ``n`` samples (the dither probes either side of the focus, Adam's steps between them
+    give the third abscissa). ~20× less noisy than ξ for a still object (its error is the
+    sharpness noise, not Adam's steps), but it lags a moving one by about n/2 samples. None
+    when there are fewer than three samples or they do not show a peak (no downward
+    curvature, or a vertex more than one DOF beyond them)."""
+    recent = samples[-n:]
+    if len(recent) < 3:
+        return None
+    w = np.array([x.wd for x in recent])
+    y = np.array([x.s for x in recent], dtype=float)
+    if w.max() - w.min() <= 0 or not np.all(np.isfinite(y)):
+        return None
+    x = (w - w.mean()) / dof                     # conditioned abscissa
+    a, b, _ = np.polyfit(x, y, 2)
+    if not a < -1e-3 * float(np.max(np.abs(y))):     # a peak of about a DOF, not a rounding
+        return None
+    peak = float(w.mean() - b / (2 * a) * dof)
+    if not (w.min() - dof <= peak <= w.max() + dof):
+        return None
+    return peak
 
 
 class FocusLaw:
@@ -231,6 +256,7 @@ class AdamLaw(FocusLaw):
         self.delta, self.eps, self.dither = delta, eps, dither
         self.prominence, self.window, self.max_frames = prominence, window, max_frames
         self.converge = converge            # False: keep tracking (never stops)
+        self.keep = 256                     # tracking: samples kept (the rest is history)
         self.m = self.v = 0.0
         self.xi = 0.0
         self.sign = 1.0
@@ -246,6 +272,8 @@ class AdamLaw(FocusLaw):
     def update(self, sample: Sample) -> Decision:
         prev = self.samples[-1]
         self.samples.append(sample)
+        if not self.converge and len(self.samples) > 2 * self.keep:
+            del self.samples[:-self.keep]
         dxi = sample.wd - prev.wd
         g = (sample.s - prev.s) / dxi if dxi != 0 else 0.0
         self.m = self.beta1 * self.m + (1 - self.beta1) * g

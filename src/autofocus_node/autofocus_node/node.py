@@ -7,7 +7,9 @@ Reads ``sem/image`` with its ``sem/state`` (paired by stamp) and commands
 from the κ-rule step with the gain ×``execution_gain``, restarted when the ROI changes),
 ``autofocus/track`` (Adam tracking in the ROI, depth every frame), ``autofocus/cancel`` and
 ``autofocus/topography`` (depth map, step heights and inclination from one focus sweep).
-Publishes ``autofocus/depth`` (Range, the in-focus WD, stamped with its frame),
+Publishes ``autofocus/depth`` (Range, the in-focus WD, stamped with its frame), while
+tracking ``autofocus/depth_fit`` (the same from a parabola through the last samples: less
+noisy, lagging),
 ``autofocus/depth_map`` (32FC1, metres) and ``autofocus/status`` every frame.
 """
 
@@ -24,7 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Command, FocusJob
-from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw
+from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
 from sem_ros.conversions import image_msg
@@ -68,6 +70,8 @@ class AutofocusNode(Node):
         p.declare('track_dither', 0.3, 'tracking: probe WD alternately ±dither around the '
                   'estimate [DOF] (0: the paper\'s Algorithm 1)', lo=0.0, hi=5.0)
         p.declare('track_alpha', 0.25, 'tracking: Adam step α [DOF]', lo=0.001, hi=10.0)
+        p.declare('track_fit_samples', 10, 'tracking: autofocus/depth_fit is the peak of a '
+                  'parabola through this many samples (0: not published)', lo=0, hi=200)
         p.declare('search_steps', [100, 20, 1], 'coarse-to-fine step sizes [focus steps]')
         p.declare('search_half_range', 500, 'coarse sweep half range [focus steps]', lo=1,
                   hi=4000)
@@ -92,6 +96,7 @@ class AutofocusNode(Node):
         self.pub_wd = self.create_publisher(Float64, 'sem/working_distance_cmd', 10)
         self.pub_step = self.create_publisher(Int32, 'sem/focus_step_cmd', 10)
         self.pub_depth = self.create_publisher(Range, 'autofocus/depth', 10)
+        self.pub_depth_fit = self.create_publisher(Range, 'autofocus/depth_fit', 10)
         self.pub_map = self.create_publisher(Image, 'autofocus/depth_map', 2)
         self.status = StatusPublisher(self, 'autofocus/status')
         self.create_service(Trigger, 'autofocus/run', self._on_run)
@@ -154,7 +159,11 @@ class AutofocusNode(Node):
         self.wd = state['working_distance']
         self.frames += 1
         t = frame.t
-        if self.mode == 'idle':
+        if self.mode == 'idle':            # the focus measure still shown, of every frame
+            try:
+                self.last_sharpness = sharpness(arr, self.params['sharpness'], self.roi)
+            except RoiError:
+                self.last_sharpness = math.nan
             self._report('idle', state)
             return
         if self.expected is not None and abs(self.wd - self.expected) > WD_TOLERANCE:
@@ -272,6 +281,10 @@ class AutofocusNode(Node):
         self.expected = wd
         self.pub_wd.publish(Float64(data=wd))
         self._publish_depth(self.tracker.estimate, img)
+        n = self.params['track_fit_samples']
+        fit = tracking_peak(self.tracker.samples, n, self.tracker.ctx.dof) if n else None
+        if fit is not None:
+            self._publish_depth(fit, img, self.pub_depth_fit)
         self._report('tracking', state)
 
     # -- topography ----------------------------------------------------------------------
@@ -386,13 +399,13 @@ class AutofocusNode(Node):
 
     # -- outputs -------------------------------------------------------------------------
 
-    def _publish_depth(self, wd: float, img: Image) -> None:
+    def _publish_depth(self, wd: float, img: Image, pub=None) -> None:
         msg = Range(radiation_type=Range.ULTRASOUND, field_of_view=0.0,
                     min_range=float(self.params['wd_min']),
                     max_range=float(self.params['wd_max']), range=float(wd))
         msg.header.stamp = img.header.stamp
         msg.header.frame_id = 'sem_pole_piece'
-        self.pub_depth.publish(msg)
+        (pub or self.pub_depth).publish(msg)
 
     def _report(self, message: str, state: dict, **values) -> None:
         frames = self.job.frames if self.job is not None else values.pop('frames', 0)

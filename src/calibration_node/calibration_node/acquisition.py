@@ -29,6 +29,7 @@ drift of the object is measured (image, and truth in simulation) for each model.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,6 +162,7 @@ class Convergence:
         self.window: list[float] = []          # depth errors of the good frames so far
         self.samples: list[np.ndarray] = []
         self.errors: list[np.ndarray] = []
+        self.measured: list[float] = []         # the better depth errors, if given
 
     @property
     def converged(self) -> bool:
@@ -174,32 +176,42 @@ class Convergence:
     def averaged(self) -> bool:
         return len(self.samples) >= self.s.average_frames
 
-    def frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray) -> None:
+    def frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray,
+              depth: float | None = None) -> None:
         """``error_cam``: the servo's error in the camera frame [m] (x, y image, z depth;
-        z NaN when the depth is not measured)."""
+        z NaN when the depth is not measured); the convergence rule judges it. ``depth``: a
+        better measurement of the depth error (autofocus/depth_fit), recorded instead of z."""
         if not error_px <= self.s.converge_px:
             self.reset()
         elif not self.converged:
             self.window.append(float(error_cam[2]))
         else:
             self.samples.append(np.asarray(q, dtype=float))
-            self.errors.append(np.asarray(error_cam, dtype=float))
+            self.errors.append(np.array(error_cam, dtype=float))
+            if depth is not None:
+                self.measured.append(float(depth))
 
     def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
         """The averaged joints, with the averaged residual centring error removed through
         the model's stage axes: q_p − A⁻¹ ⁰R_c ē (the TCP was at the fixed point plus
         ⁰R_c ē). The stage axes' error is second order here (ē is µm)."""
         q = np.mean(self.samples, axis=0)
-        e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
-        e = np.where(np.isfinite(e), e, 0.0)
+        e = self.residual()
         _, A = model.prismatic_map(q)
         out = q.copy()
         out[:3] -= np.linalg.solve(A, np.asarray(R_base_cam, dtype=float) @ e)
         return out
 
     def residual(self) -> np.ndarray:
-        """Mean camera-frame error over the collected frames [m]."""
-        e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
+        """Mean camera-frame error over the collected frames [m]; its depth, when better
+        measurements were given, is the last finite one (a fit over the recent samples: the
+        window of the averaged joints when both span the same time)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)      # an all-NaN depth column
+            e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
+        good = [d for d in self.measured if math.isfinite(d)]
+        if good:
+            e[2] = good[-1]
         return np.where(np.isfinite(e), e, 0.0)
 
 
@@ -245,12 +257,14 @@ class PointLinkAcquisition:
 
     # -- events --------------------------------------------------------------------------
 
-    def servo_frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray) -> None:
+    def servo_frame(self, error_px: float, error_cam: np.ndarray, q: np.ndarray,
+                    depth: float | None = None) -> None:
         """One servoed frame: its image error [px], camera-frame error [m] (z: depth, NaN
-        when not measured) and the joints at the time."""
+        when not measured), the joints at the time and, if any, the better measured depth
+        error to record (``Convergence.frame``)."""
         self.error_px, self.error_depth = error_px, float(error_cam[2])
         if self.phase == 'converge':
-            self.convergence.frame(error_px, error_cam, q)
+            self.convergence.frame(error_px, error_cam, q, depth)
 
     def step(self, t: float, q: np.ndarray) -> Action | None:
         """Advance at ROS time t with the measured joints q; the action to take, if any."""

@@ -7,7 +7,9 @@
   (``/joint_trajectory_controller/joint_trajectory``, servo off) and re-centring by the servo
   (``/visual_servo/enable``); converged configurations are averaged and written to
   ``dataset_file`` (the CSV of INTERFACES.md) as they come, and the whole acquisition is
-  recorded as a bag into ``bag_dir`` (``scripts/record.sh``).
+  recorded as a bag into ``bag_dir`` (``scripts/record.sh``); each recorded configuration is
+  also published on ``/calibration/configuration``. With ``acquire_from: topic`` the acquire
+  collects those from others (a replayed acquisition) instead of driving the robot.
 - ``/calibration/solve`` calibrates from ``dataset_file`` with ``calibration_node.point_link``
   in a worker thread, writes ``model_file`` and a report into ``report_dir``.
 - ``/calibration/validate`` drives the open-loop sinusoidal rotation for the nominal and the
@@ -110,6 +112,9 @@ class CalibrationNode(Node):
         p.declare('use_autofocus', True, 'acquisition: autofocus tracking holds the depth')
         p.declare('settle_depths', 20, 'autofocus depths to wait for after tracking starts, '
                   'before the reference depth is taken', lo=1, hi=10000)
+        p.declare('acquire_from', 'robot', 'acquire: drive the robot (robot), or collect the '
+                  'configurations others publish on calibration/configuration, e.g. a '
+                  'replayed acquisition (topic)', choices=['robot', 'topic'])
         p.declare('set_reference', True, 'acquisition: take the servo reference at the start')
         p.declare('bag_dir', '', 'acquisition: record the graph into this bag directory '
                   '(empty: no bag)')
@@ -139,6 +144,10 @@ class CalibrationNode(Node):
                                  latched)
         self.create_subscription(DiagnosticStatus, 'robot/status', self._robot_status, latched)
         self.create_subscription(Range, 'autofocus/depth', self._depth, 10)
+        self.create_subscription(Range, 'autofocus/depth_fit', self._depth_fit, 10)
+        self.create_subscription(JointState, 'calibration/configuration', self._configuration,
+                                 50)
+        self.pub_config = self.create_publisher(JointState, 'calibration/configuration', 10)
         self.sub_truth = None                  # sim/tcp_pose, while validating only
         self.pub_traj = self.create_publisher(
             JointTrajectory, 'joint_trajectory_controller/joint_trajectory', 10)
@@ -156,6 +165,9 @@ class CalibrationNode(Node):
         self.refused_before: int | None = None  # … when our last trajectory was sent
         self.depths = 0
         self.depth_t = -math.inf
+        self.fit: tuple[float, float] | None = None       # autofocus/depth_fit (m, stamp s)
+        self.fit_ref: float | None = None                  # … at the servo reference
+        self.collected: list[np.ndarray] | None = None     # acquire_from topic: received
         self.job: Iterator | None = None
         self.job_name = ''
         self.acq: PointLinkAcquisition | None = None
@@ -211,6 +223,32 @@ class CalibrationNode(Node):
         self.depths += 1
         self.depth_t = max(self.depth_t, stamp_ns(msg.header.stamp) * 1e-9)
 
+    def _configuration(self, msg: JointState) -> None:
+        if self.collected is None:               # not collecting (or our own, from robot)
+            return
+        pos = dict(zip(msg.name, msg.position, strict=False))   # a short list: NaN below
+        q = np.array([pos.get(n, math.nan) for n in JOINTS], dtype=float)
+        if not np.all(np.isfinite(q)):
+            self.get_logger().error(f'calibration/configuration without finite {JOINTS}: '
+                                    f'ignored (names {list(msg.name)})')
+            return
+        self.collected.append(q)
+
+    def _depth_fit(self, msg: Range) -> None:
+        if math.isfinite(msg.range):
+            self.fit = (float(msg.range), stamp_ns(msg.header.stamp) * 1e-9)
+
+    def _measured_depth(self, t: float) -> float | None:
+        """The depth error to record: autofocus/depth_fit against its value at the
+        reference (the servo's own error, from the noisier tracking estimate, decides when a
+        configuration has converged); None when the graph publishes no fit (then z is
+        recorded), NaN when the last one is too old (that frame's depth is not averaged)."""
+        if self.fit_ref is None:
+            return None
+        if self.fit is None or t - self.fit[1] > self.params['depth_age']:
+            return math.nan
+        return self.fit[0] - self.fit_ref
+
     def _servo_error(self, msg: Vector3Stamped) -> None:
         e = msg.vector
         if self.q is None or not math.isfinite(self.pixel_size):
@@ -219,10 +257,11 @@ class CalibrationNode(Node):
         t = stamp_ns(msg.header.stamp) * 1e-9
         fresh = self.params['use_autofocus'] and t - self.depth_t <= self.params['depth_age']
         err = np.array([e.x, e.y, e.z if fresh else math.nan])
+        depth = self._measured_depth(t) if fresh else None
         if self.acq is not None:
-            self.acq.servo_frame(err_px, err, self.q)
+            self.acq.servo_frame(err_px, err, self.q, depth)
         if self.convergence is not None:
-            self.convergence.frame(err_px, err, self.q)
+            self.convergence.frame(err_px, err, self.q, depth)
         self.values.update(residual_px=err_px, depth_error=float(err[2]))
 
     def _object(self, msg: PointStamped) -> None:
@@ -265,8 +304,15 @@ class CalibrationNode(Node):
             self._nominal()
         except ModelError as exc:
             return self._refuse(response, 'acquire', str(exc))
+        n = self.params['n_configurations']
+        if self.params['acquire_from'] == 'topic':
+            self._start_job('acquiring', self._collect_job())
+            response.success = True
+            response.message = f'collecting {n} configurations from calibration/configuration'
+            self.get_logger().info(response.message)
+            return response
         return self._launch(response, 'acquiring', self._acquire_job(),
-                            f'acquiring {self.params["n_configurations"]} configurations')
+                            f'acquiring {n} configurations')
 
     def _on_validate(self, request, response):
         if self._busy(response):
@@ -433,7 +479,10 @@ class CalibrationNode(Node):
             return
         bag = repo_path(bag)
         root = find_root()
-        self.recorder = ManagedProcess('recorder', [root / 'scripts' / 'record.sh', bag],
+        argv = [root / 'scripts' / 'record.sh', bag]
+        if self.get_parameter('use_sim_time').value:        # stamps in ROS time: replayable
+            argv += ['--ros-args', '-p', 'use_sim_time:=true']
+        self.recorder = ManagedProcess('recorder', argv,
                                        bag.parent / f'{bag.name}.log', cwd=root).start()
         self.get_logger().info(f'recording the acquisition into {bag}')
 
@@ -463,6 +512,7 @@ class CalibrationNode(Node):
                 while self._now() < t_next:
                     yield
         self.servo_state, self.servo_reference = 'idle', True    # ahead of its next status
+        self.fit_ref = self.fit[0] if self.fit is not None else None
 
     def _prepare(self, reference: bool) -> Iterator:
         """Autofocus tracking on (and settle_depths depths seen: it starts from the global
@@ -501,6 +551,37 @@ class CalibrationNode(Node):
                     raise JobFailed(f'{what}: {action.value}')
         finally:
             self.acq = None
+
+    def _collect_job(self) -> Iterator:
+        """acquire_from topic: the data set from calibration/configuration, written as it
+        comes; done at n_configurations, or when none came for configuration_timeout wall
+        seconds (a replay that ended: ROS time stops with it)."""
+        p = self.params
+        out = repo_path(p['dataset_file'])
+        out.parent.mkdir(parents=True, exist_ok=True)
+        n, timeout = p['n_configurations'], p['configuration_timeout']
+        self.collected, seen, t_last = [], 0, time.monotonic()
+        self.values.update(configurations_total=n, configurations_done=0, skipped=0)
+        try:
+            while len(self.collected) < n:
+                if len(self.collected) > seen:
+                    seen, t_last = len(self.collected), time.monotonic()
+                    save_dataset(out, np.array(self.collected))
+                    self.values['configurations_done'] = seen
+                    self.get_logger().info(f'configuration {seen} of {n} received')
+                elif time.monotonic() - t_last > timeout:
+                    if not self.collected:
+                        raise JobFailed(f'no configuration on calibration/configuration '
+                                        f'within {timeout:.0f} s')
+                    return (f'acquired: {seen} of {n} configurations from '
+                            f'calibration/configuration (none for {timeout:.0f} s)')
+                yield
+            return f'acquired: {n} of {n} configurations from calibration/configuration'
+        finally:
+            if self.collected:
+                save_dataset(out, np.array(self.collected[:n]))
+                self.values['configurations_done'] = min(len(self.collected), n)
+            self.collected = None
 
     def _acquire_job(self) -> Iterator:
         p = self.params
@@ -541,6 +622,9 @@ class CalibrationNode(Node):
                     servo_on = True
                 elif action.kind == 'recorded':
                     save_dataset(out, np.array(acq.recorded))
+                    msg = JointState(name=JOINTS, position=[float(v) for v in action.value])
+                    msg.header.stamp = self.get_clock().now().to_msg()
+                    self.pub_config.publish(msg)
                     e = acq.convergence_residual * 1e6
                     log.info(f'configuration {acq.index} of {acq.total} recorded '
                              f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '

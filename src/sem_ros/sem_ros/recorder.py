@@ -2,7 +2,8 @@
 
 With no topic named, every topic discovered is recorded, including topics that appear later.
 Messages are stored as the CDR bytes received, stamped with the node's clock at reception (ROS
-time when ``use_sim_time`` is set, like ``ros2 bag record --use-sim-time``), under the type name
+time when ``use_sim_time`` is set, like ``ros2 bag record --use-sim-time``: what comes before
+the first ``/clock`` is written with its time), under the type name
 and RIHS01 type-description hash their publishers announce. SIGINT or SIGTERM: the recorder
 takes what is already queued, finalises the bag (metadata.yaml included) and exits 0. A bad
 output directory is one error line and exit code 2.
@@ -70,6 +71,7 @@ class Recorder(Node):
         self.received = 0
         self._skipped: set[str] = set()
         self._subs = {}
+        self._early: list[tuple[str, bytes]] = []
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD, self.discover, clock=wall)
         self.create_timer(PROGRESS_PERIOD, self.progress, clock=wall)
@@ -117,8 +119,19 @@ class Recorder(Node):
         self.get_logger().info(f'recording {topic} [{msgtype}]')
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        self.writer.write(topic, self.get_clock().now().nanoseconds, data)
         self.received += 1
+        now = self.get_clock().now().nanoseconds
+        if now == 0:              # use_sim_time, no /clock yet: held until the first one
+            self._early.append((topic, data))
+            return
+        self.flush_early(now)
+        self.writer.write(topic, now, data)
+
+    def flush_early(self, stamp: int) -> None:
+        """Write the messages received before ROS time started, stamped ``stamp``."""
+        early, self._early = self._early, []
+        for topic, data in early:
+            self.writer.write(topic, stamp, data)
 
     def progress(self) -> None:
         self.get_logger().info(
@@ -162,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
         drain(executor, node)
+        if node._early:
+            node.get_logger().warning(f'{len(node._early)} messages came before any /clock: '
+                                      'stamped 0')
+            node.flush_early(0)
     finally:
         writer.close()
         total = sum(writer.counts.values())
