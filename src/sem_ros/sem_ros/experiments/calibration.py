@@ -20,7 +20,9 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_srvs.srv import Trigger
 
+from sem_core.bag import BagError
 from sem_ros.experiments import ExperimentFailed
+from sem_ros.experiments.run_report import RunSeries, write_run_plots
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 STAGES = ('focus', 'acquire', 'solve', 'validate')
@@ -124,6 +126,13 @@ def run(args, out: Path, say) -> dict:
     summary['wall_s'] = round(time.monotonic() - t_start, 1)
     summary['bag'] = str(out / 'bag')
     _print_summary(summary, say)
+    if (out / 'bag' / 'metadata.yaml').is_file():
+        say('report: reading the bag for its plots')
+        try:
+            summary['report'] = str(write_report(out, summary))
+        except BagError as exc:
+            raise ExperimentFailed(f'report: {exc}') from None
+        say(f'report: {summary["report"]}')
     if unclean:
         raise ExperimentFailed(f'not stopped cleanly within 2 s: {", ".join(unclean)}')
     return summary
@@ -237,3 +246,45 @@ def _print_summary(s: dict, say) -> None:
             s.get('configurations_requested'), um('rms_residual_m'),
             um('open_loop_max_error_nominal_m'), um('open_loop_max_error_calibrated_m'),
             s.get('wall_s', 0.0)))
+
+
+def write_report(out: Path, s: dict) -> Path:
+    """``report/experiment.md``: the summary's figures, the run's plots from the bag (focus,
+    servo error, sample frames), then the solver's and the validation's own reports."""
+    rep = out / 'report'
+    drawn = write_run_plots(RunSeries.from_bag(out / 'bag'), rep)
+
+    def um(key):
+        v = s.get(key)
+        return '–' if v is None or (isinstance(v, float) and math.isnan(v)) else \
+            f'{v * 1e6:.2f} µm'
+    rows = [('frames to focus (global autofocus)', s.get('frames_to_focus', '–')),
+            ('configurations used / requested',
+             f'{s.get("configurations_used", "–")} / {s.get("configurations_requested")}'),
+            ('configurations skipped', s.get('configurations_skipped', '–')),
+            ('r.m.s. residual', um('rms_residual_m')),
+            ('held-out r.m.s. prediction error', um('holdout_rms_m')),
+            ('open-loop max error, nominal model (truth)', um('open_loop_max_error_nominal_m')),
+            ('open-loop max error, calibrated model (truth)',
+             um('open_loop_max_error_calibrated_m')),
+            ('real-time factor', s.get('real_time_factor')),
+            ('wall time', f'{s.get("wall_s", 0.0):.0f} s')]
+    lines = [f'# Point-link calibration experiment: {out.name}', '',
+             '| figure | value |', '|---|---|']
+    lines += [f'| {k} | {v} |' for k, v in rows]
+    lines.append('')
+    for title, name in drawn:
+        lines += [f'## {title}', '', f'![{title}]({name})', '']
+    if (rep / 'report.md').is_file():
+        lines += ['## Calibration', '', 'Parameter table, identifiability and residuals: '
+                  '[report.md](report.md).', '']
+        if (rep / 'residuals.png').is_file():
+            lines += ['![Residual per configuration](residuals.png)', '']
+    if (rep / 'validation.md').is_file():
+        lines += ['## Open-loop validation', '', 'Figures: [validation.md](validation.md); '
+                  'samples: open_loop_drift.csv.', '']
+        if (rep / 'open_loop_drift.png').is_file():
+            lines += ['![Open-loop drift, nominal vs calibrated](open_loop_drift.png)', '']
+    path = rep / 'experiment.md'
+    path.write_text('\n'.join(lines))
+    return path

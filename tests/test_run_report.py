@@ -1,0 +1,86 @@
+"""The run report's series and plots from a bag written here (no ROS process)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sem_core.bag import BagWriter, message_class, serialize
+from sem_ros.experiments.run_report import RunSeries, write_run_plots
+
+T = {name: message_class(name) for name in (
+    'builtin_interfaces/msg/Time', 'std_msgs/msg/Header', 'rosgraph_msgs/msg/Clock',
+    'sensor_msgs/msg/JointState', 'sensor_msgs/msg/Image', 'sensor_msgs/msg/Range',
+    'diagnostic_msgs/msg/DiagnosticStatus', 'diagnostic_msgs/msg/KeyValue',
+    'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/Vector3')}
+
+
+def stamp(t: float):
+    return T['builtin_interfaces/msg/Time'](sec=int(t), nanosec=int(round(t % 1 * 1e9)))
+
+
+def header(t: float):
+    return T['std_msgs/msg/Header'](stamp=stamp(t), frame_id='sem_image')
+
+
+def write_bag(path, frames=10):
+    """A run of ``frames`` frames 0.5 s apart starting at ROS time 100 s, recorded on a wall
+    clock that starts at 5 000 s and runs at a quarter of ROS time's rate."""
+    def wall_ns(t):
+        return int((5000.0 + (t - 100.0) / 4) * 1e9)
+
+    topics = {'/clock': 'rosgraph_msgs/msg/Clock', '/sem/state': 'sensor_msgs/msg/JointState',
+              '/sem/image': 'sensor_msgs/msg/Image', '/autofocus/depth': 'sensor_msgs/msg/Range',
+              '/autofocus/status': 'diagnostic_msgs/msg/DiagnosticStatus',
+              '/visual_servo/error': 'geometry_msgs/msg/Vector3Stamped'}
+    with BagWriter(path) as w:
+        for topic, msgtype in topics.items():
+            w.add_topic(topic, msgtype)
+
+        def put(topic, t, msg):
+            w.write(topic, wall_ns(t), serialize(msg, topics[topic]))
+        for k in range(frames):
+            t = 100.0 + 0.5 * k
+            put('/clock', t, T['rosgraph_msgs/msg/Clock'](clock=stamp(t)))
+            wd = 9.6e-3 + k * 1e-6
+            put('/sem/state', t, T['sensor_msgs/msg/JointState'](
+                header=header(t), name=['working_distance', 'magnification'],
+                position=np.array([wd, 4000.0]), velocity=np.zeros(0), effort=np.zeros(0)))
+            img = np.full((8, 12), k, np.uint8)
+            put('/sem/image', t, T['sensor_msgs/msg/Image'](
+                header=header(t), height=8, width=12, encoding='mono8', is_bigendian=0,
+                step=12, data=img.ravel()))
+            put('/autofocus/depth', t, T['sensor_msgs/msg/Range'](
+                header=header(t), radiation_type=1, field_of_view=0.0, min_range=3e-3,
+                max_range=5e-2, range=wd - 2e-6, variance=0.0))
+            kv = T['diagnostic_msgs/msg/KeyValue']
+            put('/autofocus/status', t + 0.2, T['diagnostic_msgs/msg/DiagnosticStatus'](
+                level=0, name='autofocus_node', message='tracking', hardware_id='',
+                values=[kv(key='sharpness', value=f'{100.0 + k}'),
+                        kv(key='frames', value=str(k))]))
+            put('/visual_servo/error', t, T['geometry_msgs/msg/Vector3Stamped'](
+                header=header(t), vector=T['geometry_msgs/msg/Vector3'](
+                    x=3e-6 / (k + 1), y=0.0, z=float('nan'))))
+
+
+def test_series_in_ros_time_and_plots(tmp_path):
+    write_bag(tmp_path / 'bag')
+    run = RunSeries.from_bag(tmp_path / 'bag', n_frames=4)
+    assert run.t0 == 100.0
+    assert len(run.wd) == len(run.depth) == len(run.servo) == len(run.sharpness) == 10
+    # the unstamped status: its reception (wall) time mapped through /clock to ROS time
+    t = np.array([s[0] for s in run.sharpness])
+    assert np.allclose(t, 100.2 + 0.5 * np.arange(10), atol=1e-6)
+    assert [s[1] for s in run.sharpness] == [100.0 + k for k in range(10)]
+    # four frames evenly spaced over ten: the first and the last among them
+    assert [int(img[0, 0]) for _, img in run.frames] == [0, 3, 6, 9]
+    drawn = write_run_plots(run, tmp_path / 'report')
+    assert [name for _, name in drawn] == ['focus.png', 'servo_error.png', 'frames.png']
+    for _, name in drawn:
+        assert (tmp_path / 'report' / name).stat().st_size > 1000
+
+
+def test_a_bag_without_those_topics_draws_nothing(tmp_path):
+    with BagWriter(tmp_path / 'bag') as w:
+        w.add_topic('/other', 'sensor_msgs/msg/Range')
+    run = RunSeries.from_bag(tmp_path / 'bag')
+    assert write_run_plots(run, tmp_path / 'report') == []
