@@ -40,3 +40,5 @@ calibration_node:
     average_frames: 20            # 10 s: the window of autofocus/depth_fit (10 samples, one
                                   # every other frame), whose last value is recorded
     configuration_timeout: 180.0
+    validate_period: 120.0        # s: the sinusoids at half the default speeds (the robot's
+                                  # following error adds to the model's at 60 s)

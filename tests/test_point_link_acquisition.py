@@ -18,12 +18,14 @@ from calibration_node.acquisition import (
     AcquisitionSettings,
     Convergence,
     PointLinkAcquisition,
+    compensate_backlash,
     design_orientations,
     leg_trajectory,
     sinusoid_trajectory,
 )
 from calibration_node.point_link import PAPER_RANGES, PointLinkSolver, open_loop_error
 from sem_core.kinematics import KinematicModel
+from sem_core.transmission import follow_play
 
 ROOT = Path(__file__).resolve().parents[1]
 R_CAM = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])   # rpy (0, −π/2, 0)
@@ -158,3 +160,24 @@ def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):
     _run(acq, true, true.tcp_position(start) + np.array([5e-6, 0.0, 0.0]), stuck=True)
     assert acq.recorded == [] and acq.skipped == [0, 1, 2]
     assert acq.reason.startswith('0 of 3 configurations recorded, 3 skipped')
+
+
+def test_backlash_lead_puts_the_stage_on_its_target():
+    """A stage behind 2 µm of play follows a sinusoid of ±100 µm: commanded directly it lags
+    by half the play (1 µm) after every reversal; with the lead of compensate_backlash it is
+    within 0.1 µm of the target throughout."""
+    play = np.array([2e-6])
+    t = np.arange(1, 601) * 0.1
+    target = [(float(ti), np.array([100e-6 * math.sin(2 * math.pi * ti / 20.0)])) for ti in t]
+
+    def worst(points):
+        stage, err = np.zeros(1), 0.0
+        for (_, want), (_, drive) in zip(target, points, strict=True):
+            stage = follow_play(stage, drive, play)
+            err = max(err, float(abs(stage - want)[0]))
+        return err
+    plain, led = worst(target), worst(compensate_backlash(target, play))
+    print(f'stage error: plain {plain * 1e6:.2f} µm, with the lead {led * 1e6:.3f} µm')
+    assert plain == pytest.approx(1e-6, rel=0.05)
+    assert led < 0.1e-6
+    assert compensate_backlash(target, np.zeros(1)) is target

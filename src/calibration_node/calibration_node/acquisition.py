@@ -120,6 +120,22 @@ def sinusoid_trajectory(model: KinematicModel, q_start, ranges, period: float,
     return out
 
 
+def compensate_backlash(points: list[tuple[float, np.ndarray]], backlash,
+                        v_smooth: float = 2e-7) -> list[tuple[float, np.ndarray]]:
+    """Drive set-points that put the stages (behind a play of ``backlash`` per axis) on the
+    given targets: the drive leads each target by half the play in the direction the target
+    moves, b/2 · tanh(v / v_smooth) (a smooth crossing of the play where the motion reverses,
+    when the target is nearly still). Velocity by central differences of the points."""
+    half = np.asarray(backlash, dtype=float) / 2
+    if not np.any(half > 0) or len(points) < 2:
+        return points
+    t = np.array([p[0] for p in points])
+    q = np.array([p[1] for p in points])
+    v = np.gradient(q, t, axis=0)
+    drive = q + half * np.tanh(v / v_smooth)
+    return [(float(ti), qi) for ti, qi in zip(t, drive, strict=True)]
+
+
 @dataclass
 class AcquisitionSettings:
     n_configurations: int = 50

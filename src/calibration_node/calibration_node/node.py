@@ -48,6 +48,7 @@ from calibration_node.acquisition import (
     AcquisitionSettings,
     Convergence,
     PointLinkAcquisition,
+    compensate_backlash,
     sinusoid_trajectory,
 )
 from calibration_node.cli import calibrated_model, write_report
@@ -60,6 +61,7 @@ from calibration_node.point_link import (
 from calibration_node.validation import ValidationRun, write_validation
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.processes import ManagedProcess
+from sem_core.transmission import follow_play
 from sem_ros.background import Background, repo_path
 from sem_ros.conversions import stamp_ns
 from sem_ros.graph import find_root
@@ -105,6 +107,10 @@ class CalibrationNode(Node):
                   'this is skipped [s]', lo=1.0, hi=3600.0)
         p.declare('depth_age', 3.0, 'a servo frame\'s depth error counts only when an '
                   'autofocus/depth this recent exists [s]', lo=0.01, hi=60.0)
+        p.declare('backlash', [0.0] * 6, 'play between each drive (its encoder) and its axis '
+                  '[m, rad]: the axes\' true positions are estimated from joint_states by this '
+                  'dead band for the records, and the open-loop runs lead by half of it',
+                  validate=numbers(6, 'non-negative'))
         p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera frame '
                   'in the robot base frame, roll-pitch-yaw [rad] (as the visual servo\'s): the '
                   'residual centring error is removed from the recorded joints through it',
@@ -157,7 +163,8 @@ class CalibrationNode(Node):
         self.cli_stop = self.create_client(Trigger, 'robot/stop')
         self.solving = Background('solve')
         self.state = 'idle'
-        self.q: np.ndarray | None = None
+        self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
+        self.stage: np.ndarray | None = None      # the axes behind their play (estimated)
         self.pixel_size = math.nan
         self.servo_state = ''
         self.servo_reference = False
@@ -199,6 +206,8 @@ class CalibrationNode(Node):
             return
         if np.all(np.isfinite(q)):
             self.q = q
+            self.stage = q.copy() if self.stage is None else \
+                follow_play(self.stage, q, self.params['backlash'])
             if self.run is not None:
                 self.run.joints(q)
 
@@ -259,9 +268,9 @@ class CalibrationNode(Node):
         err = np.array([e.x, e.y, e.z if fresh else math.nan])
         depth = self._measured_depth(t) if fresh else None
         if self.acq is not None:
-            self.acq.servo_frame(err_px, err, self.q, depth)
+            self.acq.servo_frame(err_px, err, self.stage, depth)
         if self.convergence is not None:
-            self.convergence.frame(err_px, err, self.q, depth)
+            self.convergence.frame(err_px, err, self.stage, depth)
         self.values.update(residual_px=err_px, depth_error=float(err[2]))
 
     def _object(self, msg: PointStamped) -> None:
@@ -670,8 +679,9 @@ class CalibrationNode(Node):
                 if p['use_autofocus']:
                     yield from self._call(self.cli_track, SetBool.Request(data=False),
                                           'autofocus tracking off')
-                q0 = self.q.copy()
-                traj = sinusoid_trajectory(model, q0, p['ranges'], p['validate_period'])
+                q0 = self.stage.copy()
+                traj = compensate_backlash(sinusoid_trajectory(
+                    model, q0, p['ranges'], p['validate_period']), p['backlash'])
                 run = ValidationRun(name, self._now())
                 self.run = run
                 self._send_trajectory(traj)

@@ -21,6 +21,7 @@ import numpy as np
 
 from robot_driver_node.backends.base import JointLimits, RobotBackend, RobotCapabilities
 from sem_core.kinematics import KinematicModel
+from sem_core.transmission import follow_play
 
 __all__ = ['SimRobot', 'SimRobotConfig']
 
@@ -170,6 +171,4 @@ class SimRobot(RobotBackend):
             v_new = np.where(over, 0.0, v_new)
         self.x, self.v = x_new, v_new
         # Backlash: the stage follows the drive with a dead band of the play.
-        half = self.c.backlash / 2
-        self.stage = np.where(self.x > self.stage + half, self.x - half,
-                              np.where(self.x < self.stage - half, self.x + half, self.stage))
+        self.stage = follow_play(self.stage, self.x, self.c.backlash)
