@@ -258,6 +258,7 @@ class SemCameraNode(Node):
         self.get_logger().info(f'{self.caps.name} {instrument}: scene {scene}, '
                                f'×{p["magnification"]:g}, '
                                f'{p["width"]}×{p["height"]} px, WD {wd0 * 1e3:.3f} mm')
+        self._publishing = threading.Lock()
         self._thread = threading.Thread(target=self._scan_loop, name='scan', daemon=True)
         self._thread.start()
 
@@ -390,9 +391,10 @@ class SemCameraNode(Node):
                 log.error(f'acquisition error: {exc!r}', throttle_duration_sec=5.0)
                 time.sleep(0.5)
                 continue
-            if self.stop.is_set():
-                break
-            self._publish(acq)
+            with self._publishing:                 # never while shutdown() runs
+                if self.stop.is_set():
+                    break
+                self._publish(acq)
 
     def _publish(self, acq) -> None:
         stamp = Time(nanoseconds=int(round(acq.stamp * 1e9))).to_msg()
@@ -420,9 +422,12 @@ class SemCameraNode(Node):
                             render_ms=1e3 * sum(acq.timings.values()))
 
     def shutdown(self) -> None:
-        self.stop.set()
+        with self._publishing:        # a frame being published is finished, no other starts
+            self.stop.set()
         self.backend.abort()
         self._thread.join(timeout=1.5)
+        if self._thread.is_alive():   # still rendering: it publishes nothing more (stop is set)
+            self.get_logger().warning('the scan thread is still rendering; not waiting for it')
         self.backend.close()
 
 
