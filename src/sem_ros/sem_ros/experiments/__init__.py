@@ -24,6 +24,15 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     'calibration': ('sem_ros.experiments.calibration',
                     'the point-link calibration paper end to end: autofocus, acquisition of '
                     'N configurations, solve, open-loop validation (main job)'),
+    'autofocus': ('sem_ros.experiments.autofocus',
+                  'global autofocus on the simulated SEM: servo, model and Adam against the '
+                  'iterative search (frames, time, focus error against truth)'),
+    'topography': ('sem_ros.experiments.topography',
+                   'depth from focus over the frame: step heights of the step sample and the '
+                   'inclination of a plane, against the scenes'),
+    'recordings': ('sem_ros.experiments.recordings',
+                   'make the small recordings of the replay tests (scripts/make_recordings.sh '
+                   'writes them into tests/data/replay)'),
     'graph': ('sem_ros.experiments.graph_check',
               'start every node and the recorder, record the graph, list what was recorded'),
 }

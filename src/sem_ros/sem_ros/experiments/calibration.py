@@ -18,11 +18,11 @@ from pathlib import Path
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from std_srvs.srv import Trigger
 
 from sem_core.bag import BagError
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import RunSeries, write_run_plots
+from sem_ros.experiments.steps import call, number, values, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 STAGES = ('focus', 'acquire', 'solve', 'validate')
@@ -38,17 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='simulated seconds per wall second (default 4)')
     parser.add_argument('--stop-after', choices=STAGES, default='validate',
                         help='last stage to run (default: all)')
-
-
-def values(msg: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
-
-
-def number(msg: DiagnosticStatus, key: str) -> float:
-    try:
-        return float(values(msg).get(key, 'nan'))
-    except ValueError:
-        return math.nan
 
 
 def start_graph(graph: Graph, out: Path, n_configurations: int, rtf: float,
@@ -70,27 +59,6 @@ def start_graph(graph: Graph, out: Path, n_configurations: int, rtf: float,
         graph.start_node(node, '--params-file', params, *args.get(node, []),
                          *extra.get(node, []))
     return inboxes
-
-
-def wait_state(inbox: Inbox, done, timeout: float, what: str, since: int,
-               progress=None) -> DiagnosticStatus:
-    """The first status from index ``since`` for which done(msg) holds; ``progress(msg)`` on
-    every other one."""
-    t_end = time.monotonic() + timeout
-    i = since
-    while True:
-        left = t_end - time.monotonic()
-        if left <= 0:
-            raise ExperimentFailed(f'{what}: not within {timeout:.0f} s')
-        try:
-            msg = inbox.wait(timeout=min(left, 5.0), since=i, what=what)
-        except WaitTimeout:
-            continue
-        i = inbox.messages.index(msg, i) + 1
-        if done(msg):
-            return msg
-        if progress is not None:
-            progress(msg)
 
 
 def run(args, out: Path, say) -> dict:
@@ -138,23 +106,10 @@ def run(args, out: Path, say) -> dict:
     return summary
 
 
-def _call(graph: Graph, name: str, retry_on: str = '', patience: float = 60.0) -> str:
-    """Call a Trigger service; a refusal containing ``retry_on`` (a node not ready yet) is
-    retried for ``patience`` seconds."""
-    t_end = time.monotonic() + patience
-    while True:
-        res = graph.probe.call(name, Trigger, timeout=30)
-        if res.success:
-            return res.message
-        if not retry_on or retry_on not in res.message or time.monotonic() > t_end:
-            raise ExperimentFailed(f'{name} refused: {res.message}')
-        time.sleep(0.5)
-
-
 def global_focus(graph, st, say) -> dict:
     af = st['autofocus_node']
     n0 = len(af)
-    _call(graph, '/autofocus/run')
+    call(graph, '/autofocus/run')
     say('global autofocus on the sphere')
     msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
                      m.message.startswith('failed'), 300, 'global autofocus', n0)
@@ -177,7 +132,7 @@ def global_focus(graph, st, say) -> dict:
 def acquire(graph, st, say) -> dict:
     cal = st['calibration_node']
     n0 = len(cal)
-    say(_call(graph, '/calibration/acquire', retry_on='no joint_states'))
+    say(call(graph, '/calibration/acquire', retry_on='no joint_states'))
     shown = {'done': -1, 't': 0.0}
 
     def progress(m):
@@ -205,7 +160,7 @@ def acquire(graph, st, say) -> dict:
 def solve(graph, st, say) -> dict:
     cal = st['calibration_node']
     n0 = len(cal)
-    say(_call(graph, '/calibration/solve'))
+    say(call(graph, '/calibration/solve'))
     msg = wait_state(cal, lambda m: m.message == 'solved' or m.message.startswith('failed'),
                      300, 'solve', n0)
     if msg.message != 'solved':
@@ -223,7 +178,7 @@ def solve(graph, st, say) -> dict:
 def validate(graph, st, say) -> dict:
     cal = st['calibration_node']
     n0 = len(cal)
-    say(_call(graph, '/calibration/validate', retry_on='no joint_states'))
+    say(call(graph, '/calibration/validate', retry_on='no joint_states'))
     started = wait_state(cal, lambda m: m.message.startswith('validating'), 60,
                          'validation start', n0)
     msg = wait_state(cal, lambda m: not m.message.startswith('validating'), 1800,

@@ -1,0 +1,155 @@
+"""The ``autofocus`` experiment: global autofocus on the simulated SEM, each law against the
+iterative search (the autofocus paper's comparison), over ROS.
+
+Starts ``sem_clock``, ``sem_camera_node`` (the particle sample at ×9000, 256², 180 ns) and
+``autofocus_node`` on simulated time, and the recorder (ROS time). For each law of ``--laws``
+and each start of ``--starts`` (offsets from the best focus, m; Adam, a local law, starts at a
+tenth of them) it sets ``method``, puts the column at the start, calls ``/autofocus/run``,
+waits for ``converged`` or ``failed`` and reads from ``/sim/sem_truth`` where the lens then
+focuses against the best focus. The output holds the bag, ``summary.json`` (per run and per
+law: frames, simulated seconds, focus error) and ``report/experiment.md`` (the table and the
+run's plots).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from sem_core.bag import BagError
+from sem_core.optics import depth_of_field_of_pixel
+from sem_ros.experiments import ExperimentFailed
+from sem_ros.experiments.run_report import RunSeries, write_run_plots
+from sem_ros.experiments.steps import call, number, wait_state
+from sem_ros.graph import Graph, WaitTimeout
+
+LAWS = ('servo', 'search', 'model', 'adam')
+SIZE, DWELL, MAG = 256, 180e-9, 9000.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--laws', nargs='+', choices=LAWS, default=list(LAWS))
+    parser.add_argument('--starts', nargs='+', type=float, default=[-400e-6, 300e-6],
+                        help='start offsets from the best focus [m] (Adam: a tenth)')
+    parser.add_argument('--real-time-factor', type=float, default=2.0)
+
+
+def named(msg: JointState, key: str) -> float:
+    return float(msg.position[list(msg.name).index(key)])
+
+
+def run(args, out: Path, say) -> dict:
+    t_start = time.monotonic()
+    runs = []
+    with Graph(out / 'logs') as graph:
+        truth = graph.probe.subscribe('/sim/sem_truth', JointState)
+        state = graph.probe.subscribe('/sem/state', JointState)
+        af = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+        sim = ('-p', 'use_sim_time:=true')
+        graph.start_node('sem_clock', '-p', f'real_time_factor:={args.real_time_factor}')
+        graph.start_node('sem_camera_node', *sim, '-p', 'scene:=particles',
+                         '-p', f'magnification:={MAG}', '-p', f'width:={SIZE}',
+                         '-p', f'height:={SIZE}', '-p', f'dwell_time:={DWELL}')
+        graph.start_node('autofocus_node', *sim)
+        try:
+            truth.wait_count(3, timeout=60)
+            af.wait(timeout=30, what='autofocus status')
+        except WaitTimeout as exc:
+            raise ExperimentFailed(f'the graph did not start: {exc}') from None
+        best = named(truth.last, 'best_focus_wd')
+        s = state.last
+        dof = depth_of_field_of_pixel(named(s, 'pixel_size'), best, named(s, 'aperture'))
+        say(f'particles at ×{MAG:g}, {SIZE}²: best focus {best * 1e3:.4f} mm, DOF '
+            f'{dof * 1e6:.1f} µm')
+        wd_pub = graph.probe.publisher('/sem/working_distance_cmd', Float64)
+        graph.probe.wait_for_subscriber('/sem/working_distance_cmd', timeout=30)
+        rec = graph.start_script('record.sh', str(out / 'bag'), '/sem/image', '/sem/state',
+                                 '/sim/sem_truth', '/autofocus/status', '/autofocus/depth',
+                                 '--ros-args', *sim, name='recorder')
+        time.sleep(3.0)
+        for law in args.laws:
+            ok = graph.probe.set_parameters('/autofocus_node', method=law)
+            if not ok[0].successful:
+                raise ExperimentFailed(f'method {law} refused: {ok[0].reason}')
+            for offset in args.starts:
+                start = best + (offset / 10 if law == 'adam' else offset)
+                runs.append(one_run(graph, state, truth, af, wd_pub, law, start, best, dof,
+                                    say))
+        rec.signal(signal.SIGINT)
+        if rec.wait(15) != 0:
+            raise ExperimentFailed(f'the recorder did not finish cleanly:\n{rec.log_text()}')
+    per_law = {}
+    for law in args.laws:
+        rs = [r for r in runs if r['law'] == law]
+        err = np.array([abs(r['error_m']) for r in rs])
+        per_law[law] = {'converged': sum(r['status'] == 'converged' for r in rs),
+                        'runs': len(rs), 'frames_mean': float(np.mean([r['frames'] for r in rs])),
+                        'seconds_mean': float(np.mean([r['seconds'] for r in rs])),
+                        'abs_error_max_m': float(err.max())}
+    summary = {'best_focus_wd_m': best, 'dof_m': dof, 'runs': runs, 'laws': per_law,
+               'wall_s': round(time.monotonic() - t_start, 1), 'bag': str(out / 'bag')}
+    try:
+        summary['report'] = str(write_report(out, summary))
+    except BagError as exc:
+        raise ExperimentFailed(f'report: {exc}') from None
+    search = per_law.get('search')
+    for law, v in per_law.items():
+        ratio = (f'; {v["frames_mean"] / search["frames_mean"]:.2f}× the search\'s frames'
+                 if search and law != 'search' else '')
+        say(f'{law}: {v["converged"]}/{v["runs"]} converged, {v["frames_mean"]:.1f} frames, '
+            f'{v["seconds_mean"]:.2f} s, |error| ≤ {v["abs_error_max_m"] * 1e6:.2f} µm{ratio}')
+    return summary
+
+
+def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict:
+    n0 = len(state)
+    wd_pub.publish(Float64(data=float(start)))
+    try:
+        state.wait(lambda m: abs(named(m, 'working_distance') - start) < 1e-9, since=n0,
+                   timeout=30, what=f'the start WD {start * 1e3:.4f} mm')
+    except WaitTimeout as exc:
+        raise ExperimentFailed(str(exc)) from None
+    n0 = len(af)
+    call(graph, '/autofocus/run')
+    msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
+                     m.message.startswith('failed'), 300, f'{law} autofocus', n0)
+    frames = int(number(msg, 'frames'))
+    n1 = len(truth)
+    try:
+        truth.wait_count(n1 + 2, timeout=30)        # a frame scanned at the result
+    except WaitTimeout as exc:
+        raise ExperimentFailed(str(exc)) from None
+    err = named(truth.last, 'lens_wd') - named(truth.last, 'best_focus_wd')
+    period = SIZE * SIZE * DWELL                    # scan time of a frame (flyback aside)
+    r = {'law': law, 'start_offset_m': start - best, 'status': msg.message, 'frames': frames,
+         'seconds': frames * period, 'error_m': err}
+    say(f'{law} from {(start - best) * 1e6:+.0f} µm: {msg.message} in {frames} frames, lens '
+        f'{err * 1e6:+.2f} µm from best focus (DOF/4 {dof / 4 * 1e6:.2f} µm)')
+    return r
+
+
+def write_report(out: Path, s: dict) -> Path:
+    rep = out / 'report'
+    drawn = write_run_plots(RunSeries.from_bag(out / 'bag'), rep)
+    lines = [f'# Autofocus experiment: {out.name}', '',
+             f'Particles at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; best focus '
+             f'{s["best_focus_wd_m"] * 1e3:.4f} mm, DOF {s["dof_m"] * 1e6:.1f} µm.', '',
+             '| law | start µm | result | frames | scan s | lens − best focus µm |',
+             '|---|---|---|---|---|---|']
+    for r in s['runs']:
+        lines.append(f'| {r["law"]} | {r["start_offset_m"] * 1e6:+.0f} | {r["status"]} | '
+                     f'{r["frames"]} | {r["seconds"]:.2f} | {r["error_m"] * 1e6:+.2f} |')
+    lines.append('')
+    for title, name in drawn:
+        lines += [f'## {title}', '', f'![{title}]({name})', '']
+    path = rep / 'experiment.md'
+    path.write_text('\n'.join(lines))
+    return path
+

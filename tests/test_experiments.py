@@ -1,0 +1,48 @@
+"""The smaller experiments end to end (scripts/experiment.sh), shortened: exit code, summary
+and report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def experiment(tmp_path, *args: str, timeout: float = 300) -> dict:
+    out = tmp_path / 'run'
+    proc = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), *args, '--out', str(out)],
+                          capture_output=True, text=True, timeout=timeout)
+    print(proc.stdout[-3000:])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['ok'] is True
+    assert (out / 'bag' / 'metadata.yaml').is_file()
+    return summary | {'out': out}
+
+
+def test_autofocus_experiment_focuses_within_a_quarter_dof(tmp_path):
+    s = experiment(tmp_path, 'autofocus', '--laws', 'model', 'search', '--starts', '3e-4')
+    assert [r['law'] for r in s['runs']] == ['model', 'search']
+    for r in s['runs']:
+        assert r['status'] == 'converged'
+        assert abs(r['error_m']) <= s['dof_m'] / 4
+    assert s['laws']['model']['frames_mean'] < s['laws']['search']['frames_mean']
+    report = (s['out'] / 'report' / 'experiment.md').read_text()
+    assert '| model | +300 | converged |' in report
+    assert (s['out'] / 'report' / 'focus.png').is_file()
+
+
+def test_an_unknown_experiment_and_a_used_output_are_refused(tmp_path):
+    bad = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), 'no_such'],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and 'unknown experiment no_such' in bad.stderr
+    (tmp_path / 'used').mkdir()
+    (tmp_path / 'used' / 'x').write_text('')
+    used = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), 'autofocus', '--out',
+                           str(tmp_path / 'used')], capture_output=True, text=True, timeout=60)
+    assert used.returncode == 2 and 'not empty' in used.stderr
