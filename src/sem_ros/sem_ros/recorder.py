@@ -182,8 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         writer.close()
         total = sum(writer.counts.values())
-        node.get_logger().info(f'bag {writer.path} closed: {total} messages on '
-                               f'{len(writer.counts)} topics')
+        node.get_logger().info(f'bag {writer.path} closed: {total} messages (of '
+                               f'{node.received} received) on {len(writer.counts)} topics')
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

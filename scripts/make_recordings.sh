@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# scripts/make_recordings.sh [--only focus_sweep tracking acquisition]
+# Regenerate the replay tests' recordings in tests/data/replay/ from fresh runs of the simulated
+# graph (about 5 minutes). Run it after changing what those recordings hold: the simulator's
+# rendering or noise, a message layout, the acquisition or the solver (then the recorded model).
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+"$ROOT/scripts/setup.sh"
+OUT="$ROOT/tests/data/replay"
+TMP="$OUT.new"
+rm -rf "$TMP"
+"$ROOT/scripts/experiment.sh" recordings --out "$TMP" "$@"
+if [ -d "$OUT" ]; then       # --only: keep the recordings not remade
+  for d in "$OUT"/*/; do
+    name=$(basename "$d")
+    [ -e "$TMP/$name" ] || cp -r "$d" "$TMP/$name"
+  done
+fi
+rm -rf "$OUT"
+mv "$TMP" "$OUT"
+du -sh "$OUT"/*
