@@ -76,7 +76,7 @@ def test_autofocus_finds_the_recorded_best_focus(graph):
     graph.start_node('autofocus_node', *SIM_TIME, '-p', 'roi:=[24, 24, 80, 80]')
     status.wait(timeout=30, what='autofocus status')
     n0 = len(status)
-    assert wait_exit(replay(graph, 'focus_sweep', '--rate', '4'), 90) == 0
+    assert wait_exit(replay(graph, 'focus_sweep', '--rate', '10'), 90) == 0
     time.sleep(0.5)
     seen = {}
     for m in status.messages[n0:]:
@@ -106,7 +106,7 @@ def test_tracker_follows_the_recorded_truth(graph):
                      '-p', 'use_depth:=false', '-p', 'feature_radius:=30.0',
                      '-p', 'min_inliers:=6')
     status.wait(timeout=30, what='visual servo status')
-    player = replay(graph, 'tracking')
+    player = replay(graph, 'tracking', '--rate', '2')
     # the reference on a frame of the first 4 s, while the object is still
     t_end = time.monotonic() + 30
     while True:

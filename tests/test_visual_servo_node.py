@@ -169,7 +169,12 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
     assert cam.residual_px < 0.3
     grid.stop()
     optical_camera(graph, name='cube_camera')
-    tr.wait_count(len(tr) + 40, timeout=60)        # ~1.5 s: discovery of /sim/tcp_pose
+    # the new camera renders the cube at the scene's pose until it has /sim/tcp_pose (its
+    # discovery takes ~1.5 s, more under load): the reference only once the cube is still
+    n0 = len(tr)
+    tr.wait(lambda m: len(tr) >= n0 + 40 and np.ptp([uv(x) for x in tr.messages[-20:]],
+                                                       axis=0).max() < 0.05,
+            since=n0, timeout=90, what='the cube still in the new camera')
     offset_and_servo(graph, tr, joints, status, 'ibvs_calibrated')
 
 

@@ -124,6 +124,8 @@ class CalibrationNode(Node):
         p.declare('set_reference', True, 'acquisition: take the servo reference at the start')
         p.declare('bag_dir', '', 'acquisition: record the graph into this bag directory '
                   '(empty: no bag)')
+        p.declare('validate_nominal', True, 'validation: also run the nominal model (after '
+                  'the calibrated one)')
         p.declare('validate_period', 60.0, 'validation: period of the sinusoids [s]',
                   lo=1.0, hi=3600.0)
         p.declare('step_timeout', 60.0, 'a step of a job (service answer, re-centring, '
@@ -328,13 +330,16 @@ class CalibrationNode(Node):
             return response
         try:
             # the calibrated model first: the nominal one loses the object in open loop
-            models = [('nominal', self._nominal())]
+            models = [('nominal', self._nominal())] if self.params['validate_nominal'] else []
             path = repo_path(self.params['model_file'])
             if path.exists():
                 models.insert(0, ('calibrated', KinematicModel.load(path)))
-            else:
+            elif models:
                 self.get_logger().warning(f'no calibrated model {path}: validating the '
                                           'nominal model only')
+            else:
+                return self._refuse(response, 'validate', f'no calibrated model {path} and '
+                                    'validate_nominal is false: nothing to validate')
         except ModelError as exc:
             return self._refuse(response, 'validate', str(exc))
         return self._launch(response, 'validating', self._validate_job(models),

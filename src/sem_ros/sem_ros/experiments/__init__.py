@@ -27,6 +27,12 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     'autofocus': ('sem_ros.experiments.autofocus',
                   'global autofocus on the simulated SEM: servo, model and Adam against the '
                   'iterative search (frames, time, focus error against truth)'),
+    'ibvs': ('sem_ros.experiments.ibvs',
+             'image-based visual servoing on the optical microscope: micropositioning from an '
+             'offset, then tracking a moving target (uncalibrated, RLS)'),
+    'stereo': ('sem_ros.experiments.stereo',
+               'two-camera position-based visual servoing: stereo calibration, then the object '
+               'brought back in 3-D'),
     'topography': ('sem_ros.experiments.topography',
                    'depth from focus over the frame: step heights of the step sample and the '
                    'inclination of a plane, against the scenes'),

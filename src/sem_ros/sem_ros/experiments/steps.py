@@ -5,13 +5,14 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_srvs.srv import Trigger
 
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['call', 'number', 'values', 'wait_state']
+__all__ = ['call', 'number', 'ramp_joints', 'servo_ready', 'values', 'wait_state']
 
 
 def values(msg: DiagnosticStatus) -> dict[str, str]:
@@ -57,3 +58,39 @@ def call(graph: Graph, name: str, retry_on: str = '', patience: float = 60.0) ->
         if not retry_on or retry_on not in res.message or time.monotonic() > t_end:
             raise ExperimentFailed(f'{name} refused: {res.message}')
         time.sleep(0.5)
+
+
+def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 0.1,
+                tol: float = 0.3e-6, timeout: float = 30.0) -> None:
+    """Position set-points from the current joints to q in ``steps`` ramps ``period`` s apart
+    (slow enough for the trackers whatever the machine's load), then until the stages are
+    there and still."""
+    from std_msgs.msg import Float64MultiArray
+
+    graph.probe.wait_for_subscriber('/position_controller/commands', timeout=30)
+    q = np.asarray(q, dtype=float)
+    q0 = np.array(joints.last.position)
+    for k in range(1, steps + 1):
+        qk = q0 + (q - q0) * k / steps
+        graph.probe.publish('/position_controller/commands',
+                            Float64MultiArray(data=[float(v) for v in qk]))
+        if k < steps:
+            time.sleep(period)
+    try:
+        joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol) and
+                    np.all(np.abs(m.velocity[:3]) < 1e-6), since=len(joints) - 1,
+                    timeout=timeout, what=f'joints at {q.tolist()}')
+    except WaitTimeout as exc:
+        raise ExperimentFailed(str(exc)) from None
+
+
+def servo_ready(truths: list[Inbox], status: Inbox, frames: int = 40) -> None:
+    """Each camera's truth has ``frames`` frames and the visual servo has frames and joints."""
+    try:
+        for tr in truths:
+            tr.wait_count(frames, timeout=90)
+        status.wait(lambda m: int(values(m).get('frames', 0)) >= 3 and
+                    values(m).get('joints') == 'True', timeout=60,
+                    what='frames and joints at the servo')
+    except WaitTimeout as exc:
+        raise ExperimentFailed(f'the graph did not start: {exc}') from None
