@@ -178,7 +178,7 @@ class Convergence:
         self.window: list[float] = []          # depth errors of the good frames so far
         self.samples: list[np.ndarray] = []
         self.errors: list[np.ndarray] = []
-        self.measured: list[float] = []         # the better depth errors, if given
+        self.measured: float | None = None       # the last better depth error, if given
 
     @property
     def converged(self) -> bool:
@@ -204,8 +204,8 @@ class Convergence:
         else:
             self.samples.append(np.asarray(q, dtype=float))
             self.errors.append(np.array(error_cam, dtype=float))
-            if depth is not None:
-                self.measured.append(float(depth))
+            if depth is not None and math.isfinite(depth):
+                self.measured = float(depth)
 
     def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
         """The averaged joints, with the averaged residual centring error removed through
@@ -225,9 +225,8 @@ class Convergence:
         with warnings.catch_warnings():
             warnings.simplefilter('ignore', RuntimeWarning)      # an all-NaN depth column
             e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
-        good = [d for d in self.measured if math.isfinite(d)]
-        if good:
-            e[2] = good[-1]
+        if self.measured is not None:
+            e[2] = self.measured
         return np.where(np.isfinite(e), e, 0.0)
 
 

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import RunSeries, write_run_plots
+from sem_ros.experiments.run_report import RunSeries, named, write_run_plots
 from sem_ros.experiments.steps import call, number, wait_state
 from sem_ros.graph import Graph, WaitTimeout
 
@@ -39,10 +39,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--starts', nargs='+', type=float, default=[-400e-6, 300e-6],
                         help='start offsets from the best focus [m] (Adam: a tenth)')
     parser.add_argument('--real-time-factor', type=float, default=2.0)
-
-
-def named(msg: JointState, key: str) -> float:
-    return float(msg.position[list(msg.name).index(key)])
 
 
 def run(args, out: Path, say) -> dict:

@@ -32,6 +32,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed, write_summary
 from sem_ros.experiments import calibration as cal
+from sem_ros.experiments.run_report import named
 from sem_ros.experiments.steps import number, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
@@ -44,10 +45,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='make only these recordings')
     parser.add_argument('--configurations', type=int, default=16,
                         help='configurations of the acquisition recording (default 16)')
-
-
-def named(msg: JointState, key: str) -> float:
-    return float(msg.position[list(msg.name).index(key)])
 
 
 def record(graph: Graph, bag: Path, topics: list[str]):

@@ -19,7 +19,7 @@ import numpy as np
 from sem_core.bag import BagReader, deserialize
 from sem_core.image import image_to_array
 
-__all__ = ['RunSeries', 'write_run_plots']
+__all__ = ['RunSeries', 'named', 'write_run_plots']
 
 TOPICS = ('/clock', '/autofocus/status', '/sem/state', '/autofocus/depth',
           '/autofocus/depth_fit', '/sim/sem_truth', '/visual_servo/error', '/sem/image')
@@ -29,7 +29,8 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def _named(msg, key: str) -> float:
+def named(msg, key: str) -> float:
+    """The value of ``key`` in a JointState-style message (names, positions); NaN if absent."""
     try:
         return float(msg.position[list(msg.name).index(key)])
     except (ValueError, IndexError):
@@ -77,9 +78,9 @@ class RunSeries:
                     if np.isfinite(s):
                         status.append((m.stamp_ns, s))
                 elif m.topic == '/sem/state':
-                    out.wd.append((_stamp(msg), _named(msg, 'working_distance')))
+                    out.wd.append((_stamp(msg), named(msg, 'working_distance')))
                 elif m.topic == '/sim/sem_truth':
-                    out.best_focus.append((_stamp(msg), _named(msg, 'best_focus_wd')))
+                    out.best_focus.append((_stamp(msg), named(msg, 'best_focus_wd')))
                 elif m.topic == '/autofocus/depth':
                     out.depth.append((_stamp(msg), float(msg.range)))
                 elif m.topic == '/autofocus/depth_fit':
