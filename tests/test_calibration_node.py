@@ -45,9 +45,9 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
     """16 configurations over the paper's ranges at real-time factor 4 (3 frames to converge,
-    5 averaged, legs at 0.5°/s): the CSV and the bag are written, the calibrated model is
+    5 averaged): the CSV and the bag are written, the calibrated model is
     ≥ 10 × better than the nominal one in open loop (against the simulator's truth), and the
-    open-loop rotation with it (sinusoids of 30 s) drifts ≥ 10 × less than the nominal model's
+    open-loop rotation with it (sinusoids of 60 s) drifts ≥ 10 × less than the nominal model's
     open-loop error."""
     from calibration_node.point_link import load_dataset
     from sem_core.bag import BagReader
@@ -62,8 +62,8 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     )
 
     st = start_graph(graph, tmp_path, 16, 4.0, extra={'calibration_node': [
-        '-p', 'converge_frames:=3', '-p', 'average_frames:=5', '-p', 'leg_speed:=0.0087',
-        '-p', 'validate_period:=30.0', '-p', 'validate_nominal:=false']})
+        '-p', 'converge_frames:=3', '-p', 'average_frames:=5',
+        '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
         inbox.wait(timeout=90, what=f'status of {node}')
     wait_state(st['sem_camera_node'], lambda m: number(m, 'frames') >= 5, 120, 'frames', 0)
