@@ -6,6 +6,9 @@
 # follow inside the same --ros-args block, e.g.
 #   scripts/run_node.sh sem_camera_node -p scene:=steps -r __ns:=/cam1
 # SEM_PARAMS_FILE=path replaces the default parameter file (empty: none).
+# Later files win over earlier ones and -p name:=value over files, as long as every file holds
+# only a /** block (rcl applies a block named for the node after /**, whatever the argument
+# order, and -p assignments are /** ones): config/ keeps to that (tests/test_nodes_start.py).
 # ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST unless the caller set it.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)

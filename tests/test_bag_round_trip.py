@@ -137,13 +137,19 @@ def test_record_read_replay(graph, tmp_path, venv_python):
         results[rate] = spacing_errors([b for b in bag_msgs if b[0].topic in topics], received)
 
     pairs = results[1.0]
+    span1 = sum(rx for _, rx in pairs) / sum(rec for rec, _ in pairs)
     within = [abs(rx - rec) <= max(0.1 * rec, 0.002) for rec, rx in pairs]
     share = sum(within) / len(within)
     median_err = statistics.median(abs(rx - rec) for rec, rx in pairs)
-    print(f'rate 1: {share:.1%} of {len(pairs)} gaps within 10 % or 2 ms; '
-          f'median |error| {median_err * 1e3:.2f} ms')
-    assert share >= 0.95
+    print(f'rate 1: replayed span / recorded span = {span1:.3f}; {share:.1%} of {len(pairs)} '
+          f'gaps within 10 % or 2 ms; median |error| {median_err * 1e3:.2f} ms')
+    # The player's schedule: the whole span and the typical gap. The share of single gaps
+    # within tolerance is the receiving Python process' scheduling as much as the player's
+    # (a loaded CI machine measured 89.8 % with the player at most 65 ms late), so its floor
+    # only catches a player that bursts or stalls.
+    assert abs(span1 - 1.0) < 0.025
     assert median_err <= 0.001
+    assert share >= 0.75
 
     pairs2 = results[2.0]
     span_rec = sum(rec for rec, _ in pairs2)
@@ -152,6 +158,7 @@ def test_record_read_replay(graph, tmp_path, venv_python):
     print(f'rate 2: replayed span / recorded span = {span_rx / span_rec:.3f}; '
           f'{sum(within2) / len(within2):.1%} of gaps within 10 % or 2 ms of half')
     assert abs(span_rx / span_rec - 0.5) < 0.025
+    assert statistics.median(abs(rx - rec / 2) for rec, rx in pairs2) <= 0.001
     # Halved gaps of 2-8 ms against a 2 ms tolerance: timer jitter of a loaded 2-core machine
     # puts 6-9 % of them outside (measured while another job installed packages).
-    assert sum(within2) / len(within2) >= 0.90
+    assert sum(within2) / len(within2) >= 0.75

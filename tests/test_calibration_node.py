@@ -9,7 +9,12 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_srvs.srv import Trigger
 
-from calibration_node.point_link import open_loop_error, save_dataset, synthetic_dataset
+from calibration_node.point_link import (
+    PAPER_RANGES,
+    open_loop_error,
+    save_dataset,
+    synthetic_dataset,
+)
 from sem_core.kinematics import KinematicModel
 
 pytestmark = pytest.mark.graph
@@ -44,11 +49,17 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
-    """16 configurations over the paper's ranges at real-time factor 4 (3 frames to converge,
-    5 averaged): the CSV and the bag are written, the calibrated model is
-    ≥ 10 × better than the nominal one in open loop (against the simulator's truth), and the
-    open-loop rotation with it (sinusoids of 60 s) drifts ≥ 10 × less than the nominal model's
-    open-loop error."""
+    """18 configurations over half the paper's ranges at real-time factor 4 (3 frames to
+    converge, 5 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
+    better than the nominal one in open loop over the full ranges (against the simulator's
+    truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
+    ≥ 10 × less than the nominal model's open-loop error.
+
+    Half ranges: consecutive configurations of the design are then as close as the 50 of the
+    experiment (≈ 4° of the rotation stage instead of ≈ 9°), so the first legs, driven by the
+    nominal model, keep the sphere in view and each configuration takes ≈ 7 s instead of ≈ 20 s.
+    The solution still extrapolates to the full ranges (3-8 µm in a ROS-free probe of 16
+    configurations with 0.2 µm / 1.5 µm noise, against 892 µm nominal)."""
     from calibration_node.point_link import load_dataset
     from sem_core.bag import BagReader
     from sem_ros.experiments.calibration import (
@@ -61,8 +72,9 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
         wait_state,
     )
 
-    st = start_graph(graph, tmp_path, 16, 4.0, extra={'calibration_node': [
-        '-p', 'converge_frames:=3', '-p', 'average_frames:=5',
+    half = [float(r) / 2 for r in PAPER_RANGES]
+    st = start_graph(graph, tmp_path, 18, 4.0, extra={'calibration_node': [
+        '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=5',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
         inbox.wait(timeout=90, what=f'status of {node}')
@@ -85,6 +97,8 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     print(f'open-loop error (truth): nominal {err0 * 1e6:.1f} µm, calibrated {err * 1e6:.2f} µm '
           f'from {solved["configurations_used"]} configurations')
     assert err * 10 <= err0
+    ok = graph.probe.set_parameters('/calibration_node', ranges=PAPER_RANGES.tolist())
+    assert ok[0].successful, ok[0].reason
     drift = validate(graph, st, print)          # the calibrated model only (the nominal
     assert drift['open_loop_max_error_calibrated_m'] * 10 < err0   # one drifts ~940 µm)
     assert (tmp_path / 'report' / 'open_loop_drift.png').exists()

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import signal
 import time
+from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
 pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
 
 NODES = {
     'sem_camera_node': '/sem/status',
@@ -38,3 +40,33 @@ def test_run_node_rejects_unknown_package(graph):
     proc = graph.start_node('no_such_node')
     assert proc.wait(10) == 2
     assert 'no executable' in proc.log_text()
+
+
+def test_parameter_files_then_the_callers_overrides(graph):
+    """run_node.sh: the node's defaults file, then the caller's files, then the caller's
+    ``-p`` assignments, each winning over the one before — every parameter file in config/
+    holds one ``/**`` block for it (rcl applies a node-named block after ``/**`` whatever the
+    order of the arguments, and a ``-p`` is a ``/**`` assignment)."""
+    import yaml
+    from rcl_interfaces.srv import GetParameters
+
+    files = [p for p in sorted((ROOT / 'config').rglob('*.yaml'))
+             if 'ros__parameters' in p.read_text()]          # (scenes are templates)
+    assert len(files) >= 10
+    for path in files:
+        doc = yaml.safe_load(path.read_text())
+        assert list(doc) == ['/**'], f'{path.relative_to(ROOT)}: blocks {list(doc)}'
+
+    status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
+    graph.start_node('calibration_node', '--params-file',
+                     str(ROOT / 'config/calibration_experiment/calibration_node.yaml'),
+                     '-p', 'use_sim_time:=false', '-p', 'average_frames:=7')
+    status.wait(timeout=30, what='calibration status')
+    names = ['average_frames', 'leg_speed', 'backlash', 'converge_frames']
+    got = graph.probe.call('/calibration_node/get_parameters', GetParameters,
+                           GetParameters.Request(names=names)).values
+    values = dict(zip(names, got, strict=True))
+    assert values['average_frames'].integer_value == 7                # the caller's -p
+    assert values['leg_speed'].double_value == pytest.approx(0.0044)  # the caller's file
+    assert list(values['backlash'].double_array_value)[:3] == [2e-6] * 3  # config/NODE.yaml
+    assert values['converge_frames'].integer_value == 5               # the node's default

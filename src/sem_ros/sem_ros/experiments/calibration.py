@@ -1,12 +1,13 @@
 """The ``calibration`` experiment: the point-link calibration paper end to end, simulated.
 
 Starts the simulation clock and the five nodes (scripts/run_node.sh, the node defaults plus
-``config/calibration_experiment.yaml``, simulated time at ``--real-time-factor``), then: global
-autofocus on the sphere; autofocus tracking in an ROI on it and the visual servo's reference
-(both by ``/calibration/acquire``); the point-link acquisition of ``--configurations``
-orientations (recorded as a bag); the solve; the open-loop validation with the nominal and the
-calibrated model; every process stopped. Progress is printed as it goes; the output directory
-gets the bag, the data set, the calibrated model, the reports and ``summary.json``.
+``config/calibration_experiment/<node>.yaml``, simulated time at ``--real-time-factor``),
+then: global autofocus on the sphere; autofocus tracking in an ROI on it and the visual
+servo's reference (both by ``/calibration/acquire``); the point-link acquisition of
+``--configurations`` orientations (recorded as a bag); the solve; the open-loop validation
+with the nominal and the calibrated model; every process stopped. Progress is printed as it
+goes; the output directory gets the bag, the data set, the calibrated model, the reports and
+``summary.json``.
 """
 
 from __future__ import annotations
@@ -43,11 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def start_graph(graph: Graph, out: Path, n_configurations: int, rtf: float,
                 extra: dict[str, list[str]] | None = None) -> dict[str, Inbox]:
     """The calibration graph on simulated time; the status inbox of every node."""
-    params = str(graph.root / 'config' / 'calibration_experiment.yaml')
+    params = graph.root / 'config' / 'calibration_experiment'
     extra = extra or {}
     inboxes = {n: graph.probe.subscribe(t, DiagnosticStatus, latched=True)
                for n, t in NODES.items()}
-    graph.start_node('sem_clock', '--params-file', params, '-p', f'real_time_factor:={rtf}')
+    graph.start_node('sem_clock', '--params-file', str(params / 'sem_clock.yaml'),
+                     '-p', f'real_time_factor:={rtf}')
     args = {
         'calibration_node': ['-p', f'n_configurations:={n_configurations}',
                              '-p', f'dataset_file:={out / "point_link.csv"}',
@@ -56,8 +58,8 @@ def start_graph(graph: Graph, out: Path, n_configurations: int, rtf: float,
                              '-p', f'bag_dir:={out / "bag"}'],
     }
     for node in NODES:
-        graph.start_node(node, '--params-file', params, *args.get(node, []),
-                         *extra.get(node, []))
+        graph.start_node(node, '--params-file', str(params / f'{node}.yaml'),
+                         *args.get(node, []), *extra.get(node, []))
     return inboxes
 
 
@@ -118,8 +120,8 @@ def global_focus(graph, st, say) -> dict:
     frames = int(number(msg, 'frames'))
     wd = number(msg, 'working_distance')
     say(f'in focus after {frames} frames at WD {wd * 1e3:.4f} mm')
-    cam = yaml.safe_load((graph.root / 'config' / 'calibration_experiment.yaml').read_text())
-    cam = cam['sem_camera_node']['ros__parameters']
+    cam = yaml.safe_load((graph.root / 'config' / 'calibration_experiment' /
+                          'sem_camera_node.yaml').read_text())['/**']['ros__parameters']
     w, h = int(cam['width']), int(cam['height'])
     half = w * 40 // 256                    # 80 px of 256: the sphere and a margin
     ok = graph.probe.set_parameters('/autofocus_node',

@@ -1,0 +1,11 @@
+# The point-link calibration experiment (scripts/experiment.sh calibration): what it changes
+# from config/visual_servo_node.yaml for visual_servo_node, loaded after it. SI units (m, s, rad).
+# Only a /** block: a caller's -p name:=value still wins (see scripts/run_node.sh).
+/**:
+  ros__parameters:
+    use_sim_time: true
+    feature_radius: 30.0          # the sphere (17 px radius) and the start of its beam
+    rate: 10.0
+    gain: 0.5                     # 0.25 of the error per frame, one frame late
+    depth_gain: 0.2               # depth from focus is noisy: a slower depth axis
+    stale_periods: 4.0            # frames late by wall delays × the real-time factor
