@@ -31,12 +31,15 @@ import cv2
 import numpy as np
 from helpers.focus_sim import column, run_law, sweep
 
-from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample
+from autofocus_node.depth_control import approach_in_passes
+from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
 from sem_core.image import array_to_fields, image_to_array
 from sem_core.transforms import Pose
 
 SIZE, DWELL = 512, 180e-9
+# the depth experiment's ROIs (src/sem_ros/sem_ros/experiments/depth.py)
+PART_ROI, PART_ROI_WIDE, CANT_ROI = [40, 360, 420, 90], [16, 360, 480, 150], [40, 40, 250, 180]
 
 
 def dof_at(mag: float, wd: float = 9.6e-3) -> float:
@@ -180,55 +183,86 @@ def verdict(summary: dict) -> None:
           f'{sum(r.status != "converged" for r in far)} failed')
 
 
+class Tracker:
+    """Dithered Adam tracking in an ROI on the simulated column (what autofocus_node does
+    while tracking); ``step()`` scans a frame and gives the depth fit [m] and its period [s]."""
+
+    def __init__(self, sem, ctx: FocusContext, start_wd: float, roi):
+        self.sem, self.ctx, self.roi, self.frames = sem, ctx, roi, 0
+        self.law = AdamLaw(ctx, alpha=0.25 * ctx.dof, converge=False, dither=0.3 * ctx.dof)
+        sem.set_working_distance(start_wd)
+        img = sem.acquire(SIZE, SIZE, DWELL).image
+        self.d = self.law.start(Sample(start_wd, sharpness(img, 'brenner', roi)))
+
+    def step(self) -> tuple[float, float]:
+        self.sem.set_working_distance(self.d.wd)
+        acq = self.sem.acquire(SIZE, SIZE, DWELL)
+        self.frames += 1
+        self.d = self.law.update(Sample(self.d.wd, sharpness(acq.image, 'brenner', self.roi)))
+        peak = tracking_peak(self.law.samples, 10, self.ctx.dof)
+        return (self.law.estimate if peak is None else peak), acq.period
+
+    def still(self, n: int = 8) -> float:
+        est = [self.step()[0] for _ in range(2 * n)]
+        return float(np.median(est[n:]))
+
+
+def depth_run(k: int):
+    """One run of the depth control (what experiment.sh depth does over ROS, with its ROIs
+    and passes): the model law in an ROI on the part and its edge, tracking still on its top
+    face; the model law on the cantilever, then approach_in_passes on its tracking depth, the
+    robot moving between frames at the speed the approach gives."""
+    sem = column('cantilever', 8300.0, seed=k, hysteresis=5e-6)
+    home = sem.scene.default_tcp_pose
+    part_top = sem.renderer.surface_depth(0.0, 10e-6, {'sem': Pose.identity(), 'tcp': home})
+    # The cantilever's top face (1 µm above its TCP) starts 60…160 µm above the part.
+    z = [part_top - (60e-6 + 25e-6 * k) + 1e-6]
+    sem.tcp_pose = lambda t: Pose(home.R, np.array([*home.p[:2], z[0]]))
+    dof = dof_at(8300.0)
+    ctx = FocusContext(dof, 3e-3, 50e-3)
+    first = sem.acquire(SIZE, SIZE, DWELL)
+    part = run_law(sem, 'model', first.truth['lens_wd'], roi=PART_ROI_WIDE)
+    if part.status != 'converged':
+        return f'- run {k + 1}: autofocus on the part {part.status}'
+    tracked = Tracker(sem, ctx, part.result, PART_ROI)
+    part_depth = tracked.still()
+    cant = run_law(sem, 'model', part_depth, roi=CANT_ROI)
+    if cant.status != 'converged':
+        return f'- run {k + 1}: autofocus on the cantilever {cant.status}'
+    tracker = Tracker(sem, ctx, cant.result, CANT_ROI)
+
+    def lower(approach):
+        est, n = tracker.step()[0], 0
+        while not approach.reached(est) and n < 2000:
+            est, period = tracker.step()
+            z[0] += approach.speed(est) * period          # the robot moves
+            n += 1
+        return est
+
+    _, passes = approach_in_passes(part_depth, dof, tracker.still, lower)
+    frames = part.frames + tracked.frames + cant.frames + tracker.frames
+    tcp = {'sem': Pose.identity(), 'tcp': sem.tcp_pose(0.0)}
+    final_top = sem.renderer.surface_depth(home.p[0] - 2e-6, home.p[1], tcp)
+    return part_top, part_depth, final_top, len(passes), frames
+
+
 def depth_control(quick: bool) -> None:
     """The cantilever (robot) is brought down onto the micro-part's depth of field."""
     print('\n### 3. Depth control: cantilever onto the micro-part, ×8300 (paper: std 1.18 µm)\n')
     finals, frames = [], []
     runs = 2 if quick else 5
     for k in range(runs):
-        sem = column('cantilever', 8300.0, seed=k, hysteresis=5e-6)
-        home = sem.scene.default_tcp_pose
-        frames0 = {'sem': Pose.identity(), 'tcp': home}
-        part_top = sem.renderer.surface_depth(0.0, 10e-6, frames0)
-        # The cantilever's top face (1 µm above its TCP) starts 60…160 µm above the part.
-        z = [part_top - (60e-6 + 25e-6 * k) + 1e-6]
-        sem.tcp_pose = lambda t, z=z, home=home: Pose(home.R, np.array([*home.p[:2], z[0]]))
-        dof = dof_at(8300.0)
-        part_roi, cant_roi = [40, 360, 420, 90], [40, 40, 250, 180]
-        first = sem.acquire(SIZE, SIZE, DWELL)
-        part = run_law(sem, 'model', first.truth['lens_wd'], roi=part_roi)
-        part_depth = part.result
-        # Track the cantilever (dithered Adam) while the robot lowers it, at 5 µm/s at
-        # most and slowing in proportion to what is left to the near edge of the part's
-        # depth of field; stop when the estimate is within 1 µm of that edge.
-        cant = run_law(sem, 'model', part_depth, roi=cant_roi)
-        if cant.status != 'converged':
-            print(f'- run {k + 1}: autofocus on the cantilever {cant.status}')
+        r = depth_run(k)
+        if isinstance(r, str):
+            print(r)
             continue
-        ctx = FocusContext(dof, 3e-3, 50e-3)
-        law = AdamLaw(ctx, alpha=0.25 * dof, converge=False, dither=0.3 * dof)
-        acq = sem.acquire(SIZE, SIZE, DWELL)
-        d = law.start(Sample(sem.working_distance(), sharpness(acq.image, 'brenner', cant_roi)))
-        target = part_depth - dof / 2
-        n = 0
-        while n < 600:
-            sem.set_working_distance(d.wd)
-            acq = sem.acquire(SIZE, SIZE, DWELL)
-            n += 1
-            d = law.update(Sample(d.wd, sharpness(acq.image, 'brenner', cant_roi)))
-            left = target - law.estimate
-            if abs(left) < 1e-6 and n > 20:
-                break
-            speed = float(np.clip(0.5 * left, 0.0, 5e-6))   # m/s, gain 0.5 /s, down only
-            z[0] += speed * 2 * acq.period           # the robot moves (two frames per update)
-        frames_used = n + part.frames + cant.frames
-        frames_sem = {'sem': Pose.identity(), 'tcp': sem.tcp_pose(0.0)}
-        final_top = sem.renderer.surface_depth(home.p[0] - 2e-6, home.p[1], frames_sem)
+        part_top, part_depth, final_top, n_passes, n_frames = r
         finals.append(final_top)
-        frames.append(frames_used)
+        frames.append(n_frames)
         print(f'- run {k + 1}: part at {part_depth * 1e3:.4f} mm (true {part_top * 1e3:.4f}); '
               f'stopped with the cantilever top at {final_top * 1e3:.4f} mm, '
-              f'{(part_top - final_top) * 1e6:.1f} µm above the part; {frames_used} frames')
+              f'{(part_top - final_top) * 1e6:.1f} µm above the part; {n_passes} passes, '
+              f'{n_frames} frames')
     print(f'\nStandard deviation of the final depth: {np.std(finals) * 1e6:.2f} µm over '
           f'{len(finals)} of {runs} runs (paper 1.18 µm; target ≤ 0.5 µm); '
           f'{np.mean(frames):.0f} frames per run.')

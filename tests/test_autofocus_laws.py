@@ -172,3 +172,34 @@ def test_tracking_peak_is_less_noisy_than_the_tracking_estimate():
     assert tracking_peak(flat, 10, dof) is None
     assert tracking_peak(rising, 10, dof) is None
     assert tracking_peak(law.samples[-2:], 10, dof) is None
+
+
+def test_depth_approach_slows_to_the_edge_of_the_reference_dof_and_never_backs():
+    """DepthApproach: the target is the near edge of the reference's DOF; the speed is the gain
+    times what is left, capped, zero once within the tolerance, beyond, or on a non-finite
+    estimate; non-positive or non-finite settings are refused. Closed on a delayed estimate
+    (a tracker 2 s late) with a DOF/2 stand-off, a slow second pass lands within 1 µm."""
+    from autofocus_node.depth_control import DepthApproach
+
+    a = DepthApproach(9.6e-3, 26e-6, gain=0.5, max_speed=5e-6, tolerance=1e-6)
+    assert a.target == pytest.approx(9.587e-3)
+    assert a.speed(9.5e-3) == 5e-6                           # capped far away
+    assert a.speed(9.583e-3) == pytest.approx(2e-6)          # 4 µm left × 0.5 /s
+    assert a.speed(a.target - 0.5e-6) == 0.0 and a.reached(a.target - 0.5e-6)
+    assert a.speed(a.target + 5e-6) == 0.0                   # beyond: never backwards
+    assert a.speed(math.nan) == 0.0 and not a.reached(math.nan)
+    for bad in ({'dof': 0.0}, {'gain': -1.0}, {'max_speed': math.inf},
+                {'reference_depth': math.nan}):
+        with pytest.raises(ValueError):
+            DepthApproach(**{'reference_depth': 9.6e-3, 'dof': 26e-6, **bad})
+
+    dt, lag = 0.1, 20                                        # 2 s of estimate delay
+    z = 9.45e-3
+    for k, (speed, stand_off) in enumerate(((5e-6, 13e-6), (1e-6, 1e-6))):
+        law = DepthApproach(9.6e-3, 26e-6, max_speed=speed, tolerance=stand_off)
+        past = [z] * lag
+        while not law.reached(past[0]):
+            z += law.speed(past[0]) * dt
+            past = [*past[1:], z]
+        left = law.target - z
+        assert (left > 0) if k == 0 else (abs(left) < 1e-6), left * 1e6

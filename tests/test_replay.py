@@ -76,7 +76,10 @@ def test_autofocus_finds_the_recorded_best_focus(graph):
     graph.start_node('autofocus_node', *SIM_TIME, '-p', 'roi:=[24, 24, 80, 80]')
     status.wait(timeout=30, what='autofocus status')
     n0 = len(status)
-    assert wait_exit(replay(graph, 'focus_sweep', '--rate', '10'), 90) == 0
+    # the topics the node takes (the player waits for a subscriber on every topic it plays;
+    # the truth is read from the bag above)
+    assert wait_exit(replay(graph, 'focus_sweep', '--rate', '10', '--topics', '/sem/image',
+                            '/sem/state'), 90) == 0
     time.sleep(0.5)
     seen = {}
     for m in status.messages[n0:]:
@@ -106,7 +109,8 @@ def test_tracker_follows_the_recorded_truth(graph):
                      '-p', 'use_depth:=false', '-p', 'feature_radius:=30.0',
                      '-p', 'min_inliers:=6')
     status.wait(timeout=30, what='visual servo status')
-    player = replay(graph, 'tracking', '--rate', '2')
+    player = replay(graph, 'tracking', '--rate', '2', '--topics', '/sem/image', '/sem/state',
+                    '/joint_states')
     # the reference on a frame of the first 4 s, while the object is still
     t_end = time.monotonic() + 30
     while True:
@@ -150,9 +154,9 @@ def test_calibration_reproduces_the_recorded_model(graph, tmp_path):
     status.wait(timeout=30, what='calibration status')
     res = graph.probe.call('/calibration/acquire', Trigger)
     assert res.success, res.message
-    # the recorded acquisition took minutes of ROS time: played 50 times as fast
+    # the recorded acquisition took minutes of ROS time: played 200 times as fast
     # (only the configurations: the recorded /calibration/status would mix with the node's)
-    assert wait_exit(replay(graph, 'acquisition', '--rate', '50', '--topics',
+    assert wait_exit(replay(graph, 'acquisition', '--rate', '200', '--topics',
                             '/calibration/configuration'), 120) == 0
     done = status.wait(lambda m: m.message.startswith(('acquired', 'failed')), timeout=30,
                        what='the collection to end')

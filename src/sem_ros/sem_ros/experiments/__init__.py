@@ -27,6 +27,9 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     'autofocus': ('sem_ros.experiments.autofocus',
                   'global autofocus on the simulated SEM: servo, model and Adam against the '
                   'iterative search (frames, time, focus error against truth)'),
+    'depth': ('sem_ros.experiments.depth',
+              'depth control from focus: the cantilever lowered onto the micro-part\'s depth of '
+              'field, 5 runs from different heights (final-depth spread against truth)'),
     'ibvs': ('sem_ros.experiments.ibvs',
              'image-based visual servoing on the optical microscope: micropositioning from an '
              'offset, then tracking a moving target (uncalibrated, RLS)'),

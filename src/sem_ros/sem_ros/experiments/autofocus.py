@@ -14,7 +14,6 @@ run's plots).
 from __future__ import annotations
 
 import argparse
-import signal
 import time
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import RunSeries, named, write_run_plots
-from sem_ros.experiments.steps import call, number, wait_state
+from sem_ros.experiments.steps import call, number, start_recorder, stop_recorder, wait_state
 from sem_ros.graph import Graph, WaitTimeout
 
 LAWS = ('servo', 'search', 'model', 'adam')
@@ -66,10 +65,8 @@ def run(args, out: Path, say) -> dict:
             f'{dof * 1e6:.1f} µm')
         wd_pub = graph.probe.publisher('/sem/working_distance_cmd', Float64)
         graph.probe.wait_for_subscriber('/sem/working_distance_cmd', timeout=30)
-        rec = graph.start_script('record.sh', str(out / 'bag'), '/sem/image', '/sem/state',
-                                 '/sim/sem_truth', '/autofocus/status', '/autofocus/depth',
-                                 '--ros-args', *sim, name='recorder')
-        time.sleep(3.0)
+        rec = start_recorder(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth',
+                                                  '/autofocus/status', '/autofocus/depth'])
         for law in args.laws:
             ok = graph.probe.set_parameters('/autofocus_node', method=law)
             if not ok[0].successful:
@@ -78,9 +75,7 @@ def run(args, out: Path, say) -> dict:
                 start = best + (offset / 10 if law == 'adam' else offset)
                 runs.append(one_run(graph, state, truth, af, wd_pub, law, start, best, dof,
                                     say))
-        rec.signal(signal.SIGINT)
-        if rec.wait(15) != 0:
-            raise ExperimentFailed(f'the recorder did not finish cleanly:\n{rec.log_text()}')
+        stop_recorder(rec, 'autofocus')
     per_law = {}
     for law in args.laws:
         rs = [r for r in runs if r['law'] == law]

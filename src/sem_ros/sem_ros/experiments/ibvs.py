@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import time
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.steps import ramp_joints, servo_ready
+from sem_ros.experiments.steps import ramp_joints, servo_ready, start_recorder, stop_recorder
 from sem_ros.graph import Graph, WaitTimeout
 
 PX = 9.9e-6 / 1.59                  # optical pixel size at the paper's 1× [m]
@@ -75,11 +74,10 @@ def run(args, out: Path, say) -> dict:
                          '-p', f'initial_jacobian:={[float(v) for v in J0.ravel()]}',
                          '-p', 'feature_radius:=30.0')
         servo_ready([tr], status)
-        rec = graph.start_script('record.sh', str(out / 'bag'), '/sem/image', '/sem/state',
-                                 '/sim/sem_truth', '/joint_states', '/visual_servo/error',
-                                 '/visual_servo/status', '/visual_servo/target',
-                                 '/velocity_controller/commands', name='recorder')
-        time.sleep(3.0)
+        rec = start_recorder(graph, out / 'bag', [
+            '/sem/image', '/sem/state', '/sim/sem_truth', '/joint_states', '/visual_servo/error',
+            '/visual_servo/status', '/visual_servo/target', '/velocity_controller/commands'],
+            sim_time=False)
         ref = uv(tr.last)
         say(ok(graph, '/visual_servo/set_reference'))
         # micropositioning: the cube moved by the offset along image x, then the servo on
@@ -121,9 +119,7 @@ def run(args, out: Path, say) -> dict:
             time.sleep(0.5)
         say(f'tracking: {len(targets)} targets, {len(tr) - n_track} frames')
         ok(graph, '/visual_servo/enable', SetBool, False)
-        rec.signal(signal.SIGINT)
-        if rec.wait(15) != 0:
-            raise ExperimentFailed('the recorder did not finish cleanly')
+        stop_recorder(rec, 'ibvs')
         track = tracking_error(tr.messages[n_track:], targets.messages, args.period)
     say(f'tracking a {args.circle:g} px circle in {args.period:g} s: error r.m.s. '
         f'{track["rms_px"]:.2f} px, max {track["max_px"]:.2f} px over the second lap')

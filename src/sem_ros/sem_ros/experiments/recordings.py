@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import signal
 import time
 from pathlib import Path
 
@@ -33,7 +32,7 @@ from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed, write_summary
 from sem_ros.experiments import calibration as cal
 from sem_ros.experiments.run_report import named
-from sem_ros.experiments.steps import number, wait_state
+from sem_ros.experiments.steps import number, start_recorder, stop_recorder, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 RUNS = ('focus_sweep', 'tracking', 'acquisition')
@@ -45,18 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='make only these recordings')
     parser.add_argument('--configurations', type=int, default=16,
                         help='configurations of the acquisition recording (default 16)')
-
-
-def record(graph: Graph, bag: Path, topics: list[str]):
-    return graph.start_script('record.sh', str(bag), *topics, '--ros-args', *SIM_TIME,
-                              name=f'recorder_{bag.parent.name}')
-
-
-def finish(rec, what: str) -> None:
-    rec.signal(signal.SIGINT)
-    if rec.wait(15) != 0:
-        raise ExperimentFailed(f'{what}: the recorder did not finish cleanly:\n'
-                               f'{rec.log_text()[-2000:]}')
 
 
 def camera(graph: Graph, *params: str) -> None:
@@ -83,8 +70,8 @@ def focus_sweep(out: Path, say) -> dict:
         dof = depth_of_field_of_pixel(named(s, 'pixel_size'), best, named(s, 'aperture'))
         pub = graph.probe.publisher('/sem/working_distance_cmd', Float64)
         graph.probe.wait_for_subscriber('/sem/working_distance_cmd', timeout=30)
-        rec = record(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth'])
-        time.sleep(3.0)                          # the recorder discovers the topics
+        rec = start_recorder(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth'],
+                             name='recorder_focus_sweep')
         wds = best + dof * np.arange(-12, 13) / 6
         say(f'focus sweep: {len(wds)} frames over ±2 DOF ({dof * 1e6:.1f} µm) around '
             f'{best * 1e3:.4f} mm')
@@ -97,7 +84,7 @@ def focus_sweep(out: Path, say) -> dict:
             except WaitTimeout as exc:
                 raise ExperimentFailed(f'focus sweep: {exc}') from None
         wait_frames(state, 1, 'focus sweep')
-        finish(rec, 'focus sweep')
+        stop_recorder(rec, 'focus sweep')
     return {'frames': len(wds), 'dof_m': dof, 'best_focus_wd_m': best}
 
 
@@ -114,9 +101,8 @@ def tracking(out: Path, say) -> dict:
         a = 10 * px
         graph.probe.publisher('/joint_trajectory_controller/joint_trajectory', JointTrajectory)
         graph.probe.wait_for_subscriber('/joint_trajectory_controller/joint_trajectory', 30)
-        rec = record(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth',
-                                          '/joint_states'])
-        time.sleep(3.0)
+        rec = start_recorder(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth',
+                                                  '/joint_states'], name='recorder_tracking')
         n0 = len(truth)
         wait_frames(truth, 8, 'tracking')          # 4 s still: the reference
         traj = JointTrajectory(joint_names=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'])
@@ -128,7 +114,7 @@ def tracking(out: Path, say) -> dict:
         say(f'tracking: a square of 10 px ({a * 1e6:.2f} µm) in 16 s')
         graph.probe.publish('/joint_trajectory_controller/joint_trajectory', traj)
         wait_frames(truth, 36, 'tracking')         # 16 s of motion, 2 s still
-        finish(rec, 'tracking')
+        stop_recorder(rec, 'tracking')
         frames = len(truth) - n0
     return {'frames': frames, 'square_m': a}
 
@@ -140,14 +126,15 @@ def acquisition(out: Path, say, n: int) -> dict:
                                                           ['-p', "bag_dir:=''"]})
         for node, inbox in st.items():
             inbox.wait(timeout=60, what=f'status of {node}')
-        rec = record(graph, out / 'bag', ['/calibration/configuration',
-                                          '/calibration/status'])
+        rec = start_recorder(graph, out / 'bag', ['/calibration/configuration',
+                                                  '/calibration/status'],
+                             name='recorder_acquisition', settle=0.0)
         wait_state(st['sem_camera_node'], lambda m: number(m, 'frames') >= 5, 120,
                        'five SEM frames', 0)
         cal.global_focus(graph, st, say)
         got = cal.acquire(graph, st, say)
         got.update(cal.solve(graph, st, say))
-        finish(rec, 'acquisition')
+        stop_recorder(rec, 'acquisition')
     shutil.rmtree(out / 'report', ignore_errors=True)      # the replay test solves again
     got['wall_s'] = round(time.monotonic() - t0, 1)
     return got

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import time
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -12,7 +14,8 @@ from std_srvs.srv import Trigger
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['call', 'number', 'ramp_joints', 'servo_ready', 'values', 'wait_state']
+__all__ = ['call', 'number', 'ramp_joints', 'servo_ready', 'start_recorder', 'stop_recorder',
+           'values', 'wait_state']
 
 
 def values(msg: DiagnosticStatus) -> dict[str, str]:
@@ -94,3 +97,21 @@ def servo_ready(truths: list[Inbox], status: Inbox, frames: int = 40) -> None:
                     what='frames and joints at the servo')
     except WaitTimeout as exc:
         raise ExperimentFailed(f'the graph did not start: {exc}') from None
+
+
+def start_recorder(graph: Graph, bag: Path, topics: list[str], sim_time: bool = True,
+                   name: str = 'recorder', settle: float = 3.0):
+    """scripts/record.sh into ``bag`` (stamped in simulated time with ``sim_time``); waits
+    ``settle`` s for its subscriptions to match."""
+    extra = ['--ros-args', '-p', 'use_sim_time:=true'] if sim_time else []
+    rec = graph.start_script('record.sh', str(bag), *topics, *extra, name=name)
+    time.sleep(settle)
+    return rec
+
+
+def stop_recorder(rec, what: str = 'the experiment') -> None:
+    """SIGINT finalises the bag; a recorder that does not exit 0 fails the experiment."""
+    rec.signal(signal.SIGINT)
+    if rec.wait(15) != 0:
+        raise ExperimentFailed(f'{what}: the recorder did not finish cleanly:\n'
+                               f'{rec.log_text()[-2000:]}')

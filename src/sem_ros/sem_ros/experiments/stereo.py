@@ -13,7 +13,6 @@ time to within 1 px in both cameras and the final errors from each camera's
 from __future__ import annotations
 
 import argparse
-import signal
 import time
 from pathlib import Path
 
@@ -24,7 +23,13 @@ from std_srvs.srv import SetBool
 
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.ibvs import ok, stamp, uv
-from sem_ros.experiments.steps import ramp_joints, servo_ready, wait_state
+from sem_ros.experiments.steps import (
+    ramp_joints,
+    servo_ready,
+    start_recorder,
+    stop_recorder,
+    wait_state,
+)
 from sem_ros.graph import Graph
 
 PX = 2.2e-6                       # the stereo cameras' pixel size [m]
@@ -54,11 +59,9 @@ def run(args, out: Path, say) -> dict:
                          '-p', 'stereo_starts:=5', '-p', 'gain:=1.5',
                          '-p', 'max_features:=150', '-p', 'min_inliers:=8')
         servo_ready(trs, status)
-        rec = graph.start_script('record.sh', str(out / 'bag'), '/cam1/sem/image',
-                                 '/cam2/sem/image', '/cam1/sim/sem_truth',
-                                 '/cam2/sim/sem_truth', '/joint_states', '/visual_servo/error',
-                                 '/visual_servo/status', name='recorder')
-        time.sleep(3.0)
+        rec = start_recorder(graph, out / 'bag', [
+            '/cam1/sem/image', '/cam2/sem/image', '/cam1/sim/sem_truth', '/cam2/sim/sem_truth',
+            '/joint_states', '/visual_servo/error', '/visual_servo/status'], sim_time=False)
         say(ok(graph, '/visual_servo/set_reference'))
         n0 = len(status)
         say(ok(graph, '/visual_servo/calibrate'))
@@ -103,9 +106,7 @@ def run(args, out: Path, say) -> dict:
         finals = [float(np.hypot(*(uv(tr.last) - r))) for tr, r in zip(trs, refs, strict=True)]
         say(f'pbvs: within 1 px in both cameras after {settled:.2f} s; final {finals[0]:.3f} '
             f'and {finals[1]:.3f} px ({max(finals) * PX * 1e6:.2f} µm)')
-        rec.signal(signal.SIGINT)
-        if rec.wait(15) != 0:
-            raise ExperimentFailed('the recorder did not finish cleanly')
+        stop_recorder(rec, 'stereo')
     summary = {'calibration_residual_m': residual, 'move_m': list(args.move),
                'offset_px': offs, 'settle_s': settled, 'final_error_px': finals,
                'wall_s': round(time.monotonic() - t_start, 1), 'bag': str(out / 'bag')}

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import ast
 import math
-import signal
 import time
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from sem_core.bag import BagError
 from sem_core.image import image_to_array
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import RunSeries, write_run_plots
-from sem_ros.experiments.steps import call, values, wait_state
+from sem_ros.experiments.steps import call, start_recorder, stop_recorder, values, wait_state
 from sem_ros.graph import Graph, WaitTimeout
 
 STEPS = (454.7e-6, 503.5e-6, 515.3e-6)          # config/scenes/steps.yaml
@@ -60,11 +59,9 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
             af.wait(lambda m: m.message == 'idle', timeout=60, what='autofocus frames')
         except WaitTimeout as exc:
             raise ExperimentFailed(f'{name}: the graph did not start: {exc}') from None
-        rec = graph.start_script('record.sh', str(out / f'bag_{name}'), '/sem/image',
-                                 '/sem/state', '/sim/sem_truth', '/autofocus/status',
-                                 '/autofocus/depth_map', '--ros-args', *sim,
-                                 name=f'recorder_{name}')
-        time.sleep(3.0)
+        rec = start_recorder(graph, out / f'bag_{name}', [
+            '/sem/image', '/sem/state', '/sim/sem_truth', '/autofocus/status',
+            '/autofocus/depth_map'], name=f'recorder_{name}')
         n0 = len(af)
         say(f'{name}: {call(graph, "/autofocus/topography")}')
         shown = {'t': 0.0}
@@ -85,9 +82,7 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
         except WaitTimeout:
             dmap = None
         time.sleep(1.0)
-        rec.signal(signal.SIGINT)
-        if rec.wait(15) != 0:
-            raise ExperimentFailed(f'{name}: the recorder did not finish cleanly')
+        stop_recorder(rec, name)
     return values(msg), dmap
 
 
