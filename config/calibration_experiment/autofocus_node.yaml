@@ -6,3 +6,6 @@
     use_sim_time: true
     method: model
     track_alpha: 0.1              # tracking steps of 0.1 DOF: the object is nearly still
+    track_dither: 0.5             # probes at ±0.5 DOF: the depth fit's static scatter 0.22 µm
+                                  # against 0.51 µm at ±0.3 (ROS-free probe); in one experiment
+                                  # run, model-only open loop 1.11 µm (1.13-1.71 at 0.3, 4 runs)
