@@ -120,6 +120,11 @@ def test_center_homography_recentres_from_30_px(graph):
 GRID_ARGS = 'scene_args:=pitch=300e-6;diameter=150e-6;extent=3e-3;resolution=5e-6;' \
             'texture=2e-3;z=0.05;floor=0.055'
 PX_1X = 9.9e-6 / 1.59                                 # optical pixel size at the paper's 1×
+# The optical cameras run in wall time at 33 Hz: frames more than two periods (61 ms) late
+# are stale by default, and on a loaded CI machine every frame was (the servo tracked but
+# never commanded again, stuck 1.37 px from the reference): four periods, as the
+# calibration experiment allows. Frames 1 s old stay refused (the stale-frames test).
+LOADED = ('-p', 'stale_periods:=4.0')
 
 
 def optical_camera(graph, *extra, name='sem_camera_node'):
@@ -155,7 +160,8 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
                           '-p', 'working_distance:=0.05', name='grid_camera')
     graph.start_node('visual_servo_node', '-p', 'mode:=ibvs_calibrated',
                      '-p', f'camera_file:={cam_file}', '-p', 'calibration_grid:=4',
-                     '-p', 'calibration_step:=20e-6', '-p', 'feature_radius:=30.0')
+                     '-p', 'calibration_step:=20e-6', '-p', 'feature_radius:=30.0',
+                     *LOADED)
     wait_frames(tr, status)
     call(graph, '/visual_servo/calibrate')
     done = status.wait(lambda m: m.message in ('calibrated',) or m.message.startswith('failed'),
@@ -189,7 +195,7 @@ def test_uncalibrated_ibvs_converges_from_a_wrong_jacobian(graph):
     optical_camera(graph)
     graph.start_node('visual_servo_node', '-p', 'mode:=ibvs_uncalibrated',
                      '-p', f'initial_jacobian:={[float(v) for v in J0.ravel()]}',
-                     '-p', 'feature_radius:=30.0')
+                     '-p', 'feature_radius:=30.0', *LOADED)
     tr.wait_count(40, timeout=60)
     offset_and_servo(graph, tr, joints, status, 'ibvs_uncalibrated', dq=(20 * PX_1X,
                                                                          -23 * PX_1X))
@@ -213,7 +219,7 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
                      '-p', f'stereo_file:={stereo_file}', '-p', 'feature_radius:=70.0',
                      '-p', 'stereo_points:=16', '-p', 'stereo_range:=60e-6',
                      '-p', 'stereo_starts:=5', '-p', 'gain:=1.5',
-                     '-p', 'max_features:=150', '-p', 'min_inliers:=8')
+                     '-p', 'max_features:=150', '-p', 'min_inliers:=8', *LOADED)
     for tr in trs:
         tr.wait_count(40, timeout=60)
     wait_frames(trs[0], status)
