@@ -121,9 +121,9 @@ GRID_ARGS = 'scene_args:=pitch=300e-6;diameter=150e-6;extent=3e-3;resolution=5e-
             'texture=2e-3;z=0.05;floor=0.055'
 PX_1X = 9.9e-6 / 1.59                                 # optical pixel size at the paper's 1×
 # The optical cameras run in wall time at 33 Hz: frames more than two periods (61 ms) late
-# are stale by default, and on a loaded CI machine every frame was (the servo tracked but
-# never commanded again, stuck 1.37 px from the reference): four periods, as the
-# calibration experiment allows. Frames 1 s old stay refused (the stale-frames test).
+# are stale by default, and a loaded CI run ended with the object 1.37 px from the reference,
+# the servo sending zero for lack of a fresh frame: four periods, as the calibration
+# experiment allows. Frames 1 s old stay refused (the stale-frames test).
 LOADED = ('-p', 'stale_periods:=4.0')
 
 
