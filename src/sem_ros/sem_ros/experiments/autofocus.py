@@ -25,8 +25,14 @@ from std_msgs.msg import Float64
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import RunSeries, named, write_run_plots
-from sem_ros.experiments.steps import call, number, start_recorder, stop_recorder, wait_state
+from sem_ros.experiments.run_report import named, run_plot_sections
+from sem_ros.experiments.steps import (
+    autofocus_run,
+    number,
+    set_params,
+    start_recorder,
+    stop_recorder,
+)
 from sem_ros.graph import Graph, WaitTimeout
 
 LAWS = ('servo', 'search', 'model', 'adam')
@@ -68,9 +74,7 @@ def run(args, out: Path, say) -> dict:
         rec = start_recorder(graph, out / 'bag', ['/sem/image', '/sem/state', '/sim/sem_truth',
                                                   '/autofocus/status', '/autofocus/depth'])
         for law in args.laws:
-            ok = graph.probe.set_parameters('/autofocus_node', method=law)
-            if not ok[0].successful:
-                raise ExperimentFailed(f'method {law} refused: {ok[0].reason}')
+            set_params(graph, '/autofocus_node', method=law)
             for offset in args.starts:
                 start = best + (offset / 10 if law == 'adam' else offset)
                 runs.append(one_run(graph, state, truth, af, wd_pub, law, start, best, dof,
@@ -107,10 +111,7 @@ def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict
                    timeout=30, what=f'the start WD {start * 1e3:.4f} mm')
     except WaitTimeout as exc:
         raise ExperimentFailed(str(exc)) from None
-    n0 = len(af)
-    call(graph, '/autofocus/run')
-    msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
-                     m.message.startswith('failed'), 300, f'{law} autofocus', n0)
+    msg = autofocus_run(graph, af, f'{law} autofocus')
     frames = int(number(msg, 'frames'))
     n1 = len(truth)
     try:
@@ -128,7 +129,6 @@ def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict
 
 def write_report(out: Path, s: dict) -> Path:
     rep = out / 'report'
-    drawn = write_run_plots(RunSeries.from_bag(out / 'bag'), rep)
     lines = [f'# Autofocus experiment: {out.name}', '',
              f'Particles at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; best focus '
              f'{s["best_focus_wd_m"] * 1e3:.4f} mm, DOF {s["dof_m"] * 1e6:.1f} µm.', '',
@@ -138,8 +138,7 @@ def write_report(out: Path, s: dict) -> Path:
         lines.append(f'| {r["law"]} | {r["start_offset_m"] * 1e6:+.0f} | {r["status"]} | '
                      f'{r["frames"]} | {r["seconds"]:.2f} | {r["error_m"] * 1e6:+.2f} |')
     lines.append('')
-    for title, name in drawn:
-        lines += [f'## {title}', '', f'![{title}]({name})', '']
+    lines += run_plot_sections(out / 'bag', rep)
     path = rep / 'experiment.md'
     path.write_text('\n'.join(lines))
     return path

@@ -22,8 +22,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from sem_core.bag import BagError
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import RunSeries, write_run_plots
-from sem_ros.experiments.steps import call, number, values, wait_state
+from sem_ros.experiments.run_report import run_plot_sections
+from sem_ros.experiments.steps import autofocus_run, call, number, set_params, values, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 STAGES = ('focus', 'acquire', 'solve', 'validate')
@@ -109,12 +109,8 @@ def run(args, out: Path, say) -> dict:
 
 
 def global_focus(graph, st, say) -> dict:
-    af = st['autofocus_node']
-    n0 = len(af)
-    call(graph, '/autofocus/run')
     say('global autofocus on the sphere')
-    msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
-                     m.message.startswith('failed'), 300, 'global autofocus', n0)
+    msg = autofocus_run(graph, st['autofocus_node'], 'global autofocus')
     if msg.message != 'converged':
         raise ExperimentFailed(f'global autofocus: {msg.message}')
     frames = int(number(msg, 'frames'))
@@ -124,10 +120,7 @@ def global_focus(graph, st, say) -> dict:
                           'sem_camera_node.yaml').read_text())['/**']['ros__parameters']
     w, h = int(cam['width']), int(cam['height'])
     half = w * 40 // 256                    # 80 px of 256: the sphere and a margin
-    ok = graph.probe.set_parameters('/autofocus_node',
-                                    roi=[w // 2 - half, h // 2 - half, 2 * half, 2 * half])
-    if not ok[0].successful:
-        raise ExperimentFailed(f'autofocus ROI refused: {ok[0].reason}')
+    set_params(graph, '/autofocus_node', roi=[w // 2 - half, h // 2 - half, 2 * half, 2 * half])
     return {'frames_to_focus': frames, 'focus_working_distance_m': wd}
 
 
@@ -209,7 +202,6 @@ def write_report(out: Path, s: dict) -> Path:
     """``report/experiment.md``: the summary's figures, the run's plots from the bag (focus,
     servo error, sample frames), then the solver's and the validation's own reports."""
     rep = out / 'report'
-    drawn = write_run_plots(RunSeries.from_bag(out / 'bag'), rep)
 
     def um(key):
         v = s.get(key)
@@ -230,8 +222,7 @@ def write_report(out: Path, s: dict) -> Path:
              '| figure | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]
     lines.append('')
-    for title, name in drawn:
-        lines += [f'## {title}', '', f'![{title}]({name})', '']
+    lines += run_plot_sections(out / 'bag', rep)
     if (rep / 'report.md').is_file():
         lines += ['## Calibration', '', 'Parameter table, identifiability and residuals: '
                   '[report.md](report.md).', '']

@@ -42,14 +42,14 @@ from autofocus_node.depth_control import DepthApproach, approach_in_passes
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import RunSeries, named, write_run_plots
+from sem_ros.experiments.run_report import named, run_plot_sections
 from sem_ros.experiments.steps import (
-    call,
+    autofocus_run,
     number,
     ramp_joints,
+    set_params,
     start_recorder,
     stop_recorder,
-    wait_state,
 )
 from sem_ros.graph import Graph, WaitTimeout
 
@@ -144,13 +144,8 @@ def run(args, out: Path, say) -> dict:
 
 
 def focus(graph: Graph, af, roi, what: str) -> DiagnosticStatus:
-    ok = graph.probe.set_parameters('/autofocus_node', roi=roi)
-    if not ok[0].successful:
-        raise ExperimentFailed(f'autofocus ROI {roi} refused: {ok[0].reason}')
-    n0 = len(af)
-    call(graph, '/autofocus/run')
-    msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
-                     m.message.startswith('failed'), 300, what, n0)
+    set_params(graph, '/autofocus_node', roi=roi)
+    msg = autofocus_run(graph, af, what)
     if msg.message != 'converged':
         raise ExperimentFailed(f'{what}: {msg.message}')
     return msg
@@ -177,9 +172,7 @@ def measure_part(graph, af, fit, top: float, say) -> dict:
     and raises its normalized variance above the part's own peak (0.66-0.74 at 10.0-11.2 mm
     against 0.64 in focus)."""
     p = focus(graph, af, PART_ROI_WIDE, 'autofocus on the part')
-    ok = graph.probe.set_parameters('/autofocus_node', roi=PART_ROI)
-    if not ok[0].successful:
-        raise ExperimentFailed(f'autofocus ROI {PART_ROI} refused: {ok[0].reason}')
+    set_params(graph, '/autofocus_node', roi=PART_ROI)
     track(graph, True)
     depth = still_depth(fit, 'the part')
     track(graph, False)
@@ -273,7 +266,6 @@ def lower(graph: Graph, fit, approach: DepthApproach, expected: float, what: str
 
 def write_report(out: Path, s: dict) -> Path:
     rep = out / 'report'
-    drawn = write_run_plots(RunSeries.from_bag(out / 'bag'), rep)
     lines = [f'# Depth control experiment: {out.name}', '',
              f'Cantilever above the micro-part at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; '
              f'DOF {s["dof_m"] * 1e6:.1f} µm; the part\'s true top face at '
@@ -290,8 +282,7 @@ def write_report(out: Path, s: dict) -> Path:
                      f'{r["frames"]} |')
     lines += ['', f'Standard deviation of the final depth: {s["final_depth_std_m"] * 1e6:.2f} µm '
               f'over {len(s["runs"])} runs (paper: 1.18 µm over 5).', '']
-    for title, name in drawn:
-        lines += [f'## {title}', '', f'![{title}]({name})', '']
+    lines += run_plot_sections(out / 'bag', rep)
     path = rep / 'experiment.md'
     path.write_text('\n'.join(lines))
     return path

@@ -19,7 +19,7 @@ import numpy as np
 from sem_core.bag import BagReader, deserialize
 from sem_core.image import image_to_array
 
-__all__ = ['RunSeries', 'named', 'write_run_plots']
+__all__ = ['RunSeries', 'named', 'run_plot_sections', 'write_run_plots']
 
 TOPICS = ('/clock', '/autofocus/status', '/sem/state', '/autofocus/depth',
           '/autofocus/depth_fit', '/sim/sem_truth', '/visual_servo/error', '/sem/image')
@@ -110,6 +110,16 @@ def _xy(series, k: int = 1, t0: float = 0.0, scale: float = 1.0):
     if a.size == 0:
         return np.zeros(0), np.zeros(0)
     return a[:, 0] - t0, a[:, k] * scale
+
+
+def run_plot_sections(bag: Path, rep: Path, sub: str = '') -> list[str]:
+    """The run's plots from ``bag`` drawn into ``rep``/``sub``; the Markdown sections of a
+    report in ``rep`` that show them (titled with ``sub`` when given)."""
+    lines = []
+    for title, name in write_run_plots(RunSeries.from_bag(bag), rep / sub if sub else rep):
+        heading = f'{sub}: {title}' if sub else title
+        lines += [f'## {heading}', '', f'![{title}]({sub + "/" if sub else ""}{name})', '']
+    return lines
 
 
 def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:

@@ -14,8 +14,8 @@ from std_srvs.srv import Trigger
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['call', 'number', 'ramp_joints', 'servo_ready', 'start_recorder', 'stop_recorder',
-           'values', 'wait_state']
+__all__ = ['autofocus_finished', 'autofocus_run', 'call', 'number', 'ramp_joints', 'servo_ready',
+           'set_params', 'start_recorder', 'stop_recorder', 'values', 'wait_state']
 
 
 def values(msg: DiagnosticStatus) -> dict[str, str]:
@@ -61,6 +61,26 @@ def call(graph: Graph, name: str, retry_on: str = '', patience: float = 60.0) ->
         if not retry_on or retry_on not in res.message or time.monotonic() > t_end:
             raise ExperimentFailed(f'{name} refused: {res.message}')
         time.sleep(0.5)
+
+
+def set_params(graph: Graph, node: str, **values) -> None:
+    """Set parameters of ``node`` (its fully qualified name); a refusal fails the
+    experiment with the node's reason."""
+    for res in graph.probe.set_parameters(node, **values):
+        if not res.successful:
+            raise ExperimentFailed(f'{node}: {values} refused: {res.reason}')
+
+
+def autofocus_finished(msg: DiagnosticStatus) -> bool:
+    """An autofocus status that ends a run: converged, cancelled or failed."""
+    return msg.message in ('converged', 'cancelled') or msg.message.startswith('failed')
+
+
+def autofocus_run(graph: Graph, af: Inbox, what: str, timeout: float = 300.0) -> DiagnosticStatus:
+    """``/autofocus/run`` with the node's current parameters; the status that ends it."""
+    n0 = len(af)
+    call(graph, '/autofocus/run')
+    return wait_state(af, autofocus_finished, timeout, what, n0)
 
 
 def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 0.1,

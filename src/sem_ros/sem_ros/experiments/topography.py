@@ -24,8 +24,15 @@ from sensor_msgs.msg import Image
 from sem_core.bag import BagError
 from sem_core.image import image_to_array
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import RunSeries, write_run_plots
-from sem_ros.experiments.steps import call, start_recorder, stop_recorder, values, wait_state
+from sem_ros.experiments.run_report import run_plot_sections
+from sem_ros.experiments.steps import (
+    autofocus_finished,
+    call,
+    start_recorder,
+    stop_recorder,
+    values,
+    wait_state,
+)
 from sem_ros.graph import Graph, WaitTimeout
 
 STEPS = (454.7e-6, 503.5e-6, 515.3e-6)          # config/scenes/steps.yaml
@@ -71,9 +78,7 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
                 shown['t'] = time.monotonic()
                 v = values(m)
                 say(f'{name}: {v.get("frames", "?")}/{v.get("total", "?")} frames')
-        msg = wait_state(af, lambda m: m.message in ('converged', 'cancelled') or
-                         m.message.startswith('failed'), 900, f'{name} topography', n0,
-                         progress)
+        msg = wait_state(af, autofocus_finished, 900, f'{name} topography', n0, progress)
         if msg.message != 'converged':
             raise ExperimentFailed(f'{name} topography: {msg.message}')
         try:
@@ -152,9 +157,7 @@ def write_report(out: Path, s: dict, maps: dict) -> Path:
             fig.savefig(rep / f'depth_map_{name}.png', dpi=100)
             plt.close(fig)
             lines += [f'## Depth map: {name}', '', f'![{name}](depth_map_{name}.png)', '']
-        sub = rep / name
-        for title, fname in write_run_plots(RunSeries.from_bag(out / f'bag_{name}'), sub):
-            lines += [f'## {name}: {title}', '', f'![{title}]({name}/{fname})', '']
+        lines += run_plot_sections(out / f'bag_{name}', rep, name)
     path = rep / 'experiment.md'
     path.write_text('\n'.join(lines))
     return path
