@@ -39,7 +39,7 @@ from sem_core.transforms import Pose
 
 SIZE, DWELL = 512, 180e-9
 # the depth experiment's ROIs (src/sem_ros/sem_ros/experiments/depth.py)
-PART_ROI, PART_ROI_WIDE, CANT_ROI = [40, 360, 420, 90], [16, 360, 480, 150], [40, 40, 250, 180]
+PART_ROI, PART_ROI_WIDE, CANT_ROI = [40, 360, 420, 90], [16, 340, 480, 160], [40, 40, 250, 180]
 
 
 def dof_at(mag: float, wd: float = 9.6e-3) -> float:
