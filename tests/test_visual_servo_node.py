@@ -52,9 +52,17 @@ def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, steps=1):
                 timeout=timeout, what=f'joints at {q}')
 
 
-def call(graph, name, srv=Trigger, data=None):
+def call(graph, name, srv=Trigger, data=None, retry_on='', patience=30.0):
+    """Call a service; a refusal containing ``retry_on`` (not ready yet) is retried for
+    ``patience`` seconds."""
     req = SetBool.Request(data=data) if srv is SetBool else None
-    res = graph.probe.call(name, srv, req, timeout=30)
+    t_end = time.monotonic() + patience
+    while True:
+        res = graph.probe.call(name, srv, req, timeout=30)
+        if res.success or not retry_on or retry_on not in res.message or \
+                time.monotonic() > t_end:
+            break
+        time.sleep(0.2)
     assert res.success, f'{name}: {res.message}'
     return res
 
@@ -223,7 +231,9 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
     for tr in trs:
         tr.wait_count(40, timeout=60)
     wait_frames(trs[0], status)
-    call(graph, '/visual_servo/set_reference')
+    # the servo's frame count is of either camera: a pair may come a little later (a loaded
+    # fresh-clone run was refused "no frame yet from both cameras")
+    call(graph, '/visual_servo/set_reference', retry_on='no frame yet')
     call(graph, '/visual_servo/calibrate')
     done = status.wait(lambda m: m.message == 'calibrated' or m.message.startswith('failed'),
                        since=len(status) - 1, timeout=180, what='stereo calibration')
