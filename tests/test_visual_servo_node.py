@@ -128,10 +128,11 @@ def test_center_homography_recentres_from_30_px(graph):
 GRID_ARGS = 'scene_args:=pitch=300e-6;diameter=150e-6;extent=3e-3;resolution=5e-6;' \
             'texture=2e-3;z=0.05;floor=0.055'
 PX_1X = 9.9e-6 / 1.59                                 # optical pixel size at the paper's 1×
-# The optical cameras run in wall time at 33 Hz: frames more than two periods (61 ms) late
-# are stale by default, and a loaded CI run ended with the object 1.37 px from the reference,
-# the servo sending zero for lack of a fresh frame: four periods, as the calibration
-# experiment allows. Frames 1 s old stay refused (the stale-frames test).
+# The cameras run in wall time (optical ones at 33 Hz): frames more than two periods late are
+# stale by default. Loaded CI runs ended with the object 1.37 px from the reference, the servo
+# sending zero for lack of a fresh frame, and (SEM frames 0.08 s old against 0.074 s) with
+# the lost-object test never commanding: four periods, as the calibration experiment allows.
+# Frames 1 s old stay refused (the stale-frames test).
 LOADED = ('-p', 'stale_periods:=4.0')
 
 
@@ -266,7 +267,8 @@ def test_lost_object_stops_the_robot(graph):
     leaves the frame, the node reports lost, sends zero once and commands nothing more."""
     cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
     tr, joints, status = sem_centring(graph, '-p', 'gain:=5.0',
-                                      '-p', f'base_camera_rpy:={[0.0, -np.pi / 2, np.pi]}')
+                                      '-p', f'base_camera_rpy:={[0.0, -np.pi / 2, np.pi]}',
+                                      *LOADED)
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[0] = 10 * 0.29 / (4000 * 256)

@@ -60,13 +60,15 @@ class Inbox:
     """Messages received on one subscription, with their reception times.
 
     ``times``: time.monotonic() when the callback ran; ``received_ns``: the middleware's own
-    reception stamp (system time, ns), free of the executor's scheduling delays.
+    reception stamp (system time, ns), free of the executor's scheduling delays;
+    ``source_ns``: the publisher's stamp of when it wrote the message (system time, ns).
     """
 
     def __init__(self):
         self.messages: list[Any] = []
         self.times: list[float] = []
         self.received_ns: list[int] = []
+        self.source_ns: list[int] = []
         self._cond = threading.Condition()
 
     def _put(self, msg: Any, info: dict) -> None:
@@ -74,6 +76,7 @@ class Inbox:
             self.messages.append(msg)
             self.times.append(time.monotonic())
             self.received_ns.append(int(info.get('received_timestamp', 0)))
+            self.source_ns.append(int(info.get('source_timestamp', 0)))
             self._cond.notify_all()
 
     def __len__(self) -> int:
