@@ -271,8 +271,8 @@ def test_lost_object_stops_the_robot(graph):
                                       *LOADED)
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
-    q[0] = 10 * 0.29 / (4000 * 256)
-    move_joints(graph, joints, q)
+    q[1] = 10 * 0.29 / (4000 * 256)     # 10 px along image y, an axis the wrong yaw reverses
+    move_joints(graph, joints, q)       # (lost within 1 s; from noise alone it took 5-35 s)
     call(graph, '/visual_servo/enable', SetBool, True)
     lost = status.wait(lambda m: m.message == 'lost', since=len(status) - 1, timeout=60,
                        what='lost')
