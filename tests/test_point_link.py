@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from calibration_node.point_link import (
+    SIM_BEAM,
     PointLinkSolver,
     forward,
     load_dataset,
@@ -62,6 +63,26 @@ def test_calibration_predicts_held_out_positions_within_a_micrometre():
     # unidentifiable parameters stay exactly at nominal
     np.testing.assert_array_equal(res.xi[~res.identifiable], res.nominal[~res.identifiable])
     assert 12 <= res.identifiable.sum() <= 24
+
+
+def test_weighting_finds_the_beam_and_beats_plain_least_squares():
+    """Depth from focus scatters ten times more than the image: the estimated weighting
+    finds that direction (the simulated beam, base x) and each scatter, and its model drifts
+    less in open loop than plain least squares' on the same data."""
+    errs = {'none': [], 'estimated': []}
+    for seed in range(4):
+        q = synthetic_dataset(TRUE, 50, seed, xy_noise=0.15e-6, z_noise=1.5e-6)
+        for weighting in errs:
+            res = PointLinkSolver(NOMINAL, weighting=weighting).solve(q, folds=0)
+            errs[weighting].append(open_loop(res.model))
+        beam = res.noise_axes[:, np.argmax(res.noise)]
+        assert abs(beam @ np.array(SIM_BEAM)) > np.cos(np.radians(5)), beam
+        assert sorted(res.noise)[-1] == pytest.approx(1.5e-6, rel=0.3), res.noise
+        assert max(sorted(res.noise)[:2]) < 0.3e-6, res.noise
+    means = {k: float(np.mean(v)) for k, v in errs.items()}
+    print('open-loop error, mean of 4 data sets: ' +
+          ', '.join(f'{k} {v * 1e6:.3f} µm' for k, v in means.items()))
+    assert means['estimated'] < 0.85 * means['none']
 
 
 def test_the_stages_constants_and_the_base_are_not_identifiable():

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from calibration_node.point_link import (
+    WEIGHTINGS,
     CalibrationResult,
     DatasetError,
     PointLinkSolver,
@@ -77,9 +78,20 @@ def write_report(res: CalibrationResult, directory: Path, dataset: str) -> None:
         f'| nominal model | {res.nominal_spread * 1e6:.3f} |',
         f'| calibrated model | {res.spread * 1e6:.3f} |',
         f'| held-out (k-fold) | {res.holdout * 1e6:.3f} |', '',
-        parameter_table(res), '', '![residuals](residuals.png)', '']
+        *noise_lines(res), parameter_table(res), '', '![residuals](residuals.png)', '']
     text += [f'Warning: {w}' for w in res.warnings]
     (directory / 'report.md').write_text('\n'.join(text) + '\n')
+
+
+def noise_lines(res) -> list[str]:
+    """The residuals' principal scatter and how they were weighed (Markdown lines)."""
+    if res.weighting != 'estimated' or not np.all(np.isfinite(res.noise)):
+        return [f'Residual weighting: {res.weighting}.', '']
+    axes = ', '.join(f'{sd * 1e6:.3f} µm along ({", ".join(f"{c:+.2f}" for c in ax)})'
+                     for sd, ax in zip(res.noise, res.noise_axes.T, strict=True))
+    return ['Residual weighting: estimated (each direction by the inverse of the residuals\' '
+            f'own scatter). Principal standard deviations, base frame: {axes}; the largest '
+            'is along the beam when depth comes from focus.', '']
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,11 +103,14 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument('--out', required=True, help='calibrated model YAML to write')
     s.add_argument('--report', help='directory for report.md and residuals.png')
     s.add_argument('--folds', type=int, default=5, help='k-fold validation (0: none)')
+    s.add_argument('--weighting', choices=WEIGHTINGS, default='estimated',
+                   help='residual weighting: estimated (by the residuals\' own 3 × 3 '
+                        'covariance; default) or none (plain least squares)')
     a = ap.parse_args(argv)
     try:
         q = load_dataset(a.dataset)
         nominal = KinematicModel.load(a.nominal)
-        res = PointLinkSolver(nominal).solve(q, folds=a.folds)
+        res = PointLinkSolver(nominal, weighting=a.weighting).solve(q, folds=a.folds)
     except (DatasetError, ModelError, ValueError, OSError) as exc:
         print(f'sem-calibrate: {exc}', file=sys.stderr)
         return 2

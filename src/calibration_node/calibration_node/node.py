@@ -53,6 +53,7 @@ from calibration_node.acquisition import (
 )
 from calibration_node.cli import calibrated_model, write_report
 from calibration_node.point_link import (
+    WEIGHTINGS,
     DatasetError,
     PointLinkSolver,
     load_dataset,
@@ -138,6 +139,9 @@ class CalibrationNode(Node):
         p.declare('report_dir', 'runs/calibration_report', 'report of solve and validate '
                   '(Markdown, PNG); empty: none')
         p.declare('folds', 5, 'k-fold validation of solve (0: none)', lo=0, hi=50)
+        p.declare('weighting', 'estimated', 'solve: residual weighting (estimated: by the '
+                  'residuals\' own 3 × 3 covariance, depth from focus being the noisiest; '
+                  'none: plain least squares)', choices=WEIGHTINGS)
         self.status = StatusPublisher(self, 'calibration/status')
         self.create_service(Trigger, 'calibration/solve', self._on_solve)
         self.create_service(Trigger, 'calibration/acquire', self._on_acquire)
@@ -351,7 +355,7 @@ class CalibrationNode(Node):
         p = self.params
         try:
             q = load_dataset(repo_path(p['dataset_file']))
-            solver = PointLinkSolver(self._nominal())
+            solver = PointLinkSolver(self._nominal(), weighting=p['weighting'])
         except (DatasetError, ModelError, ValueError, OSError) as exc:
             return self._refuse(response, 'solve', str(exc))
         self.values['configurations_total'] = len(q)

@@ -35,9 +35,18 @@ from scipy.optimize import least_squares
 
 from sem_core.kinematics import PARAMS, KinematicModel
 
-__all__ = ['PAPER_RANGES', 'CalibrationResult', 'DatasetError', 'PointLinkSolver', 'forward',
-           'load_dataset', 'open_loop_error', 'random_orientations', 'save_dataset',
-           'synthetic_dataset']
+__all__ = ['PAPER_RANGES', 'SIM_BEAM', 'WEIGHTINGS', 'CalibrationResult', 'DatasetError',
+           'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error',
+           'random_orientations', 'save_dataset', 'synthetic_dataset']
+
+# How the residuals of the configurations are weighed: 'estimated' (by the inverse of their
+# own 3 × 3 covariance, re-estimated after each fit) or 'none' (plain least squares).
+WEIGHTINGS = ('estimated', 'none')
+
+# The simulated SEM's beam in the robot's base frame: config/sem_camera_node.yaml pitches the
+# base by π/2 (robot_base_pose), so the beam runs along base x and the image axes along base
+# z and y (the solver finds it from the data alone: its residuals scatter most along it).
+SIM_BEAM = (1.0, 0.0, 0.0)
 
 # The paper's rotation ranges: j4 = ry 6°, j5 = rz 7.5°, j6 = rx 75° (peak to peak).
 PAPER_RANGES = np.radians([6.0, 7.5, 75.0])
@@ -169,12 +178,18 @@ class CalibrationResult:
     holdout: float = math.nan          # k-fold r.m.s. held-out spread [m]
     seconds: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    weighting: str = 'none'
+    noise: np.ndarray = field(default_factory=lambda: np.full(3, math.nan))  # principal std [m]
+    noise_axes: np.ndarray = field(default_factory=lambda: np.eye(3))      # their axes (columns)
 
 
 class PointLinkSolver:
     def __init__(self, nominal: KinematicModel, rank_tol: float = 1e-6,
                  outlier_z: float = 5.0, free_gains: bool = False,
-                 known_length: float | None = None, exact_jacobian: bool = True):
+                 known_length: float | None = None, exact_jacobian: bool = True,
+                 weighting: str = 'estimated'):
+        if weighting not in WEIGHTINGS:
+            raise ValueError(f'weighting {weighting!r}: one of {", ".join(WEIGHTINGS)}')
         if free_gains and known_length is None:
             raise ValueError('freeing the stage gains needs a known length: with all gains '
                              'free the point-link cost has an exact scale symmetry (every '
@@ -189,6 +204,7 @@ class PointLinkSolver:
         self.xi0 = nominal.parameter_vector()
         self.rank_tol, self.outlier_z = rank_tol, outlier_z
         self.exact_jacobian = exact_jacobian        # False: finite differences (a baseline)
+        self.weighting = weighting
 
     # -- pieces ----------------------------------------------------------------------------
 
@@ -229,7 +245,11 @@ class PointLinkSolver:
         xi, _, _ = self._fit(np.asarray(q, dtype=float), mask, self.xi0)
         return self.nominal.from_vector(xi)
 
-    def _fit(self, q: np.ndarray, mask: np.ndarray, xi_start: np.ndarray):
+    def _fit(self, q: np.ndarray, mask: np.ndarray, xi_start: np.ndarray,
+             whiten: np.ndarray | None = None):
+        """LM on the parameters of ``mask`` and p; residuals W (x_c − p) with the 3 × 3
+        whitening W (identity if None), so that Σ⁻¹-weighted errors are minimised."""
+        W = np.eye(3) if whiten is None else np.asarray(whiten, dtype=float)
         free = np.nonzero(mask)[0]
         scale = np.where(np.isin(np.arange(len(self.xi0)) % 5, [2, 4]) |
                          (np.arange(len(self.xi0)) >= 5 * len(self.types)), 1e-3, 1.0)[free]
@@ -242,14 +262,15 @@ class PointLinkSolver:
 
         def fun(z):
             xi, p = unpack(z)
-            return (self.tcp(xi, q) - p).ravel() * 1e6          # µm
+            return ((self.tcp(xi, q) - p) @ W.T).ravel() * 1e6          # µm
 
         def jac(z):
             xi, _ = unpack(z)
             _, J = forward(xi, self.types, q, jacobian=True)
+            J = np.einsum('ij,njk->nik', W, J[:, :, free] * scale)
             out = np.zeros((3 * len(q), len(z)))
-            out[:, :len(free)] = (J[:, :, free] * scale).reshape(3 * len(q), -1)
-            out[:, len(free):] = np.tile(-np.eye(3), (len(q), 1)) * 1e-3
+            out[:, :len(free)] = J.reshape(3 * len(q), -1)
+            out[:, len(free):] = np.tile(-W, (len(q), 1)) * 1e-3
             return out * 1e6
 
         z0 = np.r_[xi_start[free] / scale, p0 * 1e3]
@@ -283,16 +304,21 @@ class PointLinkSolver:
             warnings.append(f'scaled condition number {cond:.3g} of the identifiable set: '
                             'weakly observable parameters; widen the joint ranges')
         used = np.ones(len(q), dtype=bool)
+        W = np.eye(3)
+        noise = np.full(3, math.nan)
+        axes = np.eye(3)
         xi, p, sig = self._fit(q, mask, self.xi0)
         for _ in range(3):                               # outlier rejection, then refit
-            r = np.linalg.norm(self.tcp(xi, q) - p, axis=1)
+            if self.weighting == 'estimated':
+                xi, p, sig, W, noise, axes = self._reweight(q[used], mask, xi, p, n_free)
+            r = np.linalg.norm((self.tcp(xi, q) - p) @ W.T, axis=1)
             med = np.median(r[used])
             mad = 1.4826 * np.median(np.abs(r[used] - med)) or 1e-30
             out = used & ((r - med) / mad > self.outlier_z)
             if not out.any() or used.sum() - out.sum() < n_free:
                 break
             used &= ~out
-            xi, p, sig = self._fit(q[used], mask, xi)
+            xi, p, sig = self._fit(q[used], mask, xi, W)
         r = np.linalg.norm(self.tcp(xi, q) - p, axis=1)
         if (~used).any():
             warnings.append(f'rejected {int((~used).sum())} outlier configuration(s): '
@@ -303,21 +329,45 @@ class PointLinkSolver:
         x_cal = self.tcp(xi, q[used])
         result = CalibrationResult(
             self.nominal.from_vector(xi), self.names, self.xi0.copy(), xi, sigma, mask, p, r,
-            used, _spread(x_nom), _spread(x_cal), cond, warnings=warnings)
+            used, _spread(x_nom), _spread(x_cal), cond, warnings=warnings,
+            weighting=self.weighting, noise=noise, noise_axes=axes)
         if folds >= 2 and used.sum() >= 2 * folds and used.sum() // folds >= 1:
-            result.holdout = self._kfold(q[used], mask, folds, seed)
+            result.holdout = self._kfold(q[used], mask, folds, seed, W)
         result.seconds = time.perf_counter() - t0
         return result
 
-    def _kfold(self, q: np.ndarray, mask: np.ndarray, folds: int, seed: int) -> float:
+    def _reweight(self, q, mask, xi, p, n_free):
+        """Feasible generalised least squares: the 3 × 3 covariance of the residuals x_c − p
+        (for the degrees of freedom the fit took), its inverse square root as the whitening,
+        refit; twice. Centring holds x and y to a fraction of a pixel while depth comes from
+        focus, so the errors are strongly anisotropic (principal standard deviations of 0.06,
+        0.09 and 1.41 µm in an experiment's data set, the largest along the beam), and
+        weighing each direction by its own scatter is the maximum-likelihood fit. Returns
+        (ξ, p, σ, W, principal std [m], their axes as columns, base frame)."""
+        dof = max(3 * len(q) - n_free - 3, 1)
+        W, sd, V, sig = np.eye(3), np.full(3, math.nan), np.eye(3), None
+        for _ in range(2):
+            r = self.tcp(xi, q) - p
+            C = r.T @ r * 3 / dof                        # the fit's lost degrees of freedom
+            w, V = np.linalg.eigh(C)
+            if w[-1] <= 1e-30:                       # noise-free data: nothing to weigh
+                return (xi, p, self._fit(q, mask, xi)[2], np.eye(3), np.zeros(3), np.eye(3))
+            w = np.maximum(w, w[-1] * 1e-6)            # a direction without scatter
+            sd = np.sqrt(w)
+            W = V @ np.diag(1.0 / sd) @ V.T * sd[0]     # unit weight on the best axis
+            xi, p, sig = self._fit(q, mask, xi, W)
+        return xi, p, sig, W, sd, V
+
+    def _kfold(self, q: np.ndarray, mask: np.ndarray, folds: int, seed: int,
+               W: np.ndarray | None = None) -> float:
         """r.m.s. distance of held-out configurations' predicted TCP from the fixed point
-        fitted on the other folds."""
+        fitted on the other folds (with the whole fit's weighting W)."""
         idx = np.random.default_rng(seed).permutation(len(q))
         errs = []
         for k in range(folds):
             test = idx[k::folds]
             train = np.setdiff1d(idx, test)
-            xi, p, _ = self._fit(q[train], mask, self.xi0)
+            xi, p, _ = self._fit(q[train], mask, self.xi0, W)
             errs.append(np.linalg.norm(self.tcp(xi, q[test]) - p, axis=1))
         return float(np.sqrt(np.mean(np.concatenate(errs) ** 2)))
 
@@ -330,14 +380,28 @@ def random_orientations(n: int, seed: int = 0, ranges=PAPER_RANGES) -> np.ndarra
 
 
 def synthetic_dataset(true: KinematicModel, n: int, seed: int = 0, xy_noise: float = 0.1e-6,
-                      z_noise: float = 0.5e-6, ranges=PAPER_RANGES) -> np.ndarray:
+                      z_noise: float = 0.5e-6, ranges=PAPER_RANGES,
+                      beam=SIM_BEAM, orientations: np.ndarray | None = None) -> np.ndarray:
     """What a point-link acquisition records with a robot whose kinematics are ``true``: for
-    random orientations, the stages that hold the TCP on its home point up to a centring
-    error (``xy_noise`` in the image plane, ``z_noise`` along the beam, from focus)."""
+    random orientations (or the given (n, 3) revolute ``orientations``), the stages that hold
+    the TCP on its home point up to a centring error (``xy_noise`` in the image plane,
+    ``z_noise`` along the ``beam``, from focus)."""
     rng = np.random.default_rng(seed + 1)
     p = true.tcp_position(np.zeros(6))
-    return np.array([true.inverse_position(p + rng.normal(0, [xy_noise, xy_noise, z_noise]), q)
-                     for q in random_orientations(n, seed, ranges)])
+    b = np.asarray(beam, dtype=float) / np.linalg.norm(beam)
+    # an orthonormal frame whose last axis is the beam
+    frame = np.linalg.qr(np.column_stack([b, np.eye(3)]))[0][:, :3]
+    frame = np.roll(frame, -1, axis=1)
+    out = []
+    if orientations is None:
+        configurations = random_orientations(n, seed, ranges)
+    else:
+        configurations = np.zeros((len(orientations), 6))
+        configurations[:, 3:] = orientations
+    for q in configurations:
+        e = frame @ rng.normal(0, [xy_noise, xy_noise, z_noise])
+        out.append(true.inverse_position(p + e, q))
+    return np.array(out)
 
 
 def open_loop_error(model: KinematicModel, true: KinematicModel, n: int = 40,
