@@ -105,8 +105,10 @@ def test_convergence_needs_consecutive_good_frames_and_corrects_the_record(model
     assert np.allclose(rec[3:], q[3:])
 
 
-def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000):
-    """Drive the acquisition with an ideal servo on the true robot; returns the steps."""
+def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000,
+         legs=None):
+    """Drive the acquisition with an ideal servo on the true robot; returns the steps.
+    ``legs``: a list that gets (the legs' model was refined, start q, trajectory) per leg."""
     rng = np.random.default_rng(seed)
     q = np.array(acq.start, dtype=float)
     servo, t, dt = False, 0.0, 0.5
@@ -126,6 +128,8 @@ def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=20000
             continue
         if action.kind == 'trajectory':
             servo = False
+            if legs is not None:
+                legs.append((bool(acq.refined), q.copy(), action.value))
             q = np.array(action.value[-1][1], dtype=float)    # the robot follows the leg
         elif action.kind == 'servo':
             servo = True
@@ -137,11 +141,18 @@ def test_acquisition_on_an_ideal_loop_calibrates_the_robot(models):
     start = np.zeros(6)
     p = true.tcp_position(start)
     s = AcquisitionSettings(n_configurations=30, converge_px=0.5, converge_frames=3,
-                            average_frames=5)
+                            average_frames=5, speed=math.radians(0.25),
+                            speed_refined=math.radians(1.0))
     acq = PointLinkAcquisition(nominal, s, start, R_CAM)
-    _run(acq, true, p, noise=0.02e-6)
+    legs = []
+    _run(acq, true, p, noise=0.02e-6, legs=legs)
     assert len(acq.recorded) == 30 and not acq.skipped
     assert acq.refined.startswith('point-link')              # the legs' model was refined
+    for refined, q0, traj in legs:                           # each leg at its model's speed
+        largest = float(np.max(np.abs(traj[-1][1][3:] - q0[3:])))
+        speed = s.speed_refined if refined else s.speed
+        assert traj[-1][0] == pytest.approx(max(largest / speed, 0.05), rel=1e-9)
+    assert {refined for refined, _, _ in legs} == {False, True}
     q = np.array(acq.recorded)
     spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in q]) - p, axis=1)
     assert spread.max() < 0.1e-6                              # the records hold the point

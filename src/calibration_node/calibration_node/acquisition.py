@@ -144,7 +144,8 @@ class AcquisitionSettings:
     max_leg: float = math.radians(0.5)      # largest revolute motion of one leg [rad] …
     max_leg_refined: float = math.radians(3.0)   # … once the running model is refined
     refine_after: int = 3                   # recorded configurations before refining
-    speed: float = math.radians(1.0)        # revolute speed along a leg [rad/s]
+    speed: float = math.radians(1.0)        # revolute speed along a leg [rad/s] …
+    speed_refined: float = math.radians(1.0)    # … once the running model is refined
     recentre_px: float = 3.0                # between legs: re-centred within [px]
     converge_px: float = 0.5                # recorded when within [px] …
     depth_tolerance: float = 3e-6           # … and within this of the reference depth [m] …
@@ -302,7 +303,8 @@ class PointLinkAcquisition:
             big = float(np.max(np.abs(d)))
             leg = s.max_leg_refined if self.refined else s.max_leg
             end = th if big <= leg else q[3:] + d * (leg / big)
-            traj = leg_trajectory(self.model, q, end, s.speed)
+            traj = leg_trajectory(self.model, q, end,
+                                  s.speed_refined if self.refined else s.speed)
             self._leg_end, self._t_leg_end = end, t + traj[-1][0]
             self.phase = 'travel'
             return Action('trajectory', traj)

@@ -94,6 +94,9 @@ class CalibrationNode(Node):
                   'refined (0: never)', lo=0, hi=100000)
         p.declare('leg_speed', math.radians(1.0), 'revolute speed of a leg [rad/s]',
                   lo=1e-4, hi=0.5)
+        p.declare('leg_speed_refined', math.radians(1.0), 'the same once the legs\' model is '
+                  'refined (the object then drifts far less per degree) [rad/s]',
+                  lo=1e-4, hi=0.5)
         p.declare('recentre_px', 3.0, 'between legs: the servo re-centres within [px]',
                   lo=0.1, hi=100.0)
         p.declare('converge_px', 0.5, 'a configuration is converged within [px] …',
@@ -486,6 +489,7 @@ class CalibrationNode(Node):
         return AcquisitionSettings(
             n_configurations=p['n_configurations'], ranges=tuple(p['ranges']), seed=p['seed'],
             max_leg=p['max_leg'], speed=p['leg_speed'], max_leg_refined=p['max_leg_refined'],
+            speed_refined=p['leg_speed_refined'],
             refine_after=p['refine_after'] or 10 ** 9, recentre_px=p['recentre_px'],
             converge_px=p['converge_px'], depth_tolerance=p['depth_tolerance'],
             converge_frames=p['converge_frames'], average_frames=p['average_frames'],
@@ -545,11 +549,12 @@ class CalibrationNode(Node):
             yield from self._reference()
         yield from self._recentre('the servo to converge on the reference')
 
-    def _move_to(self, theta, model: KinematicModel, what: str, leg: float) -> Iterator:
-        """The revolute joints to ``theta`` by legs of at most ``leg`` and re-centring (the
-        acquisition's moves with ``model``, no refinement), the object held."""
+    def _move_to(self, theta, model: KinematicModel, what: str, leg: float,
+                 speed: float) -> Iterator:
+        """The revolute joints to ``theta`` by legs of at most ``leg`` at ``speed`` and
+        re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
-        s.refine_after, s.max_leg_refined = 10 ** 9, leg
+        s.refine_after, s.max_leg_refined, s.speed_refined = 10 ** 9, leg, speed
         R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
         move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
@@ -677,8 +682,10 @@ class CalibrationNode(Node):
                 log.info(f'back to the centre of the ranges, θ = '
                          f'{np.degrees(centre).round(3).tolist()} deg')
                 name, model = models[0]          # a calibrated model moves in long legs
-                leg = math.radians(10.0) if name == 'calibrated' else p['max_leg']
-                yield from self._move_to(centre, model, 'the move to the centre', leg)
+                good = name == 'calibrated'
+                yield from self._move_to(centre, model, 'the move to the centre',
+                                         math.radians(10.0) if good else p['max_leg'],
+                                         p['leg_speed_refined' if good else 'leg_speed'])
             for k, (name, model) in enumerate(models):
                 if k > 0 and (self.servo_state == 'lost' or not self.servo_reference):
                     log.info('the object was lost during the last run; new reference')
