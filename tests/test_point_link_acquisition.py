@@ -192,3 +192,33 @@ def test_backlash_lead_puts_the_stage_on_its_target():
     assert plain == pytest.approx(1e-6, rel=0.05)
     assert led < 0.1e-6
     assert compensate_backlash(target, np.zeros(1)) is target
+
+
+def test_validation_motion_between_its_points_behind_the_play(models):
+    """The robot interpolates the validation motion linearly between its points, its stages
+    behind 2 µm of play: with a perfect model (the true one) the true TCP stays within
+    0.1 µm of its start at the default spacing of the points (0.04 µm measured), while
+    0.25 s apart the reversals alone throw it ≈ 1 µm off."""
+    _, true = models
+    play = np.array([2e-6] * 3 + [0.0] * 3)
+    q0 = true.inverse_position(true.tcp_position(np.zeros(6)), np.zeros(6))
+    p0 = true.tcp_position(q0)
+
+    def worst(dt=None):
+        kw = {} if dt is None else {'dt': dt}
+        drive = compensate_backlash(sinusoid_trajectory(true, q0, PAPER_RANGES, 120.0, **kw),
+                                    play)
+        t = np.array([0.0] + [ti for ti, _ in drive])
+        D = np.vstack([q0] + [qi for _, qi in drive])
+        stage, err = q0.copy(), 0.0
+        for k, tk in enumerate(np.arange(0.0, t[-1], 0.002)):
+            stage = follow_play(stage, np.array([np.interp(tk, t, D[:, j]) for j in range(6)]),
+                                play)
+            if k % 25 == 0:
+                err = max(err, float(np.linalg.norm(true.tcp_position(stage) - p0)))
+        return err
+    fine, coarse = worst(), worst(0.25)
+    print(f'true TCP drift with the true model: {fine * 1e6:.3f} µm at the default spacing, '
+          f'{coarse * 1e6:.3f} µm at 0.25 s')
+    assert fine < 0.1e-6
+    assert coarse > 0.5e-6

@@ -9,3 +9,6 @@
     gain: 0.5                     # 0.25 of the error per frame, one frame late
     depth_gain: 0.2               # depth from focus is noisy: a slower depth axis
     stale_periods: 4.0            # frames late by wall delays × the real-time factor
+    feed_forward: false           # the servo never runs while the revolute joints turn here; a
+                                  # frame's state from the end of a 1 °/s leg fed 100 µm/s of
+                                  # compensation into the first commands after it (object lost)

@@ -100,11 +100,17 @@ def leg_trajectory(model: KinematicModel, q_now, theta_end, speed: float,
 
 
 def sinusoid_trajectory(model: KinematicModel, q_start, ranges, period: float,
-                        harmonics=(2, 3, 1), dt: float = 0.25) -> list[tuple[float, np.ndarray]]:
+                        harmonics=(2, 3, 1), dt: float = 0.05) -> list[tuple[float, np.ndarray]]:
     """The open-loop validation motion: one period of the three sinusoids, stages from the
     model's inverse kinematics holding its TCP on its position at q_start. The phase runs
     through the warp φ(t) = t − (T/2π) sin(2πt/T), so that the motion starts and ends at rest
-    (a step of velocity at the start would be an acceleration transient, not a model error)."""
+    (a step of velocity at the start would be an acceleration transient, not a model error).
+
+    Points ``dt`` apart: the robot interpolates linearly between them, which cuts each
+    reversal of a stage by a·dt²/8 and, behind a play, crosses it within one interval. At
+    0.25 s that alone drove the true TCP 1.41 µm off at a reversal of j3 (T = 120 s, an
+    experiment's model, ROS-free replica with the stages' play), against 0.54 µm at 0.05 s —
+    the model's own error along the path."""
     q_start = np.asarray(q_start, dtype=float)
     p = model.tcp_position(q_start)
     amp = np.asarray(ranges, dtype=float) / 2
@@ -121,18 +127,32 @@ def sinusoid_trajectory(model: KinematicModel, q_start, ranges, period: float,
 
 
 def compensate_backlash(points: list[tuple[float, np.ndarray]], backlash,
-                        v_smooth: float = 2e-7) -> list[tuple[float, np.ndarray]]:
+                        v_still: float = 2e-7) -> list[tuple[float, np.ndarray]]:
     """Drive set-points that put the stages (behind a play of ``backlash`` per axis) on the
     given targets: the drive leads each target by half the play in the direction the target
-    moves, b/2 · tanh(v / v_smooth) (a smooth crossing of the play where the motion reverses,
-    when the target is nearly still). Velocity by central differences of the points."""
+    moves. Where a target moves slower than ``v_still`` the lead of its last motion is held
+    (before its first motion, that of the first), so the play is crossed once per reversal,
+    between the two points where the motion changes direction. A lead that decayed with the
+    speed (b/2 · tanh(v / v_still), the previous rule) let the drive back off while the target
+    still crept on as the motion came to rest, and the stage stopped short: 0.3 µm per stage
+    at the end of the validation motion. Velocity by central differences of the points."""
     half = np.asarray(backlash, dtype=float) / 2
     if not np.any(half > 0) or len(points) < 2:
         return points
     t = np.array([p[0] for p in points])
     q = np.array([p[1] for p in points])
     v = np.gradient(q, t, axis=0)
-    drive = q + half * np.tanh(v / v_smooth)
+    lead = np.zeros_like(q)
+    for j in range(q.shape[1]):
+        moving = np.abs(v[:, j]) >= v_still
+        if not moving.any():
+            continue
+        current = np.sign(v[np.argmax(moving), j])
+        for k in range(len(t)):
+            if moving[k]:
+                current = np.sign(v[k, j])
+            lead[k, j] = current
+    drive = q + half * lead
     return [(float(ti), qi) for ti, qi in zip(t, drive, strict=True)]
 
 

@@ -86,6 +86,9 @@ class RobotDriverNode(Node):
                                  hi=10.0)
         rate = p.declare('publish_rate', 200.0, 'joint_states rate [Hz of ROS time]',
                          lo=1.0, hi=2000.0, read_only=True)
+        control_rate = p.declare('control_rate', 200.0, 'rate at which commands and '
+                                 'trajectories are sampled into the axes [Hz of ROS time]; at '
+                                 'least publish_rate', lo=1.0, hi=5000.0, read_only=True)
         self.base_frame = p.declare('base_frame', 'robot_base', 'frame of sim/tcp_pose',
                                     read_only=True)
         seed = p.declare('seed', 0, 'random seed of the simulator', read_only=True)
@@ -129,10 +132,15 @@ class RobotDriverNode(Node):
         self.create_service(SetBool, 'robot/enable', self._on_enable)
 
         self.period = 1.0 / rate
+        # A trajectory is sampled as a controller does, at its own rate: sampled only at a low
+        # publish_rate, each set-point and its velocity were held for a whole period, and at a
+        # stage's reversal behind its play the true TCP left the path by ~1 µm.
+        self.control_period = 1.0 / max(control_rate, rate)
         self.mode = 'idle'
         self.traj: Trajectory | None = None
         self.t_velocity = -math.inf
         self.t_next: float | None = None
+        self.t_publish = 0.0
         self.refused = 0
         self.watchdog_stops = 0
         self._told_disabled = False
@@ -140,7 +148,8 @@ class RobotDriverNode(Node):
         self.create_timer(self.period, self._tick)
         self.status.publish('idle', backend=self.caps.name, enabled=True)
         self.get_logger().info(f'{self.caps.name} robot: joints {", ".join(self.caps.joints)}, '
-                               f'joint_states at {rate:g} Hz')
+                               f'joint_states at {rate:g} Hz, control at '
+                               f'{1.0 / self.control_period:g} Hz')
 
     # -- commands ------------------------------------------------------------------------
 
@@ -235,13 +244,15 @@ class RobotDriverNode(Node):
     def _tick(self) -> None:
         now = self._now()
         if self.t_next is None or now - self.t_next > 1.0:
-            self.t_next = now          # start, or a jump of the clock: no backlog
+            self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
         while self.t_next <= now + 1e-9:
             t = self.t_next
             self._control(t)
             self.backend.update(t)
-            self._publish(t)
-            self.t_next = t + self.period
+            if t >= self.t_publish - 1e-9:
+                self._publish(t)
+                self.t_publish = max(self.t_publish + self.period, t + 0.5 * self.period)
+            self.t_next = t + self.control_period
         self._ticks += 1
         if self._ticks % 20 == 0:
             q = self.backend.read()[0]

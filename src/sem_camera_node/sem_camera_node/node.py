@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -48,28 +47,29 @@ LIVE = ('magnification', 'dwell_time', 'width', 'height', 'beam_current', 'brigh
 
 
 class RosSimClock(SimClock):
-    """The node's ROS clock (system or /clock time) for the simulator; wakes on stop."""
+    """The node's ROS clock (system or /clock time) for the simulator; wakes on stop.
+
+    Waits poll ROS time every ``poll`` s of wall time instead of blocking in rclpy's
+    ``Clock.sleep_until``: under /clock, ROS time only advances while the executor spins, so
+    a scan thread blocked there at shutdown (executor stopped) never woke, outlived the 1.5 s
+    join and aborted the process as the context went ("terminate called without an active
+    exception", a calibration experiment failing at its very end)."""
+
+    poll = 0.002
 
     def __init__(self, node: Node, stop: threading.Event):
         self._clock = node.get_clock()
-        self._context = node.context
         self._stop = stop
-        self._tick = Duration(nanoseconds=50_000_000)
 
     def now(self) -> float:
         return self._clock.now().nanoseconds * 1e-9
 
     def sleep_until(self, t: float) -> bool:
-        target = Time(nanoseconds=int(t * 1e9), clock_type=self._clock.clock_type)
+        target = int(t * 1e9)
         while not self._stop.is_set():
-            if self._clock.now() >= target:
+            if self._clock.now().nanoseconds >= target:
                 return True
-            # Wake at least every 50 ms of ROS time, so a stop is seen promptly.
-            step = min(target, self._clock.now() + self._tick)
-            try:
-                self._clock.sleep_until(step, self._context)
-            except Exception:
-                return False
+            self._stop.wait(self.poll)
         return False
 
 

@@ -48,7 +48,12 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
 
 
 class ExperimentFailed(Exception):
-    """A stage failed; the message says which and why."""
+    """A stage failed; the message says which and why. ``measured``: the figures the run had
+    already measured (they go into summary.json with the error)."""
+
+    def __init__(self, message: str, measured: dict | None = None):
+        super().__init__(message)
+        self.measured = dict(measured or {})
 
 
 def write_summary(out: Path, summary: dict) -> Path:
@@ -96,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = module.run(args, out, say)
     except ExperimentFailed as exc:
         say(f'FAILED: {exc}')
-        write_summary(out, {'experiment': name, 'ok': False, 'error': str(exc)})
+        write_summary(out, {**exc.measured, 'experiment': name, 'ok': False,
+                            'error': str(exc)})
         return 1
     except KeyboardInterrupt:
         say('interrupted; every process was stopped')

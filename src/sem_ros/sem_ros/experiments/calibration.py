@@ -101,10 +101,11 @@ def run(args, out: Path, say) -> dict:
         try:
             summary['report'] = str(write_report(out, summary))
         except BagError as exc:
-            raise ExperimentFailed(f'report: {exc}') from None
+            raise ExperimentFailed(f'report: {exc}', summary) from None
         say(f'report: {summary["report"]}')
     if unclean:
-        raise ExperimentFailed(f'not stopped cleanly within 2 s: {", ".join(unclean)}')
+        raise ExperimentFailed(f'not stopped cleanly within 2 s: {", ".join(unclean)}',
+                               summary)
     return summary
 
 
