@@ -108,7 +108,8 @@ def test_convergence_needs_consecutive_good_frames_and_corrects_the_record(model
 def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000,
          legs=None):
     """Drive the acquisition with an ideal servo on the true robot; returns the steps.
-    ``legs``: a list that gets (the legs' model was refined, start q, trajectory) per leg."""
+    ``legs``: a list that gets (how the legs' model was refined, start q, trajectory) per
+    leg."""
     rng = np.random.default_rng(seed)
     q = np.array(acq.start, dtype=float)
     servo, t, dt = False, 0.0, 0.5
@@ -129,7 +130,7 @@ def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=20000
         if action.kind == 'trajectory':
             servo = False
             if legs is not None:
-                legs.append((bool(acq.refined), q.copy(), action.value))
+                legs.append((acq.refined, q.copy(), action.value))
             q = np.array(action.value[-1][1], dtype=float)    # the robot follows the leg
         elif action.kind == 'servo':
             servo = True
@@ -148,11 +149,12 @@ def test_acquisition_on_an_ideal_loop_calibrates_the_robot(models):
     _run(acq, true, p, noise=0.02e-6, legs=legs)
     assert len(acq.recorded) == 30 and not acq.skipped
     assert acq.refined.startswith('point-link')              # the legs' model was refined
-    for refined, q0, traj in legs:                           # each leg at its model's speed
-        largest = float(np.max(np.abs(traj[-1][1][3:] - q0[3:])))
-        speed = s.speed_refined if refined else s.speed
+    for how, q0, traj in legs:                # each leg at its model's speed: the faster
+        largest = float(np.max(np.abs(traj[-1][1][3:] - q0[3:])))   # with the full solution
+        speed = s.speed_refined if how.startswith('point-link') else s.speed
         assert traj[-1][0] == pytest.approx(max(largest / speed, 0.05), rel=1e-9)
-    assert {refined for refined, _, _ in legs} == {False, True}
+    kinds = {how.split(' ')[0] for how, _, _ in legs}
+    assert kinds == {'', 'tool', 'point-link'}, kinds
     q = np.array(acq.recorded)
     spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in q]) - p, axis=1)
     assert spread.max() < 0.1e-6                              # the records hold the point

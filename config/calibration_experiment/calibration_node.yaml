@@ -8,7 +8,8 @@
     max_leg_refined: 0.0524       # … 3° once its tool is fitted
     refine_after: 3
     leg_speed: 0.0044             # 0.25 °/s: a few pixels of motion per frame …
-    leg_speed_refined: 0.0175     # … 1 °/s once the tool is fitted (far less drift per degree)
+    leg_speed_refined: 0.0175     # … 1 °/s once the point-link solution drives the legs
+                                  # (from 20 configurations; far less drift per degree)
     recentre_px: 10.0             # between legs the object only has to stay well in view
     converge_px: 1.0
     depth_tolerance: 1.0e-4       # the depth residual is measured and removed, not waited out

@@ -165,7 +165,7 @@ class AcquisitionSettings:
     max_leg_refined: float = math.radians(3.0)   # … once the running model is refined
     refine_after: int = 3                   # recorded configurations before refining
     speed: float = math.radians(1.0)        # revolute speed along a leg [rad/s] …
-    speed_refined: float = math.radians(1.0)    # … once the running model is refined
+    speed_refined: float = math.radians(1.0)    # … once it is the point-link solution
     recentre_px: float = 3.0                # between legs: re-centred within [px]
     converge_px: float = 0.5                # recorded when within [px] …
     depth_tolerance: float = 3e-6           # … and within this of the reference depth [m] …
@@ -323,8 +323,10 @@ class PointLinkAcquisition:
             big = float(np.max(np.abs(d)))
             leg = s.max_leg_refined if self.refined else s.max_leg
             end = th if big <= leg else q[3:] + d * (leg / big)
-            traj = leg_trajectory(self.model, q, end,
-                                  s.speed_refined if self.refined else s.speed)
+            # The faster legs only with a full solution: with a tool fitted to 4
+            # configurations a 3° leg at 1°/s threw the object out of the field (a test run).
+            fast = self.refined.startswith(('point-link', 'given'))
+            traj = leg_trajectory(self.model, q, end, s.speed_refined if fast else s.speed)
             self._leg_end, self._t_leg_end = end, t + traj[-1][0]
             self.phase = 'travel'
             return Action('trajectory', traj)

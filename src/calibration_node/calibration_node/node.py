@@ -95,7 +95,8 @@ class CalibrationNode(Node):
         p.declare('leg_speed', math.radians(1.0), 'revolute speed of a leg [rad/s]',
                   lo=1e-4, hi=0.5)
         p.declare('leg_speed_refined', math.radians(1.0), 'the same once the legs\' model is '
-                  'refined (the object then drifts far less per degree) [rad/s]',
+                  'the point-link solution (from 20 configurations; the object then drifts '
+                  'far less per degree) [rad/s]',
                   lo=1e-4, hi=0.5)
         p.declare('recentre_px', 3.0, 'between legs: the servo re-centres within [px]',
                   lo=0.1, hi=100.0)
