@@ -57,7 +57,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
 
     Half ranges: consecutive configurations of the design are then as close as the 50 of the
     experiment (≈ 4° of the rotation stage instead of ≈ 9°), so the first legs, driven by the
-    nominal model, keep the sphere in view and each configuration takes ≈ 5 s instead of ≈ 20 s.
+    nominal model, keep the sphere in view and each configuration takes ≈ 7 s instead of ≈ 20 s.
     The solution still extrapolates to the full ranges (3-8 µm in a ROS-free probe of 16
     configurations with 0.2 µm / 1.5 µm noise, against 892 µm nominal)."""
     from calibration_node.point_link import load_dataset
