@@ -325,7 +325,7 @@ class PointLinkAcquisition:
             end = th if big <= leg else q[3:] + d * (leg / big)
             # The faster legs only with a full solution: with a tool fitted to 4
             # configurations a 3° leg at 1°/s threw the object out of the field (a test run).
-            fast = self.refined.startswith(('point-link', 'given'))
+            fast = self.refined.startswith('point-link')
             traj = leg_trajectory(self.model, q, end, s.speed_refined if fast else s.speed)
             self._leg_end, self._t_leg_end = end, t + traj[-1][0]
             self.phase = 'travel'

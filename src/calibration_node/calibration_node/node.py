@@ -555,7 +555,8 @@ class CalibrationNode(Node):
         """The revolute joints to ``theta`` by legs of at most ``leg`` at ``speed`` and
         re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
-        s.refine_after, s.max_leg_refined, s.speed_refined = 10 ** 9, leg, speed
+        s.refine_after, s.max_leg_refined, s.speed = 10 ** 9, leg, speed
+        s.speed_refined = speed
         R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
         move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good

@@ -304,13 +304,11 @@ class PointLinkSolver:
             warnings.append(f'scaled condition number {cond:.3g} of the identifiable set: '
                             'weakly observable parameters; widen the joint ranges')
         used = np.ones(len(q), dtype=bool)
-        W = np.eye(3)
-        noise = np.full(3, math.nan)
-        axes = np.eye(3)
+        W, noise, axes = np.eye(3), np.full(3, math.nan), np.eye(3)
         xi, p, sig = self._fit(q, mask, self.xi0)
         for _ in range(3):                               # outlier rejection, then refit
             if self.weighting == 'estimated':
-                xi, p, sig, W, noise, axes = self._reweight(q[used], mask, xi, p, n_free)
+                xi, p, sig, W, noise, axes = self._reweight(q[used], mask, xi, p, sig, n_free)
             r = np.linalg.norm((self.tcp(xi, q) - p) @ W.T, axis=1)
             med = np.median(r[used])
             mad = 1.4826 * np.median(np.abs(r[used] - med)) or 1e-30
@@ -336,7 +334,7 @@ class PointLinkSolver:
         result.seconds = time.perf_counter() - t0
         return result
 
-    def _reweight(self, q, mask, xi, p, n_free):
+    def _reweight(self, q, mask, xi, p, sig, n_free):
         """Feasible generalised least squares: the 3 × 3 covariance of the residuals x_c − p
         (for the degrees of freedom the fit took), its inverse square root as the whitening,
         refit; twice. Centring holds x and y to a fraction of a pixel while depth comes from
@@ -345,13 +343,12 @@ class PointLinkSolver:
         weighing each direction by its own scatter is the maximum-likelihood fit. Returns
         (ξ, p, σ, W, principal std [m], their axes as columns, base frame)."""
         dof = max(3 * len(q) - n_free - 3, 1)
-        W, sd, V, sig = np.eye(3), np.full(3, math.nan), np.eye(3), None
         for _ in range(2):
             r = self.tcp(xi, q) - p
             C = r.T @ r * 3 / dof                        # the fit's lost degrees of freedom
             w, V = np.linalg.eigh(C)
             if w[-1] <= 1e-30:                       # noise-free data: nothing to weigh
-                return (xi, p, self._fit(q, mask, xi)[2], np.eye(3), np.zeros(3), np.eye(3))
+                return xi, p, sig, np.eye(3), np.zeros(3), np.eye(3)
             w = np.maximum(w, w[-1] * 1e-6)            # a direction without scatter
             sd = np.sqrt(w)
             W = V @ np.diag(1.0 / sd) @ V.T * sd[0]     # unit weight on the best axis
