@@ -102,15 +102,18 @@ def test_flat_textureless_scene_fails(graph):
 
 def test_tracking_follows_the_object_moved_along_the_beam(graph):
     """The robot moves the sphere 100 µm along the optical axis at 5 µm/s; Adam tracking
-    (dithered, Brenner measure) in an ROI on it keeps the lens within the depth of field."""
+    (dithered, Brenner measure) in an ROI on it keeps the lens within the depth of field. The
+    depth fit (``track_fit_all_frames``) also takes the frames Adam skips: about one fit per
+    frame, two per depth estimate."""
     tr = graph.probe.subscribe('/sim/sem_truth', JointState)
     status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
     depth = graph.probe.subscribe('/autofocus/depth', Range)
+    fits = graph.probe.subscribe('/autofocus/depth_fit', Range)
     graph.start_node('robot_driver_node')
     # 512² at 720 ns: 5 frames/s, the calibration paper's tracking rates (1–5 Hz).
     graph.start_node('sem_camera_node', '-p', 'scene:=sphere', '-p', 'magnification:=8300.0',
                      '-p', 'working_distance:=9.62e-3', '-p', 'dwell_time:=7.2e-7')
-    graph.start_node('autofocus_node', '-p', 'method:=model')
+    graph.start_node('autofocus_node', '-p', 'method:=model', '-p', 'track_fit_all_frames:=true')
     tr.wait_count(3, timeout=60)
     status.wait(timeout=30)
     # Global autofocus first (the ROI alone has defocused edges bleeding in from far away),
@@ -131,7 +134,7 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
     # Tracking first settles on the ROI (its first estimates start from the global focus);
     # what is judged is the tracking while the object moves.
     depth.wait_count(len(depth) + 8, timeout=30)
-    d0 = len(depth)
+    d0, f0 = len(depth), len(fits)
     t0 = time.monotonic()
     graph.probe.publish('/joint_trajectory_controller/joint_trajectory', traj)
     n0 = len(tr)
@@ -150,7 +153,15 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
     print(f'object moved {moved * 1e6:.1f} µm; depth estimates {len(est)}: error r.m.s. '
           f'{rms * 1e6:.1f} µm, max {np.abs(depth_err).max() * 1e6:.1f} µm; lens max '
           f'{np.abs(lens).max() * 1e6:.1f} µm from focus (DOF {dof * 1e6:.1f} µm)')
+    fit = np.array([(d.range, by_stamp[(d.header.stamp.sec, d.header.stamp.nanosec)]
+                     ['best_focus_wd']) for d in fits.messages[f0:]
+                    if (d.header.stamp.sec, d.header.stamp.nanosec) in by_stamp])
+    fit_rms = np.sqrt(np.mean((fit[:, 0] - fit[:, 1]) ** 2))
+    print(f'depth fits {len(fit)} (lagging the motion by about 5 samples): error r.m.s. '
+          f'{fit_rms * 1e6:.1f} µm')
     assert moved == pytest.approx(100e-6, abs=5e-6)
+    assert len(fit) > 1.4 * len(est)          # the skipped frames are samples of the fit
+    assert fit_rms < dof / 4
     assert np.sqrt(np.mean(depth_err ** 2)) < dof / 4
     assert np.abs(depth_err).max() < 0.6 * dof
     assert np.abs(lens).max() < dof      # the lens stays within one DOF of the focus

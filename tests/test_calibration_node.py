@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from calibration_node.point_link import (
@@ -50,10 +52,15 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
     """18 configurations over half the paper's ranges at real-time factor 4 (3 frames to
-    converge, 5 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
+    converge, 10 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
     better than the nominal one in open loop over the full ranges (against the simulator's
     truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
-    ≥ 10 × less than the nominal model's open-loop error.
+    ≥ 10 × less than the nominal model's open-loop error. Then an acquisition cancelled after
+    its first configuration keeps it and leaves the robot held.
+
+    10 averaged frames (5 s): the depth residual recorded is the last autofocus/depth_fit, a
+    parabola through the last 10 depth samples (10 s); with 5 frames the recorded depths were
+    3-5 µm off the truth (std over a run) against 0.7-0.8 µm in the experiment (20 frames).
 
     Half ranges: consecutive configurations of the design are then as close as the 50 of the
     experiment (≈ 4° of the rotation stage instead of ≈ 9°), so the first legs, driven by the
@@ -64,8 +71,10 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     from sem_core.bag import BagReader
     from sem_ros.experiments.calibration import (
         acquire,
+        call,
         global_focus,
         number,
+        set_params,
         solve,
         start_graph,
         validate,
@@ -74,7 +83,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
 
     half = [float(r) / 2 for r in PAPER_RANGES]
     st = start_graph(graph, tmp_path, 18, 4.0, extra={'calibration_node': [
-        '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=5',
+        '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=10',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
         inbox.wait(timeout=90, what=f'status of {node}')
@@ -89,6 +98,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     for topic in ('/joint_states', '/sem/image', '/visual_servo/error', '/autofocus/depth',
                   '/joint_trajectory_controller/joint_trajectory', '/calibration/status'):
         assert counts.get(topic, 0) > 0, (topic, counts)
+    assert _servo_depth_gain(graph) == 0.2      # held while averaging, given back (yaml)
     solved = solve(graph, st, print)
     true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
     nominal = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
@@ -102,3 +112,38 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     drift = validate(graph, st, print)          # the calibrated model only (the nominal
     assert drift['open_loop_max_error_calibrated_m'] * 10 < err0   # one drifts ~940 µm)
     assert (tmp_path / 'report' / 'open_loop_drift.png').exists()
+
+    # /calibration/cancel in the middle of an acquisition (its next leg under way): the
+    # robot halts and holds, what was recorded stays in the data set, the bag is closed
+    kept = tmp_path / 'cancelled.csv'
+    set_params(graph, '/calibration_node', dataset_file=str(kept), ranges=half,
+               bag_dir=str(tmp_path / 'cancelled_bag'))
+    cal = st['calibration_node']
+    n0 = len(cal)
+    call(graph, '/calibration/acquire')
+    first = wait_state(cal, lambda m: m.message.startswith('acquiring')
+                       and number(m, 'configurations_done') >= 1, 120, 'a first configuration',
+                       n0)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    res = graph.probe.call('/calibration/cancel', Trigger)
+    assert res.success and res.message == 'acquiring cancelled', res.message
+    end = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 30, 'the cancel',
+                     cal.messages.index(first))
+    assert end.message == 'cancelled', end.message
+    done = int(number(end, 'configurations_done'))
+    assert done >= 1 and load_dataset(kept).shape == (done, 6)
+    with BagReader(tmp_path / 'cancelled_bag') as bag:
+        assert {t.name: t.count for t in bag.topics()}.get('/calibration/status', 0) > 0
+    joints.wait_count(len(joints) + 10, timeout=30)        # the stop has reached the axes
+    held = np.array(joints.last.position)
+    joints.wait_count(len(joints) + 40, timeout=60)        # 2 s of joint_states later
+    moved = np.abs(np.array(joints.last.position) - held)
+    assert np.all(moved[:3] < 0.05e-6) and np.all(moved[3:] < 1e-5), moved
+    assert _servo_depth_gain(graph) == 0.2
+
+
+def _servo_depth_gain(graph) -> float:
+    from rcl_interfaces.srv import GetParameters
+    res = graph.probe.call('/visual_servo_node/get_parameters', GetParameters,
+                           GetParameters.Request(names=['depth_gain']))
+    return res.values[0].double_value

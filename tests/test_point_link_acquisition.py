@@ -20,6 +20,7 @@ from calibration_node.acquisition import (
     PointLinkAcquisition,
     compensate_backlash,
     design_orientations,
+    despiked_last,
     leg_trajectory,
     sinusoid_trajectory,
 )
@@ -103,6 +104,30 @@ def test_convergence_needs_consecutive_good_frames_and_corrects_the_record(model
     assert np.linalg.norm(nominal.tcp_position(rec) - (nominal.tcp_position(q) - R_CAM @ e)) \
         < 1e-12
     assert np.allclose(rec[3:], q[3:])
+
+
+def test_a_jump_of_the_depth_fit_is_not_recorded_as_the_residual():
+    """The recorded depth residual is the last depth fit unless it jumped away from the
+    series (as autofocus tracking's parabola does now and then by tens of µm)."""
+    rng = np.random.default_rng(3)
+    series = list(-9e-6 + 0.2e-6 * np.arange(12) + rng.normal(0.0, 0.3e-6, 12))
+    assert despiked_last(series) == series[-1]                  # a slow drift is kept
+    spiked = [*series, series[-1] - 63e-6]
+    assert despiked_last(spiked) == pytest.approx(np.median(spiked[-3:]))
+    assert abs(despiked_last(spiked) - series[-1]) < 2e-6
+    assert despiked_last(spiked[-2:]) == spiked[-1]            # too few to judge
+    s = AcquisitionSettings(converge_px=0.5, converge_frames=2, average_frames=3)
+    c = Convergence(s)
+    q = np.zeros(6)
+    for v in series:                       # each fit seen on two frames: counted once
+        c.frame(0.2, np.zeros(3), q, v)
+        c.frame(0.2, np.zeros(3), q, v)
+    c.frame(0.9, np.zeros(3), q)           # an image excursion restarts the count …
+    assert not c.converged and len(c.measured) == len(series)   # … not the depth series
+    for _ in range(5):
+        c.frame(0.2, np.zeros(3), q, spiked[-1])
+    assert c.averaged
+    assert c.residual()[2] == pytest.approx(np.median(spiked[-3:]))
 
 
 def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000,

@@ -9,3 +9,5 @@
     track_dither: 0.5             # probes at ±0.5 DOF: the depth fit's static scatter 0.22 µm
                                   # against 0.51 µm at ±0.3 (ROS-free probe); in one experiment
                                   # run, model-only open loop 1.11 µm (1.13-1.71 at 0.3, 4 runs)
+    track_fit_all_frames: true    # the depth fit also takes the frames Adam skips (one in two
+    track_fit_samples: 20         # at 2 Hz): 20 samples, the same 10 s window

@@ -6,6 +6,3 @@
     use_sim_time: true
     publish_rate: 20.0            # joint_states per (simulated) second
     command_timeout: 1.0          # frames are 0.5 s apart: the servo commands at 10 Hz
-    control_rate: 20.0            # as publish_rate: with 200 Hz the graph test lost the sphere
-                                  # at the first tool-fitted leg in 2 of 4 fresh-clone runs (and
-                                  # one experiment run), never at 20 Hz; cause not yet found

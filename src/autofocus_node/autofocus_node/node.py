@@ -72,6 +72,9 @@ class AutofocusNode(Node):
         p.declare('track_alpha', 0.25, 'tracking: Adam step α [DOF]', lo=0.001, hi=10.0)
         p.declare('track_fit_samples', 10, 'tracking: autofocus/depth_fit is the peak of a '
                   'parabola through this many samples (0: not published)', lo=0, hi=200)
+        p.declare('track_fit_all_frames', False, 'tracking: the depth fit also takes the '
+                  'frames the tracker skips (scanned before its last WD command applied, at '
+                  'the WD their sem/state gives): twice the samples in the same time')
         p.declare('search_steps', [100, 20, 1], 'coarse-to-fine step sizes [focus steps]')
         p.declare('search_half_range', 500, 'coarse sweep half range [focus steps]', lo=1,
                   hi=4000)
@@ -112,6 +115,7 @@ class AutofocusNode(Node):
         self.sweep: TopographySweep | None = None
         self.sweep_start: float | None = None
         self.expected: float | None = None           # WD the next valid frame must have
+        self.fit_samples: list[Sample] | None = None   # tracking: the depth fit's samples
         self.phase = ''
         self.init_law: ServoLaw | None = None        # the last initialization phase
         self.last_sharpness = math.nan
@@ -167,6 +171,9 @@ class AutofocusNode(Node):
             self._report('idle', state)
             return
         if self.expected is not None and abs(self.wd - self.expected) > WD_TOLERANCE:
+            if self.mode == 'track' and self.tracker is not None \
+                    and self.params['track_fit_all_frames']:
+                self._fit_frame(arr, state, img)        # a sample at its own WD all the same
             return                                      # the command is not applied yet
         roi = None if (self.mode == 'run' and self.phase == 'initialization') else self.roi
         try:
@@ -272,6 +279,7 @@ class AutofocusNode(Node):
             if dither > 0:
                 law.alpha = self.params['track_alpha'] * ctx.dof
             self.tracker = law
+            self.fit_samples = []
             d = self.tracker.start(sample)
         else:
             d = self.tracker.update(sample)
@@ -281,11 +289,28 @@ class AutofocusNode(Node):
         self.expected = wd
         self.pub_wd.publish(Float64(data=wd))
         self._publish_depth(self.tracker.estimate, img)
+        self._fit_sample(sample, img)
+        self._report('tracking', state)
+
+    def _fit_frame(self, arr, state: dict, img: Image) -> None:
+        """A frame the tracker skips, as a sample of the depth fit only."""
+        try:
+            s = sharpness(arr, self.params['track_sharpness'], self.roi)
+        except RoiError:
+            return
+        self._fit_sample(Sample(self.wd, s, state.get('focus_step')), img)
+
+    def _fit_sample(self, sample: Sample, img: Image) -> None:
+        """autofocus/depth_fit: the peak of a parabola through the last track_fit_samples
+        samples (``tracking_peak``)."""
         n = self.params['track_fit_samples']
-        fit = tracking_peak(self.tracker.samples, n, self.tracker.ctx.dof) if n else None
+        if not n or self.fit_samples is None:
+            return
+        self.fit_samples.append(sample)
+        del self.fit_samples[:-max(n, 1)]
+        fit = tracking_peak(self.fit_samples, n, self.tracker.ctx.dof)
         if fit is not None:
             self._publish_depth(fit, img, self.pub_depth_fit)
-        self._report('tracking', state)
 
     # -- topography ----------------------------------------------------------------------
 

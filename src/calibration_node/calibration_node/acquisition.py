@@ -40,7 +40,7 @@ from sem_core.kinematics import KinematicModel
 MAX_TOOL_CHANGE = 5e-3      # m: a refined tool farther than this from nominal is not trusted
 
 __all__ = ['AcquisitionSettings', 'Convergence', 'PointLinkAcquisition', 'design_orientations',
-           'leg_trajectory', 'sinusoid_trajectory']
+           'despiked_last', 'leg_trajectory', 'sinusoid_trajectory']
 
 
 def design_orientations(n: int, ranges, seed: int = 0, start=(0.0, 0.0, 0.0),
@@ -196,10 +196,16 @@ class Convergence:
         self.reset()
 
     def reset(self) -> None:
+        """A new configuration: nothing counted, no depth measured."""
+        self.measured: list[float] = []          # the better depth errors given, in order
+        self.restart()
+
+    def restart(self) -> None:
+        """A frame out of tolerance: the count starts again (the depths measured so far
+        are kept: they are the series a spike is judged against)."""
         self.window: list[float] = []          # depth errors of the good frames so far
         self.samples: list[np.ndarray] = []
         self.errors: list[np.ndarray] = []
-        self.measured: float | None = None       # the last better depth error, if given
 
     @property
     def converged(self) -> bool:
@@ -219,14 +225,15 @@ class Convergence:
         z NaN when the depth is not measured); the convergence rule judges it. ``depth``: a
         better measurement of the depth error (autofocus/depth_fit), recorded instead of z."""
         if not error_px <= self.s.converge_px:
-            self.reset()
+            self.restart()
         elif not self.converged:
             self.window.append(float(error_cam[2]))
         else:
             self.samples.append(np.asarray(q, dtype=float))
             self.errors.append(np.array(error_cam, dtype=float))
-            if depth is not None and math.isfinite(depth):
-                self.measured = float(depth)
+        if depth is not None and math.isfinite(depth) and (
+                not self.measured or depth != self.measured[-1]):   # a new fit (one per
+            self.measured.append(float(depth))                      # depth, not per frame)
 
     def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
         """The averaged joints, with the averaged residual centring error removed through
@@ -241,14 +248,33 @@ class Convergence:
 
     def residual(self) -> np.ndarray:
         """Mean camera-frame error over the collected frames [m]; its depth, when better
-        measurements were given, is the last finite one (a fit over the recent samples: the
-        window of the averaged joints when both span the same time)."""
+        measurements were given, is the last one (a fit over the recent samples: the window
+        of the averaged joints when both span the same time) unless it is a spike
+        (``despiked_last``)."""
         with warnings.catch_warnings():
             warnings.simplefilter('ignore', RuntimeWarning)      # an all-NaN depth column
             e = np.nanmean(np.array(self.errors), axis=0) if self.errors else np.zeros(3)
-        if self.measured is not None:
-            e[2] = self.measured
+        if self.measured:
+            e[2] = despiked_last(self.measured)
         return np.where(np.isfinite(e), e, 0.0)
+
+
+def despiked_last(values, k: float = 3.0) -> float:
+    """The last of a series of measurements, or the median of the last three when the last
+    is a spike: farther from that median than ``k`` robust standard deviations of the
+    series' steps (1.4826 × the median absolute step). The parabola fit of autofocus
+    tracking jumps now and then (by 60-170 µm on a series that otherwise moves by about 1
+    µm per fit); recording such a jump as the depth residual put a configuration 71 µm off
+    the fixed point along the beam and, through the tool fitted to it, threw the object out
+    of the field on the next leg (a graph test run). With fewer than three values the last
+    one is returned."""
+    v = np.asarray(values, dtype=float)
+    if len(v) < 3:
+        return float(v[-1])
+    med = float(np.median(v[-3:]))
+    steps = np.abs(np.diff(v))
+    sigma = 1.4826 * float(np.median(steps))
+    return med if abs(v[-1] - med) > k * sigma else float(v[-1])
 
 
 @dataclass

@@ -36,8 +36,11 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState, Range
@@ -127,6 +130,11 @@ class CalibrationNode(Node):
                   'configurations others publish on calibration/configuration, e.g. a '
                   'replayed acquisition (topic)', choices=['robot', 'topic'])
         p.declare('set_reference', True, 'acquisition: take the servo reference at the start')
+        p.declare('depth_hold', True, 'acquisition: while the joints are averaged, the '
+                  'visual servo\'s depth axis is held (its depth_gain 0, restored after the '
+                  'record), so that the recorded depth fit is of a still object')
+        p.declare('servo_node', 'visual_servo_node', 'the visual servo node whose depth_gain '
+                  'depth_hold sets', read_only=True)
         p.declare('bag_dir', '', 'acquisition: record the graph into this bag directory '
                   '(empty: no bag)')
         p.declare('validate_nominal', True, 'validation: also run the nominal model (after '
@@ -171,6 +179,10 @@ class CalibrationNode(Node):
         self.cli_reference = self.create_client(Trigger, 'visual_servo/set_reference')
         self.cli_track = self.create_client(SetBool, 'autofocus/track')
         self.cli_stop = self.create_client(Trigger, 'robot/stop')
+        servo = p['servo_node'].strip('/')
+        self.cli_servo_get = self.create_client(GetParameters, f'{servo}/get_parameters')
+        self.cli_servo_set = self.create_client(SetParameters, f'{servo}/set_parameters')
+        self.depth_gain: float | None = None   # the servo's own, while depth_hold holds it
         self.solving = Background('solve')
         self.state = 'idle'
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
@@ -324,6 +336,10 @@ class CalibrationNode(Node):
         except ModelError as exc:
             return self._refuse(response, 'acquire', str(exc))
         n = self.params['n_configurations']
+        if self.params['acquire_from'] == 'topic' or self.q is not None:
+            # the status counts this acquisition from its start, not the last job's figures
+            self.values.update(configurations_total=n, configurations_done=0, skipped=0,
+                               phase='prepare')
         if self.params['acquire_from'] == 'topic':
             self._start_job('acquiring', self._collect_job())
             response.success = True
@@ -415,8 +431,9 @@ class CalibrationNode(Node):
             self.get_logger().info(f'{self.job_name}: {state}')
         self._report()
 
-    def _call(self, client, request, what: str) -> Iterator:
-        """Call a service and yield until it answers; JobFailed unless it succeeds."""
+    def _call(self, client, request, what: str, check: bool = True) -> Iterator:
+        """Call a service and yield until it answers; JobFailed unless it succeeds (with
+        ``check``: its response's ``success``; without, the caller judges the response)."""
         t_end = time.monotonic() + 10.0
         while not client.service_is_ready():
             if time.monotonic() > t_end:
@@ -428,6 +445,8 @@ class CalibrationNode(Node):
                 raise JobFailed(f'{what}: no answer from {client.srv_name}')
             yield
         res = future.result()
+        if not check:
+            return res
         if res is None or not res.success:
             raise JobFailed(f'{what}: {client.srv_name} refused: '
                             f'{getattr(res, "message", "no response")}')
@@ -436,6 +455,49 @@ class CalibrationNode(Node):
     def _servo(self, on: bool) -> Iterator:
         yield from self._call(self.cli_enable, SetBool.Request(data=on),
                               'servo on' if on else 'servo off')
+
+    def _servo_depth_gain(self) -> Iterator:
+        """The servo's depth_gain (get_parameters), returned by the generator."""
+        res = yield from self._call(self.cli_servo_get, GetParameters.Request(
+            names=['depth_gain']), 'the servo\'s depth_gain', check=False)
+        v = res.values[0] if res is not None and res.values else None
+        if v is None or v.type != ParameterType.PARAMETER_DOUBLE:
+            raise JobFailed(f'{self.cli_servo_get.srv_name}: no depth_gain (set servo_node, '
+                            'or depth_hold false)')
+        return float(v.double_value)
+
+    def _set_servo_depth_gain(self, value: float) -> Iterator:
+        request = SetParameters.Request(
+            parameters=[Parameter('depth_gain', value=float(value)).to_parameter_msg()])
+        res = yield from self._call(self.cli_servo_set, request, 'the servo\'s depth_gain',
+                                    check=False)
+        if res is None or not res.results or not res.results[0].successful:
+            reason = res.results[0].reason if res is not None and res.results else 'no answer'
+            raise JobFailed(f'{self.cli_servo_set.srv_name}: depth_gain {value} refused: '
+                            f'{reason}')
+
+    def _hold_depth(self, hold: bool, enable: bool) -> Iterator:
+        """depth_hold: the servo's depth axis held (depth_gain 0) or given back its own gain;
+        with ``enable`` the servo is enabled again to take it now (it builds its law on
+        enable), else it takes it when next enabled."""
+        if hold == (self.depth_gain is not None):
+            return
+        if hold:
+            gain = yield from self._servo_depth_gain()
+            yield from self._set_servo_depth_gain(0.0)
+            self.depth_gain = gain
+        else:
+            yield from self._set_servo_depth_gain(self.depth_gain)
+            self.depth_gain = None
+        if enable:
+            yield from self._servo(True)
+
+    def _release_depth(self) -> None:
+        """The servo's own depth_gain back (fire and forget: the job is ending)."""
+        gain, self.depth_gain = self.depth_gain, None
+        if gain is not None and self.cli_servo_set.service_is_ready():
+            self.cli_servo_set.call_async(SetParameters.Request(
+                parameters=[Parameter('depth_gain', value=gain).to_parameter_msg()]))
 
     def _wait(self, condition: Callable[[], bool], what: str, servo: bool = True) -> Iterator:
         t_end = self._now() + self.params['step_timeout']
@@ -586,7 +648,6 @@ class CalibrationNode(Node):
         out.parent.mkdir(parents=True, exist_ok=True)
         n, timeout = p['n_configurations'], p['configuration_timeout']
         self.collected, seen, t_last = [], 0, time.monotonic()
-        self.values.update(configurations_total=n, configurations_done=0, skipped=0)
         try:
             while len(self.collected) < n:
                 if len(self.collected) > seen:
@@ -634,6 +695,10 @@ class CalibrationNode(Node):
                 self._check_servo()
                 action = acq.step(self._now(), self.q)
                 self.values['phase'] = acq.phase
+                if p['depth_hold']:          # the depth still while the joints are averaged
+                    converging = acq.phase == 'converge'
+                    yield from self._hold_depth(converging and acq.convergence.converged,
+                                                servo_on and converging)
                 if action is None:
                     yield
                     continue
@@ -668,6 +733,7 @@ class CalibrationNode(Node):
                 save_dataset(out, np.array(acq.recorded))
                 self.values.update(configurations_done=len(acq.recorded),
                                    skipped=len(acq.skipped))
+            self._release_depth()
             self._hold()
             self._stop_recorder()
 
