@@ -11,7 +11,10 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 2. Tables II/III: servo, search and ours (model) against best focus, 4 runs at ×4000, ×9000,
    ×13000, at 180 ns, with higher brightness (C1) and at 720 ns (C2);
 3. depth repeatability: 5 runs of the depth-control scenario (cantilever onto micro-part);
-4. topography of the step sample at ×3800 and the inclined plane at four angles.
+4. topography of the step sample at ×3800 and the inclined plane at four angles;
+5. the tracking depth fit the calibration records (``--only depth_fit``): its scatter over
+   independent tracking runs of the still sphere (×4000, 256², the calibration experiment's
+   Adam settings), for fits through 10, 20 and 40 samples.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -303,17 +306,53 @@ def topography(quick: bool) -> None:
     print(f'\nAngle RMSE {np.sqrt(np.mean(np.square(errs))):.3f}° (paper 0.083°, target ≤ 0.05°).')
 
 
+def depth_fit(quick: bool) -> None:
+    """What one calibration record's depth is worth: tracking_peak at the end of separate
+    tracking runs of the still sphere (each its own noise seed, started within ±0.2 DOF of
+    the focus), against the simulator's best focus. Consecutive fits of one run share most of
+    their samples and scatter far less than fits of separate windows."""
+    print('\n### 5. Tracking depth fit, ×4000, 256², Adam α 0.1 DOF, dither ±0.5 DOF, Brenner '
+          'in an 80-px ROI\n')
+    runs, frames = (6, 45) if quick else (16, 45)
+    rng = np.random.default_rng(0)
+    errs = {10: [], 20: [], 40: []}
+    for k in range(runs):
+        sem = column('sphere', 4000.0, seed=100 + k)
+        first = sem.acquire(256, 256, 7.5e-6)
+        best = first.truth['best_focus_wd']
+        dof = 4 * first.state.pixel_size * best / sem.s.aperture
+        law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
+                      dither=0.5 * dof, alpha=0.1 * dof)
+        roi = (88, 88, 80, 80)
+        wd = best + rng.uniform(-0.2, 0.2) * dof
+        for n in range(frames + 1):
+            sem.set_working_distance(wd)
+            sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
+            wd = (law.start(sample) if n == 0 else law.update(sample)).wd
+        for n in errs:
+            errs[n].append(tracking_peak(law.samples, n, dof) - best)
+    print(f'DOF {dof * 1e6:.1f} µm, {runs} runs of {frames} frames\n')
+    print('| samples in the fit | mean − best focus [µm] | std over runs [µm] |')
+    print('|---|---|---|')
+    for n, e in errs.items():
+        e = np.array(e) * 1e6
+        print(f'| {n} | {e.mean():+.2f} | {e.std():.2f} |')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
+    parser.add_argument('--only', choices=['depth_fit'], help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    compute()
-    table1(args.quick)
-    verdict(tables23(args.quick))
-    depth_control(args.quick)
-    topography(args.quick)
+    if args.only is None:
+        compute()
+        table1(args.quick)
+        verdict(tables23(args.quick))
+        depth_control(args.quick)
+        topography(args.quick)
+    depth_fit(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

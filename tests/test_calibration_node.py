@@ -98,7 +98,6 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     for topic in ('/joint_states', '/sem/image', '/visual_servo/error', '/autofocus/depth',
                   '/joint_trajectory_controller/joint_trajectory', '/calibration/status'):
         assert counts.get(topic, 0) > 0, (topic, counts)
-    assert _servo_depth_gain(graph) == 0.2      # held while averaging, given back (yaml)
     solved = solve(graph, st, print)
     true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
     nominal = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
@@ -139,11 +138,3 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     joints.wait_count(len(joints) + 40, timeout=60)        # 2 s of joint_states later
     moved = np.abs(np.array(joints.last.position) - held)
     assert np.all(moved[:3] < 0.05e-6) and np.all(moved[3:] < 1e-5), moved
-    assert _servo_depth_gain(graph) == 0.2
-
-
-def _servo_depth_gain(graph) -> float:
-    from rcl_interfaces.srv import GetParameters
-    res = graph.probe.call('/visual_servo_node/get_parameters', GetParameters,
-                           GetParameters.Request(names=['depth_gain']))
-    return res.values[0].double_value

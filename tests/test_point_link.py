@@ -18,11 +18,12 @@ from calibration_node.point_link import (
     save_dataset,
     synthetic_dataset,
 )
-from sem_core.kinematics import KinematicModel
+from sem_core.kinematics import KinematicModel, ModelError
 
 ROOT = Path(__file__).resolve().parents[1]
 TRUE = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
 NOMINAL = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
+GAINS = [1.004, 0.997, 1.002, 1.0, 1.0, 1.0]      # stages moving 0.2-0.4 % off their readings
 
 
 def synthetic(n, seed=0):
@@ -35,11 +36,13 @@ def open_loop(model):
 
 def test_vectorised_kinematics_match_pinocchio_and_the_jacobian_is_exact():
     q, _ = synthetic(5)
-    xi = TRUE.parameter_vector()
+    xi = np.r_[TRUE.parameter_vector(), GAINS]      # the gains last (when in ξ)
     types = [j.type for j in TRUE.joints]
     x, J = forward(xi, types, q, jacobian=True)
     for i in range(len(q)):
-        np.testing.assert_allclose(x[i], TRUE.tcp_position(q[i]), atol=1e-12)
+        np.testing.assert_allclose(x[i], TRUE.with_gains(GAINS).tcp_position(q[i]), atol=1e-12)
+        np.testing.assert_allclose(forward(xi[:-6], types, q[i])[0], TRUE.tcp_position(q[i]),
+                                   atol=1e-12)
     h = 1e-7
     for k in range(len(xi)):
         d = np.zeros_like(xi)
@@ -106,6 +109,53 @@ def test_free_stage_gains_without_a_length_are_refused():
         PointLinkSolver(NOMINAL, free_gains=True)
 
 
+def test_free_stage_gains_with_a_known_length_are_calibrated():
+    """A robot whose stages move 0.2-0.4 % off their readings: with the gains fixed at 1 the
+    model cannot hold its TCP to a few µm; with them free and the tool's y known (it fixes the
+    scale) the gains come back to 1e-4 and the open loop to the noise. Lengths that another
+    free parameter can stand in for (tool.z and j6.r both along the last axis) are refused."""
+    true = TRUE.with_gains(GAINS)
+    q = synthetic_dataset(true, 60, seed=4)
+    fixed = PointLinkSolver(NOMINAL).solve(q, folds=0)
+    i = NOMINAL.parameter_names(NOMINAL.names).index('tool.y')
+    known = ('tool.y', float(true.parameter_vector()[i]))
+    res = PointLinkSolver(NOMINAL, free_gains=True, known_length=known).solve(q, folds=0)
+    err_fixed, err = open_loop_error(fixed.model, true), open_loop_error(res.model, true)
+    print(f'gains {res.model.gains.round(5).tolist()}; open loop {err_fixed * 1e6:.2f} µm with '
+          f'the gains fixed, {err * 1e6:.3f} µm free')
+    np.testing.assert_allclose(res.model.gains, GAINS, atol=1e-4)
+    names = [n for n, ok in zip(res.names, res.identifiable, strict=True) if ok]
+    assert {'j1.gain', 'j2.gain', 'j3.gain'} <= set(names) and 'tool.y' not in names
+    assert 'j4.gain' not in names                    # a revolute joint's stays at nominal
+    assert err < 1e-6 and err_fixed > 4 * err
+    for other in ('tool.z', 'j6.r'):
+        j = res.names.index(other)
+        with pytest.raises(ValueError, match='does not fix the scale'):
+            PointLinkSolver(NOMINAL, free_gains=True,
+                            known_length=(other, float(true.parameter_vector()[j]))).solve(q)
+    with pytest.raises(ValueError, match='not a length'):
+        PointLinkSolver(NOMINAL, free_gains=True, known_length=('j6.alpha', 0.1))
+
+
+def test_a_model_with_gains_moves_its_joints_by_gain_times_their_values(tmp_path):
+    model = TRUE.with_gains(GAINS)
+    q = np.array([1e-4, -2e-4, 3e-4, 0.02, -0.01, 0.3])
+    np.testing.assert_allclose(model.tcp_position(q), TRUE.tcp_position(q * GAINS), atol=1e-15)
+    J, h = model.jacobian(q), 1e-7
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        num = (model.tcp_position(q + d) - model.tcp_position(q - d)) / (2 * h)
+        np.testing.assert_allclose(J[:3, k], num, atol=1e-8)
+    p = model.tcp_position(q)
+    np.testing.assert_allclose(model.tcp_position(model.inverse_position(p, q * 1.1)), p,
+                               atol=1e-12)
+    model.save(tmp_path / 'm.yaml')
+    np.testing.assert_allclose(KinematicModel.load(tmp_path / 'm.yaml').gains, GAINS)
+    with pytest.raises(ModelError, match='gain'):
+        TRUE.with_gains([1.0, -1.0, 1.0, 1.0, 1.0, 1.0])
+
+
 def _cli(*args):
     return subprocess.run([sys.executable, '-m', 'calibration_node.cli', *args],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
@@ -141,3 +191,22 @@ def test_cli_bad_inputs_exit_2_with_one_line(tmp_path, content, words):
              str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(tmp_path / 'm.yaml'))
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_cli_frees_the_stage_gains_only_with_a_known_length(tmp_path):
+    true = TRUE.with_gains(GAINS)
+    save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 60, seed=4))
+    y = float(true.tool[1])
+    base = ['solve', '--dataset', str(tmp_path / 'd.csv'), '--nominal',
+            str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(tmp_path / 'm.yaml'),
+            '--folds', '0', '--free-gains']
+    r = _cli(*base, '--known-length', f'tool.y={y!r}')
+    assert r.returncode == 0, r.stderr
+    model = KinematicModel.load(tmp_path / 'm.yaml')
+    np.testing.assert_allclose(model.gains, GAINS, atol=1e-4)
+    assert model.extra['calibration']['parameters']['j1.gain']['identifiable']
+    for extra, words in (([], 'scale symmetry'), (['--known-length', 'tool.y'], 'NAME=VALUE'),
+                         (['--known-length', 'tool.z=0.05'], 'does not fix the scale')):
+        r = _cli(*base, *extra)
+        assert r.returncode == 2 and words in r.stderr, (extra, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -1,7 +1,8 @@
 """sem-calibrate: point-link calibration from a data set, without any ROS process.
 
   sem-calibrate solve --dataset D.csv --nominal config/robot_nominal.yaml --out MODEL.yaml
-                      [--report DIR] [--folds K]
+                      [--report DIR] [--folds K] [--weighting W]
+                      [--free-gains --known-length NAME=VALUE]
 
 Exit 0 on success; exit 2 with one line on stderr for a missing file, missing columns, a
 non-finite value or too few configurations.
@@ -23,6 +24,7 @@ from calibration_node.point_link import (
     PointLinkSolver,
     load_dataset,
     parameter_table,
+    parse_known_length,
 )
 from sem_core.kinematics import KinematicModel, ModelError
 
@@ -106,11 +108,18 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument('--weighting', choices=WEIGHTINGS, default='estimated',
                    help='residual weighting: estimated (by the residuals\' own 3 × 3 '
                         'covariance; default) or none (plain least squares)')
+    s.add_argument('--free-gains', action='store_true',
+                   help='calibrate the stage gains too (needs --known-length)')
+    s.add_argument('--known-length', default='', metavar='NAME=VALUE',
+                   help='a length parameter of the model known from elsewhere, in metres '
+                        '(e.g. tool.y=-6.3e-3): kept at that value, it fixes the scale')
     a = ap.parse_args(argv)
     try:
         q = load_dataset(a.dataset)
         nominal = KinematicModel.load(a.nominal)
-        res = PointLinkSolver(nominal, weighting=a.weighting).solve(q, folds=a.folds)
+        solver = PointLinkSolver(nominal, weighting=a.weighting, free_gains=a.free_gains,
+                                 known_length=parse_known_length(a.known_length))
+        res = solver.solve(q, folds=a.folds)
     except (DatasetError, ModelError, ValueError, OSError) as exc:
         print(f'sem-calibrate: {exc}', file=sys.stderr)
         return 2

@@ -36,11 +36,8 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState, Range
@@ -60,6 +57,7 @@ from calibration_node.point_link import (
     DatasetError,
     PointLinkSolver,
     load_dataset,
+    parse_known_length,
     save_dataset,
 )
 from calibration_node.validation import ValidationRun, write_validation
@@ -130,11 +128,6 @@ class CalibrationNode(Node):
                   'configurations others publish on calibration/configuration, e.g. a '
                   'replayed acquisition (topic)', choices=['robot', 'topic'])
         p.declare('set_reference', True, 'acquisition: take the servo reference at the start')
-        p.declare('depth_hold', True, 'acquisition: while the joints are averaged, the '
-                  'visual servo\'s depth axis is held (its depth_gain 0, restored after the '
-                  'record), so that the recorded depth fit is of a still object')
-        p.declare('servo_node', 'visual_servo_node', 'the visual servo node whose depth_gain '
-                  'depth_hold sets', read_only=True)
         p.declare('bag_dir', '', 'acquisition: record the graph into this bag directory '
                   '(empty: no bag)')
         p.declare('validate_nominal', True, 'validation: also run the nominal model (after '
@@ -154,6 +147,11 @@ class CalibrationNode(Node):
         p.declare('weighting', 'estimated', 'solve: residual weighting (estimated: by the '
                   'residuals\' own 3 × 3 covariance, depth from focus being the noisiest; '
                   'none: plain least squares)', choices=WEIGHTINGS)
+        p.declare('free_gains', False, 'solve: calibrate the stage gains too (needs '
+                  'known_length)')
+        p.declare('known_length', '', 'solve: NAME=VALUE, a length parameter of the model '
+                  'known from elsewhere [m] (e.g. tool.y=-6.3e-3), kept at that value; it '
+                  'fixes the scale when the gains are free (empty: none)')
         self.status = StatusPublisher(self, 'calibration/status')
         self.create_service(Trigger, 'calibration/solve', self._on_solve)
         self.create_service(Trigger, 'calibration/acquire', self._on_acquire)
@@ -179,10 +177,6 @@ class CalibrationNode(Node):
         self.cli_reference = self.create_client(Trigger, 'visual_servo/set_reference')
         self.cli_track = self.create_client(SetBool, 'autofocus/track')
         self.cli_stop = self.create_client(Trigger, 'robot/stop')
-        servo = p['servo_node'].strip('/')
-        self.cli_servo_get = self.create_client(GetParameters, f'{servo}/get_parameters')
-        self.cli_servo_set = self.create_client(SetParameters, f'{servo}/set_parameters')
-        self.depth_gain: float | None = None   # the servo's own, while depth_hold holds it
         self.solving = Background('solve')
         self.state = 'idle'
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
@@ -375,7 +369,9 @@ class CalibrationNode(Node):
         p = self.params
         try:
             q = load_dataset(repo_path(p['dataset_file']))
-            solver = PointLinkSolver(self._nominal(), weighting=p['weighting'])
+            solver = PointLinkSolver(self._nominal(), weighting=p['weighting'],
+                                     free_gains=p['free_gains'],
+                                     known_length=parse_known_length(p['known_length']))
         except (DatasetError, ModelError, ValueError, OSError) as exc:
             return self._refuse(response, 'solve', str(exc))
         self.values['configurations_total'] = len(q)
@@ -431,9 +427,8 @@ class CalibrationNode(Node):
             self.get_logger().info(f'{self.job_name}: {state}')
         self._report()
 
-    def _call(self, client, request, what: str, check: bool = True) -> Iterator:
-        """Call a service and yield until it answers; JobFailed unless it succeeds (with
-        ``check``: its response's ``success``; without, the caller judges the response)."""
+    def _call(self, client, request, what: str) -> Iterator:
+        """Call a service and yield until it answers; JobFailed unless it succeeds."""
         t_end = time.monotonic() + 10.0
         while not client.service_is_ready():
             if time.monotonic() > t_end:
@@ -445,8 +440,6 @@ class CalibrationNode(Node):
                 raise JobFailed(f'{what}: no answer from {client.srv_name}')
             yield
         res = future.result()
-        if not check:
-            return res
         if res is None or not res.success:
             raise JobFailed(f'{what}: {client.srv_name} refused: '
                             f'{getattr(res, "message", "no response")}')
@@ -455,49 +448,6 @@ class CalibrationNode(Node):
     def _servo(self, on: bool) -> Iterator:
         yield from self._call(self.cli_enable, SetBool.Request(data=on),
                               'servo on' if on else 'servo off')
-
-    def _servo_depth_gain(self) -> Iterator:
-        """The servo's depth_gain (get_parameters), returned by the generator."""
-        res = yield from self._call(self.cli_servo_get, GetParameters.Request(
-            names=['depth_gain']), 'the servo\'s depth_gain', check=False)
-        v = res.values[0] if res is not None and res.values else None
-        if v is None or v.type != ParameterType.PARAMETER_DOUBLE:
-            raise JobFailed(f'{self.cli_servo_get.srv_name}: no depth_gain (set servo_node, '
-                            'or depth_hold false)')
-        return float(v.double_value)
-
-    def _set_servo_depth_gain(self, value: float) -> Iterator:
-        request = SetParameters.Request(
-            parameters=[Parameter('depth_gain', value=float(value)).to_parameter_msg()])
-        res = yield from self._call(self.cli_servo_set, request, 'the servo\'s depth_gain',
-                                    check=False)
-        if res is None or not res.results or not res.results[0].successful:
-            reason = res.results[0].reason if res is not None and res.results else 'no answer'
-            raise JobFailed(f'{self.cli_servo_set.srv_name}: depth_gain {value} refused: '
-                            f'{reason}')
-
-    def _hold_depth(self, hold: bool, enable: bool) -> Iterator:
-        """depth_hold: the servo's depth axis held (depth_gain 0) or given back its own gain;
-        with ``enable`` the servo is enabled again to take it now (it builds its law on
-        enable), else it takes it when next enabled."""
-        if hold == (self.depth_gain is not None):
-            return
-        if hold:
-            gain = yield from self._servo_depth_gain()
-            yield from self._set_servo_depth_gain(0.0)
-            self.depth_gain = gain
-        else:
-            yield from self._set_servo_depth_gain(self.depth_gain)
-            self.depth_gain = None
-        if enable:
-            yield from self._servo(True)
-
-    def _release_depth(self) -> None:
-        """The servo's own depth_gain back (fire and forget: the job is ending)."""
-        gain, self.depth_gain = self.depth_gain, None
-        if gain is not None and self.cli_servo_set.service_is_ready():
-            self.cli_servo_set.call_async(SetParameters.Request(
-                parameters=[Parameter('depth_gain', value=gain).to_parameter_msg()]))
 
     def _wait(self, condition: Callable[[], bool], what: str, servo: bool = True) -> Iterator:
         t_end = self._now() + self.params['step_timeout']
@@ -520,8 +470,11 @@ class CalibrationNode(Node):
                             'the robot log names the point and joint)')
 
     def _send_trajectory(self, points) -> None:
+        """The timed joints as a trajectory that starts when the robot receives it (stamp
+        zero): stamped now, one that arrived late — 0.5 simulated s behind a busy solve at
+        real-time factor 4 — was squeezed into its first segment, the stages fell behind the
+        revolute joints at their velocity limit and the TCP left its point by 26 µm."""
         msg = JointTrajectory(joint_names=JOINTS)
-        msg.header.stamp = self.get_clock().now().to_msg()
         for t, q in points:
             pt = JointTrajectoryPoint(positions=[float(v) for v in q])
             pt.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))
@@ -695,10 +648,6 @@ class CalibrationNode(Node):
                 self._check_servo()
                 action = acq.step(self._now(), self.q)
                 self.values['phase'] = acq.phase
-                if p['depth_hold']:          # the depth still while the joints are averaged
-                    converging = acq.phase == 'converge'
-                    yield from self._hold_depth(converging and acq.convergence.converged,
-                                                servo_on and converging)
                 if action is None:
                     yield
                     continue
@@ -733,7 +682,6 @@ class CalibrationNode(Node):
                 save_dataset(out, np.array(acq.recorded))
                 self.values.update(configurations_done=len(acq.recorded),
                                    skipped=len(acq.skipped))
-            self._release_depth()
             self._hold()
             self._stop_recorder()
 

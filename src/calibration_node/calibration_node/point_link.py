@@ -36,7 +36,7 @@ from scipy.optimize import least_squares
 from sem_core.kinematics import PARAMS, KinematicModel
 
 __all__ = ['PAPER_RANGES', 'SIM_BEAM', 'WEIGHTINGS', 'CalibrationResult', 'DatasetError',
-           'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error',
+           'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error', 'parse_known_length',
            'random_orientations', 'save_dataset', 'synthetic_dataset']
 
 # How the residuals of the configurations are weighed: 'estimated' (by the inverse of their
@@ -125,19 +125,23 @@ def _elementary(kind: str, a: np.ndarray) -> np.ndarray:
 
 
 def forward(xi: np.ndarray, types: list[str], q: np.ndarray, jacobian: bool = False):
-    """TCP positions (N, 3) for parameters ξ (5 per joint, then the tool) and joints q (N, n);
-    with ``jacobian``, also ∂x/∂ξ (N, 3, len ξ)."""
+    """TCP positions (N, 3) for parameters ξ (5 per joint, then the tool, then optionally one
+    gain per joint: the joint value enters as gain × q) and joints q (N, n); with
+    ``jacobian``, also ∂x/∂ξ (N, 3, len ξ)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n_cfg, n_j = q.shape
     xi = np.asarray(xi, dtype=float)
-    factors, kinds = [], []
+    n_base = 5 * n_j + 3
+    gains = xi[n_base:n_base + n_j] if len(xi) > n_base else np.ones(n_j)
+    factors, kinds, moving = [], [], {}          # moving: factor index -> its joint
     for j in range(n_j):
         p = xi[5 * j:5 * j + 5]
         for m, kind in enumerate(_KINDS):
             a = np.full(n_cfg, p[m])
             if (kind == 'rz' and types[j] == 'revolute') or \
                     (kind == 'tz' and types[j] == 'prismatic'):
-                a = a + q[:, j]
+                a = a + gains[j] * q[:, j]
+                moving[len(factors)] = j
             factors.append(_elementary(kind, a))
             kinds.append(kind)
     tool = np.append(xi[5 * n_j:5 * n_j + 3], 1.0)
@@ -156,6 +160,9 @@ def forward(xi: np.ndarray, types: list[str], q: np.ndarray, jacobian: bool = Fa
         J[:, :, k] = np.einsum('nij,jk,nk->ni', prefix[k], g, s)[:, :3]
         s = np.einsum('nij,nj->ni', factors[k], s)
     J[:, :, 5 * n_j:5 * n_j + 3] = P[:, :3, :3]
+    if len(xi) > n_base:                  # ∂x/∂g_j = ∂x/∂(its factor's amplitude) · q_j
+        for k, j in moving.items():
+            J[:, :, n_base + j] = J[:, :, k] * q[:, j, None]
     return x, J
 
 
@@ -183,10 +190,31 @@ class CalibrationResult:
     noise_axes: np.ndarray = field(default_factory=lambda: np.eye(3))      # their axes (columns)
 
 
+def parse_known_length(text: str) -> tuple[str, float] | None:
+    """``NAME=VALUE`` (a length parameter of the model and its known value [m], e.g.
+    ``tool.y=-6.3e-3``) → (name, value); empty → None. ValueError with the reason."""
+    text = text.strip()
+    if not text:
+        return None
+    name, sep, value = text.partition('=')
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name.strip() or not math.isfinite(number):
+        raise ValueError(f'known length {text!r}: expected NAME=VALUE with VALUE in metres, '
+                         'e.g. tool.y=-6.3e-3')
+    return name.strip(), number
+
+
 class PointLinkSolver:
+    """``free_gains``: the stage gains (joint value scales of the prismatic joints) are
+    calibrated too, which needs ``known_length`` = (name, value): one length parameter of the
+    model known from elsewhere, kept at that value, that fixes the scale."""
+
     def __init__(self, nominal: KinematicModel, rank_tol: float = 1e-6,
                  outlier_z: float = 5.0, free_gains: bool = False,
-                 known_length: float | None = None, exact_jacobian: bool = True,
+                 known_length: tuple[str, float] | None = None, exact_jacobian: bool = True,
                  weighting: str = 'estimated'):
         if weighting not in WEIGHTINGS:
             raise ValueError(f'weighting {weighting!r}: one of {", ".join(WEIGHTINGS)}')
@@ -195,13 +223,27 @@ class PointLinkSolver:
                              'free the point-link cost has an exact scale symmetry (every '
                              'TCP distance shrinks with the robot) and the solver would shrink '
                              'it; give known_length or keep the gains fixed')
-        if free_gains:
-            raise ValueError('free stage gains with a known length are not implemented; '
-                             'the gains stay fixed at 1')
         self.nominal = nominal
         self.types = [j.type for j in nominal.joints]
         self.names = KinematicModel.parameter_names(nominal.names)
         self.xi0 = nominal.parameter_vector()
+        self.free_gains = free_gains
+        self.known: int | None = None             # index of the known length, if given
+        # one gain per joint in ξ when they are freed (the stages') or not all 1 (fixed)
+        self.gains = free_gains or bool(np.any(nominal.gains != 1.0))
+        if self.gains:
+            self.names += [f'{n}.gain' for n in nominal.names]
+            self.xi0 = np.r_[self.xi0, nominal.gains]
+        if known_length is not None:
+            name, value = known_length[0], float(known_length[1])
+            lengths = [n for n in self.names if _is_length(n)]
+            if name not in lengths:
+                raise ValueError(f'known length {name!r}: not a length of the model (one of '
+                                 f'{", ".join(lengths)})')
+            if not (math.isfinite(value) and value != 0.0):
+                raise ValueError(f'known length {name} = {value!r}: needs a non-zero number')
+            self.known = self.names.index(name)
+            self.xi0[self.known] = float(value)
         self.rank_tol, self.outlier_z = rank_tol, outlier_z
         self.exact_jacobian = exact_jacobian        # False: finite differences (a baseline)
         self.weighting = weighting
@@ -210,6 +252,12 @@ class PointLinkSolver:
 
     def tcp(self, xi: np.ndarray, q: np.ndarray) -> np.ndarray:
         return forward(xi, self.types, q)
+
+    def model(self, xi: np.ndarray) -> KinematicModel:
+        """The kinematic model of parameter vector ξ (with its gains when they are free)."""
+        n = 5 * len(self.types) + 3
+        model = self.nominal.from_vector(xi[:n])
+        return model.with_gains(xi[n:]) if self.gains else model
 
     def identifiable(self, q: np.ndarray) -> tuple[np.ndarray, float]:
         """Identifiable parameters for the revolute angles of q (bool mask), and the scaled
@@ -220,22 +268,55 @@ class PointLinkSolver:
         they are at the solution). Analysed at the raw nominal residuals instead, a rotation
         of the whole robot would look observable through the spread of a wrong model.
         """
-        p = self.nominal.tcp_position(q[0])
-        qc = np.array([self.nominal.inverse_position(p, qi) for qi in q])
+        start = self.model(self.xi0)
+        p = start.tcp_position(q[0])
+        qc = np.array([start.inverse_position(p, qi) for qi in q])
         _, J = forward(self.xi0, self.types, qc, jacobian=True)
         Jc = J - J.mean(axis=0, keepdims=True)          # p absorbs the mean of each row
         A = Jc.reshape(-1, J.shape[2])
         norms = np.linalg.norm(A, axis=0)
         live = norms > 1e-12 * max(norms.max(), 1e-300)
-        As = np.where(live, A / np.where(live, norms, 1.0), 0.0)
+        usable = live & ~self._fixed()
+        As = np.where(usable, A / np.where(live, norms, 1.0), 0.0)
+        if self.free_gains:
+            self._check_known_length(As, usable)
         _, R, piv = qr(As, mode='economic', pivoting=True)
         diag = np.abs(np.diag(R))
         rank = int(np.sum(diag > self.rank_tol * diag[0]))
         mask = np.zeros(len(self.xi0), dtype=bool)
         mask[piv[:rank]] = True
-        mask &= live
+        mask &= usable
         sv = np.linalg.svd(As[:, mask], compute_uv=False)
         return mask, float(sv[0] / sv[-1]) if len(sv) else math.inf
+
+    def _fixed(self) -> np.ndarray:
+        """Parameters never freed: the known length, and the revolute joints' gains (their
+        values are angles, which no length scales)."""
+        fixed = np.zeros(len(self.xi0), dtype=bool)
+        if self.known is not None:
+            fixed[self.known] = True
+        if self.gains:
+            n = 5 * len(self.types) + 3
+            fixed[n:] = [t == 'revolute' or not self.free_gains for t in self.types]
+        return fixed
+
+    def _check_known_length(self, As: np.ndarray, usable: np.ndarray) -> None:
+        """With the stage gains free the known length must fix the scale: scaling every
+        length and stage gain by s scales every TCP (x → s x), a null direction of the
+        point-link cost at its solution, and fixing one length removes it only if no other
+        free length can take its part (tool.z and j6.r both translate along the last axis:
+        knowing one, the other still scales). Refused when a null direction of the scaled
+        Jacobian of the free parameters still moves the gains."""
+        cols = np.nonzero(usable)[0]
+        _, S, Vt = np.linalg.svd(As[:, cols], full_matrices=False)
+        gains = np.array([self.names[i].endswith('.gain') for i in cols])
+        for sv, v in zip(S, Vt, strict=True):
+            if sv <= self.rank_tol * S[0] and np.max(np.abs(v[gains])) > 0.1:
+                big = cols[np.argsort(-np.abs(v))[:4]]
+                raise ValueError(f'known length {self.names[self.known]} does not fix the '
+                                 'scale of the free stage gains: they still scale together '
+                                 f'with {", ".join(self.names[i] for i in big)}; give a '
+                                 'length no other parameter can take the part of')
 
     def fit_subset(self, q: np.ndarray, prefixes: tuple[str, ...] = ('tool.',)) -> KinematicModel:
         """The nominal model with only the parameters named by ``prefixes`` fitted to q (by
@@ -243,7 +324,7 @@ class PointLinkSolver:
         configurations) — the acquisition's running model between legs."""
         mask = np.array([n.startswith(prefixes) for n in self.names])
         xi, _, _ = self._fit(np.asarray(q, dtype=float), mask, self.xi0)
-        return self.nominal.from_vector(xi)
+        return self.model(xi)
 
     def _fit(self, q: np.ndarray, mask: np.ndarray, xi_start: np.ndarray,
              whiten: np.ndarray | None = None):
@@ -251,8 +332,7 @@ class PointLinkSolver:
         whitening W (identity if None), so that Σ⁻¹-weighted errors are minimised."""
         W = np.eye(3) if whiten is None else np.asarray(whiten, dtype=float)
         free = np.nonzero(mask)[0]
-        scale = np.where(np.isin(np.arange(len(self.xi0)) % 5, [2, 4]) |
-                         (np.arange(len(self.xi0)) >= 5 * len(self.types)), 1e-3, 1.0)[free]
+        scale = np.where([_is_length(n) for n in self.names], 1e-3, 1.0)[free]   # mm, rad
         p0 = self.tcp(xi_start, q).mean(axis=0)
 
         def unpack(z):
@@ -326,7 +406,7 @@ class PointLinkSolver:
         x_nom = self.tcp(self.xi0, q)
         x_cal = self.tcp(xi, q[used])
         result = CalibrationResult(
-            self.nominal.from_vector(xi), self.names, self.xi0.copy(), xi, sigma, mask, p, r,
+            self.model(xi), self.names, self.xi0.copy(), xi, sigma, mask, p, r,
             used, _spread(x_nom), _spread(x_cal), cond, warnings=warnings,
             weighting=self.weighting, noise=noise, noise_axes=axes)
         if folds >= 2 and used.sum() >= 2 * folds and used.sum() // folds >= 1:
@@ -423,11 +503,16 @@ def parameter_table(res: CalibrationResult) -> str:
     """Markdown table in the style of the paper's Table II."""
     lines = ['| parameter | nominal | calibrated | σ | identifiable |', '|---|---|---|---|---|']
     for i, name in enumerate(res.names):
-        unit = 'rad' if _is_angle(i, len(res.model.joints)) else 'm'
+        unit = 'rad' if _is_angle(i, len(res.model.joints)) else 'm' if _is_length(name) else '1'
         sig = '' if math.isnan(res.sigma[i]) else f'{res.sigma[i]:.3g}'
         lines.append(f'| {name} [{unit}] | {res.nominal[i]:.6g} | {res.xi[i]:.6g} | {sig} | '
                      f'{"yes" if res.identifiable[i] else "no (nominal)"} |')
     return '\n'.join(lines)
+
+
+def _is_length(name: str) -> bool:
+    """A parameter name of a length: a joint's d or r, or a tool coordinate."""
+    return name.endswith(('.d', '.r')) or name.startswith('tool.')
 
 
 def _is_angle(i: int, n_joints: int) -> bool:

@@ -38,6 +38,12 @@ from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
 NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+# ROS seconds between two ticks beyond which the clock jumped (the first /clock after start-up
+# under use_sim_time) and the time between is not integrated. A shorter gap is a stall of this
+# process and is caught up step by step: skipped (at 1 s, gaps of 1.0-1.9 s were seen at
+# real-time factor 4 on a loaded machine), a trajectory jumped ahead and the axes, each at its
+# velocity limit, left its path.
+CLOCK_JUMP = 10.0
 DEG = math.pi / 180
 
 
@@ -243,7 +249,7 @@ class RobotDriverNode(Node):
 
     def _tick(self) -> None:
         now = self._now()
-        if self.t_next is None or now - self.t_next > 1.0:
+        if self.t_next is None or now - self.t_next > CLOCK_JUMP:
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
         while self.t_next <= now + 1e-9:
             t = self.t_next

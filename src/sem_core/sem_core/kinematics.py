@@ -1,8 +1,9 @@
 """The kinematic model of the 3P3R micro-robot (Khalil–Kleinfinger), built on Pinocchio.
 
 Joint i is the transform rot(y, β) · rot(x, α) · trans(x, d) · rot(z, θ) · trans(z, r), the
-joint value adding to r (prismatic) or θ (revolute); the tool (TCP) is trans(x_t, y_t, z_t) in
-the last joint frame. In Pinocchio each joint is a fixed placement
+joint value adding to r (prismatic) or θ (revolute) times the joint's ``gain`` (1 unless a
+calibration found a stage's encoder scale off: the stage moves gain × its reading); the tool
+(TCP) is trans(x_t, y_t, z_t) in the last joint frame. In Pinocchio each joint is a fixed placement
 rot(y, β) rot(x, α) trans(x, d) rot(z, θ₀) trans(z, r₀) followed by a revolute or prismatic
 joint about its local z (the two z motions commute), and the TCP is an operational frame of
 the last joint. The one kinematic model of the project: the driver, the visual servo and the
@@ -64,6 +65,7 @@ class JointParams:
     d: float = 0.0
     theta: float = 0.0        # offset added to the joint value for a revolute joint
     r: float = 0.0            # offset added to the joint value for a prismatic joint
+    gain: float = 1.0         # the joint moves by gain × its value
 
     def placement(self) -> pin.SE3:
         return kk_transform(self.beta, self.alpha, self.d, self.theta, self.r)
@@ -85,6 +87,9 @@ class KinematicModel:
             vals = [getattr(j, k) for k in PARAMS]
             if not all(math.isfinite(v) for v in vals):
                 raise ModelError(f'joint {j.name}: non-finite parameter')
+            if not (math.isfinite(j.gain) and j.gain > 0):
+                raise ModelError(f'joint {j.name}: gain must be a positive number, got '
+                                 f'{j.gain!r}')
         self._build()
 
     # -- construction ----------------------------------------------------------------
@@ -103,6 +108,7 @@ class KinematicModel:
         self.data = model.createData()
         self.prismatic = [i for i, j in enumerate(self.joints) if j.type == 'prismatic']
         self.revolute = [i for i, j in enumerate(self.joints) if j.type == 'revolute']
+        self.gains = np.array([j.gain for j in self.joints])
 
     @property
     def nq(self) -> int:
@@ -116,6 +122,14 @@ class KinematicModel:
                     tool: Sequence[float] | None = None) -> KinematicModel:
         return KinematicModel(list(joints if joints is not None else self.joints),
                               np.array(tool if tool is not None else self.tool), dict(self.extra))
+
+    def with_gains(self, gains: Sequence[float]) -> KinematicModel:
+        """The same model with these joint gains (one per joint)."""
+        gains = np.asarray(gains, dtype=float)
+        if gains.shape != (self.nq,):
+            raise ModelError(f'expected {self.nq} gains, got shape {gains.shape}')
+        return self.with_params([replace(j, gain=float(g))
+                                 for j, g in zip(self.joints, gains, strict=True)])
 
     def parameter_vector(self) -> np.ndarray:
         """[β1, α1, d1, θ1, r1, …, β6 … r6, x_t, y_t, z_t] (36 values for 6 joints)."""
@@ -140,18 +154,24 @@ class KinematicModel:
             raise ModelError(f'expected {self.nq} joint values, got shape {q.shape}')
         return q
 
+    def _pin(self, q: Sequence[float]) -> np.ndarray:
+        """Pinocchio's configuration: the joint values times their gains."""
+        return self._q(q) * self.gains
+
     def tcp_pose(self, q: Sequence[float]) -> pin.SE3:
         """TCP frame in the base frame."""
-        pin.framesForwardKinematics(self.model, self.data, self._q(q))
+        pin.framesForwardKinematics(self.model, self.data, self._pin(q))
         return pin.SE3(self.data.oMf[self.tcp_frame])
 
     def tcp_position(self, q: Sequence[float]) -> np.ndarray:
         return self.tcp_pose(q).translation.copy()
 
     def jacobian(self, q: Sequence[float]) -> np.ndarray:
-        """6×n frame Jacobian of the TCP: rows (v, ω) in the base frame, at the TCP."""
-        return pin.computeFrameJacobian(self.model, self.data, self._q(q), self.tcp_frame,
-                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
+        """6×n frame Jacobian of the TCP with respect to the joint values: rows (v, ω) in
+        the base frame, at the TCP."""
+        J = pin.computeFrameJacobian(self.model, self.data, self._pin(q), self.tcp_frame,
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return J * self.gains
 
     def prismatic_map(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """(c, A) with TCP position = c + A · q_prismatic for the revolute values in ``q``.
@@ -187,17 +207,20 @@ class KinematicModel:
     def from_dict(doc: dict) -> KinematicModel:
         joints = []
         for k, jd in enumerate(doc['joints']):
-            unknown = set(jd) - {'name', 'type', *PARAMS}
+            unknown = set(jd) - {'name', 'type', 'gain', *PARAMS}
             if unknown:
                 raise ModelError(f'joint {k}: unknown keys {sorted(unknown)}')
             joints.append(JointParams(str(jd['name']), str(jd['type']),
-                                      **{p: float(jd.get(p, 0.0)) for p in PARAMS}))
+                                      **{p: float(jd.get(p, 0.0)) for p in PARAMS},
+                                      gain=float(jd.get('gain', 1.0))))
         extra = {k: v for k, v in doc.items() if k not in ('joints', 'tool')}
         return KinematicModel(joints, np.array(doc['tool'], dtype=float), extra)
 
     def to_dict(self) -> dict:
         doc = {'joints': [{'name': j.name, 'type': j.type,
-                           **{p: float(getattr(j, p)) for p in PARAMS}} for j in self.joints],
+                           **{p: float(getattr(j, p)) for p in PARAMS},
+                           **({'gain': float(j.gain)} if j.gain != 1.0 else {})}
+                          for j in self.joints],
                'tool': [float(v) for v in self.tool]}
         doc.update(self.extra)
         return doc
@@ -208,6 +231,9 @@ class KinematicModel:
     def to_urdf(self, limits: dict[str, tuple[float, float]] | None = None,
                 name: str = 'sem_robot') -> str:
         """URDF of the chain: one link per joint, the TCP as a fixed joint and link."""
+        if np.any(self.gains != 1.0):
+            raise ModelError('URDF has no joint gains: this model has gains '
+                             f'{self.gains.tolist()}')
         robot = ET.Element('robot', name=name)
         ET.SubElement(robot, 'link', name='base')
         parent = 'base'
