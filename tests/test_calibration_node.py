@@ -55,8 +55,9 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     converge, 10 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
     better than the nominal one in open loop over the full ranges (against the simulator's
     truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
-    ≥ 10 × less than the nominal model's open-loop error. Then an acquisition cancelled after
-    its first configuration keeps it and leaves the robot held.
+    ≥ 10 × less than the nominal model's open-loop error. The acquisition (of 19) is
+    cancelled in the leg after its 18th configuration: the robot holds, the data set keeps
+    what was recorded and is what the solve uses.
 
     10 averaged frames (5 s): the depth residual recorded is the last autofocus/depth_fit, a
     parabola through the last 10 depth samples (10 s); with 5 frames the recorded depths were
@@ -70,11 +71,9 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     from calibration_node.point_link import load_dataset
     from sem_core.bag import BagReader
     from sem_ros.experiments.calibration import (
-        acquire,
         call,
         global_focus,
         number,
-        set_params,
         solve,
         start_graph,
         validate,
@@ -82,17 +81,43 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     )
 
     half = [float(r) / 2 for r in PAPER_RANGES]
-    st = start_graph(graph, tmp_path, 18, 4.0, extra={'calibration_node': [
+    st = start_graph(graph, tmp_path, 19, 4.0, extra={'calibration_node': [
         '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=10',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
         inbox.wait(timeout=90, what=f'status of {node}')
     wait_state(st['sem_camera_node'], lambda m: number(m, 'frames') >= 5, 120, 'frames', 0)
     global_focus(graph, st, print)
-    got = acquire(graph, st, print)
-    assert got['configurations_recorded'] >= 15, got     # the solver needs > 15
+    cal = st['calibration_node']
+    n0 = len(cal)
+    print(call(graph, '/calibration/acquire', retry_on='no joint_states'))
+
+    def eighteen(m) -> bool:
+        return not m.message.startswith('acquiring') or \
+            number(m, 'configurations_done') + number(m, 'skipped') >= 18
+
+    # /calibration/cancel in the leg after the 18th configuration: the robot halts and holds,
+    # what was recorded stays in the data set, the bag is closed
+    started = wait_state(cal, lambda m: m.message.startswith('acquiring'), 60,
+                         'acquisition start', n0)
+    last = wait_state(cal, eighteen, 600, '18 configurations', cal.messages.index(started))
+    assert last.message.startswith('acquiring'), last.message
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    res = graph.probe.call('/calibration/cancel', Trigger)
+    assert res.success and res.message == 'acquiring cancelled', res.message
+    end = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 30, 'the cancel',
+                     cal.messages.index(last))
+    assert end.message == 'cancelled', end.message
+    done = int(number(end, 'configurations_done'))
+    print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')
+    assert done >= 16, done                            # the solver needs > 15
     q = load_dataset(tmp_path / 'point_link.csv')
-    assert q.shape == (got['configurations_recorded'], 6)
+    assert q.shape == (done, 6)
+    joints.wait_count(len(joints) + 10, timeout=30)        # the stop has reached the axes
+    held = np.array(joints.last.position)
+    joints.wait_count(len(joints) + 40, timeout=60)        # 2 s of joint_states later
+    moved = np.abs(np.array(joints.last.position) - held)
+    assert np.all(moved[:3] < 0.05e-6) and np.all(moved[3:] < 1e-5), moved
     with BagReader(tmp_path / 'bag') as bag:
         counts = {t.name: t.count for t in bag.topics()}
     for topic in ('/joint_states', '/sem/image', '/visual_servo/error', '/autofocus/depth',
@@ -112,29 +137,3 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     assert drift['open_loop_max_error_calibrated_m'] * 10 < err0   # one drifts ~940 µm)
     assert (tmp_path / 'report' / 'open_loop_drift.png').exists()
 
-    # /calibration/cancel in the middle of an acquisition (its next leg under way): the
-    # robot halts and holds, what was recorded stays in the data set, the bag is closed
-    kept = tmp_path / 'cancelled.csv'
-    set_params(graph, '/calibration_node', dataset_file=str(kept), ranges=half,
-               bag_dir=str(tmp_path / 'cancelled_bag'))
-    cal = st['calibration_node']
-    n0 = len(cal)
-    call(graph, '/calibration/acquire')
-    first = wait_state(cal, lambda m: m.message.startswith('acquiring')
-                       and number(m, 'configurations_done') >= 1, 120, 'a first configuration',
-                       n0)
-    joints = graph.probe.subscribe('/joint_states', JointState)
-    res = graph.probe.call('/calibration/cancel', Trigger)
-    assert res.success and res.message == 'acquiring cancelled', res.message
-    end = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 30, 'the cancel',
-                     cal.messages.index(first))
-    assert end.message == 'cancelled', end.message
-    done = int(number(end, 'configurations_done'))
-    assert done >= 1 and load_dataset(kept).shape == (done, 6)
-    with BagReader(tmp_path / 'cancelled_bag') as bag:
-        assert {t.name: t.count for t in bag.topics()}.get('/calibration/status', 0) > 0
-    joints.wait_count(len(joints) + 10, timeout=30)        # the stop has reached the axes
-    held = np.array(joints.last.position)
-    joints.wait_count(len(joints) + 40, timeout=60)        # 2 s of joint_states later
-    moved = np.abs(np.array(joints.last.position) - held)
-    assert np.all(moved[:3] < 0.05e-6) and np.all(moved[3:] < 1e-5), moved
