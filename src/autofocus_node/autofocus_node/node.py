@@ -307,7 +307,7 @@ class AutofocusNode(Node):
         if not n or self.fit_samples is None:
             return
         self.fit_samples.append(sample)
-        del self.fit_samples[:-max(n, 1)]
+        del self.fit_samples[:-n]
         fit = tracking_peak(self.fit_samples, n, self.tracker.ctx.dof)
         if fit is not None:
             self._publish_depth(fit, img, self.pub_depth_fit)

@@ -471,9 +471,9 @@ class CalibrationNode(Node):
 
     def _send_trajectory(self, points) -> None:
         """The timed joints as a trajectory that starts when the robot receives it (stamp
-        zero): stamped now, one that arrived late — 0.5 simulated s behind a busy solve at
-        real-time factor 4 — was squeezed into its first segment, the stages fell behind the
-        revolute joints at their velocity limit and the TCP left its point by 26 µm."""
+        zero): stamped now, one that arrived 0.5 simulated s late (real-time factor 4, a loaded
+        machine) was squeezed into its first segment, the stages fell behind the revolute
+        joints at their velocity limit and the TCP left its point by 26 µm."""
         msg = JointTrajectory(joint_names=JOINTS)
         for t, q in points:
             pt = JointTrajectoryPoint(positions=[float(v) for v in q])
@@ -570,8 +570,7 @@ class CalibrationNode(Node):
         """The revolute joints to ``theta`` by legs of at most ``leg`` at ``speed`` and
         re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
-        s.refine_after, s.max_leg_refined, s.speed = 10 ** 9, leg, speed
-        s.speed_refined = speed
+        s.refine_after, s.max_leg_refined, s.speed, s.speed_refined = 10 ** 9, leg, speed, speed
         R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
         move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good

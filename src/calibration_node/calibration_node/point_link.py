@@ -33,7 +33,7 @@ import numpy as np
 from scipy.linalg import qr
 from scipy.optimize import least_squares
 
-from sem_core.kinematics import PARAMS, KinematicModel
+from sem_core.kinematics import KinematicModel
 
 __all__ = ['PAPER_RANGES', 'SIM_BEAM', 'WEIGHTINGS', 'CalibrationResult', 'DatasetError',
            'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error', 'parse_known_length',
@@ -229,9 +229,11 @@ class PointLinkSolver:
         self.xi0 = nominal.parameter_vector()
         self.free_gains = free_gains
         self.known: int | None = None             # index of the known length, if given
-        # one gain per joint in ξ when they are freed (the stages') or not all 1 (fixed)
-        self.gains = free_gains or bool(np.any(nominal.gains != 1.0))
-        if self.gains:
+        # one gain per joint in ξ, after the tool, when they are freed (the stages') or not
+        # all 1 (then fixed)
+        self.n_base = 5 * len(self.types) + 3
+        self.gains_in_xi = free_gains or bool(np.any(nominal.gains != 1.0))
+        if self.gains_in_xi:
             self.names += [f'{n}.gain' for n in nominal.names]
             self.xi0 = np.r_[self.xi0, nominal.gains]
         if known_length is not None:
@@ -243,7 +245,8 @@ class PointLinkSolver:
             if not (math.isfinite(value) and value != 0.0):
                 raise ValueError(f'known length {name} = {value!r}: needs a non-zero number')
             self.known = self.names.index(name)
-            self.xi0[self.known] = float(value)
+            self.xi0[self.known] = value
+        self.scale = np.where([_is_length(n) for n in self.names], 1e-3, 1.0)   # LM in mm, rad
         self.rank_tol, self.outlier_z = rank_tol, outlier_z
         self.exact_jacobian = exact_jacobian        # False: finite differences (a baseline)
         self.weighting = weighting
@@ -255,9 +258,8 @@ class PointLinkSolver:
 
     def model(self, xi: np.ndarray) -> KinematicModel:
         """The kinematic model of parameter vector ξ (with its gains when they are free)."""
-        n = 5 * len(self.types) + 3
-        model = self.nominal.from_vector(xi[:n])
-        return model.with_gains(xi[n:]) if self.gains else model
+        model = self.nominal.from_vector(xi[:self.n_base])
+        return model.with_gains(xi[self.n_base:]) if self.gains_in_xi else model
 
     def identifiable(self, q: np.ndarray) -> tuple[np.ndarray, float]:
         """Identifiable parameters for the revolute angles of q (bool mask), and the scaled
@@ -295,9 +297,8 @@ class PointLinkSolver:
         fixed = np.zeros(len(self.xi0), dtype=bool)
         if self.known is not None:
             fixed[self.known] = True
-        if self.gains:
-            n = 5 * len(self.types) + 3
-            fixed[n:] = [t == 'revolute' or not self.free_gains for t in self.types]
+        if self.gains_in_xi:
+            fixed[self.n_base:] = [t == 'revolute' or not self.free_gains for t in self.types]
         return fixed
 
     def _check_known_length(self, As: np.ndarray, usable: np.ndarray) -> None:
@@ -332,7 +333,7 @@ class PointLinkSolver:
         whitening W (identity if None), so that Σ⁻¹-weighted errors are minimised."""
         W = np.eye(3) if whiten is None else np.asarray(whiten, dtype=float)
         free = np.nonzero(mask)[0]
-        scale = np.where([_is_length(n) for n in self.names], 1e-3, 1.0)[free]   # mm, rad
+        scale = self.scale[free]
         p0 = self.tcp(xi_start, q).mean(axis=0)
 
         def unpack(z):
@@ -503,7 +504,7 @@ def parameter_table(res: CalibrationResult) -> str:
     """Markdown table in the style of the paper's Table II."""
     lines = ['| parameter | nominal | calibrated | σ | identifiable |', '|---|---|---|---|---|']
     for i, name in enumerate(res.names):
-        unit = 'rad' if _is_angle(i, len(res.model.joints)) else 'm' if _is_length(name) else '1'
+        unit = 'rad' if _is_angle(name) else 'm' if _is_length(name) else '1'
         sig = '' if math.isnan(res.sigma[i]) else f'{res.sigma[i]:.3g}'
         lines.append(f'| {name} [{unit}] | {res.nominal[i]:.6g} | {res.xi[i]:.6g} | {sig} | '
                      f'{"yes" if res.identifiable[i] else "no (nominal)"} |')
@@ -515,7 +516,6 @@ def _is_length(name: str) -> bool:
     return name.endswith(('.d', '.r')) or name.startswith('tool.')
 
 
-def _is_angle(i: int, n_joints: int) -> bool:
-    """Parameter i of the vector is β, α or θ of a joint (else a length)."""
-    n = len(PARAMS)
-    return i < n * n_joints and PARAMS[i % n] in ('beta', 'alpha', 'theta')
+def _is_angle(name: str) -> bool:
+    """A parameter name of an angle: a joint's β, α or θ."""
+    return name.endswith(('.beta', '.alpha', '.theta'))
