@@ -133,8 +133,8 @@ def test_a_jump_of_the_depth_fit_is_not_recorded_as_the_residual():
 def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000,
          legs=None):
     """Drive the acquisition with an ideal servo on the true robot; returns the steps.
-    ``legs``: a list that gets (how the legs' model was refined, start q, trajectory) per
-    leg."""
+    ``legs``: a list that gets (how the legs' model was refined, start q, trajectory, its
+    speed, the drift rates it was planned from) per leg."""
     rng = np.random.default_rng(seed)
     q = np.array(acq.start, dtype=float)
     servo, t, dt = False, 0.0, 0.5
@@ -155,7 +155,8 @@ def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=20000
         if action.kind == 'trajectory':
             servo = False
             if legs is not None:
-                legs.append((acq.refined, q.copy(), action.value))
+                legs.append((acq.refined, q.copy(), action.value, acq.leg_speed(),
+                             list(acq.drift_rates)))
             q = np.array(action.value[-1][1], dtype=float)    # the robot follows the leg
         elif action.kind == 'servo':
             servo = True
@@ -168,18 +169,32 @@ def test_acquisition_on_an_ideal_loop_calibrates_the_robot(models):
     p = true.tcp_position(start)
     s = AcquisitionSettings(n_configurations=30, converge_px=0.5, converge_frames=3,
                             average_frames=5, speed=math.radians(0.25),
-                            speed_refined=math.radians(1.0))
+                            speed_refined=math.radians(2.0), leg_drift=2e-6)
     acq = PointLinkAcquisition(nominal, s, start, R_CAM)
     legs = []
     _run(acq, true, p, noise=0.02e-6, legs=legs)
     assert len(acq.recorded) == 30 and not acq.skipped
     assert acq.refined.startswith('point-link')              # the legs' model was refined
-    for how, q0, traj in legs:                # each leg at its model's speed: the faster
-        largest = float(np.max(np.abs(traj[-1][1][3:] - q0[3:])))   # with the full solution
-        speed = s.speed_refined if how.startswith('point-link') else s.speed
-        assert traj[-1][0] == pytest.approx(max(largest / speed, 0.05), rel=1e-9)
-    kinds = {how.split(' ')[0] for how, _, _ in legs}
+    kinds = {how.split(' ')[0] for how, *_ in legs}
     assert kinds == {'', 'tool', 'point-link'}, kinds
+    fast = 0
+    for k, (how, q0, traj, speed, rates) in enumerate(legs):
+        largest = float(np.max(np.abs(traj[-1][1][3:] - q0[3:])))
+        assert traj[-1][0] == pytest.approx(max(largest / speed, 0.05), rel=1e-9)
+        if not how or not rates:                  # the nominal model: the slow legs
+            assert speed == s.speed
+        else:                                     # a refined one: as its drift allows
+            assert speed == pytest.approx(np.clip(s.leg_drift / max(rates), s.speed,
+                                                  s.speed_refined), rel=1e-9)
+            fast += speed > 1.5 * s.speed
+        if 0 < k < len(legs) - 1 and largest >= s.max_leg / 2:   # its drift, measured
+            x0, x1 = true.tcp_position(q0), true.tcp_position(traj[-1][1])
+            drift = np.linalg.norm((R_CAM.T @ (x1 - x0))[:2]) / largest
+            assert legs[k + 1][4][-1] == pytest.approx(drift, rel=0.1, abs=2e-5)
+    print(f'{len(legs)} legs, {fast} of them faster than {math.degrees(s.speed):.2f} deg/s '
+          f'(measured drift {min(acq.drift_rates) * 1e6 * math.pi / 180:.2f}-'
+          f'{max(acq.drift_rates) * 1e6 * math.pi / 180:.2f} µm/deg at the end)')
+    assert fast > len(legs) / 3
     q = np.array(acq.recorded)
     spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in q]) - p, axis=1)
     assert spread.max() < 0.1e-6                              # the records hold the point

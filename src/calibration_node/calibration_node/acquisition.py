@@ -11,7 +11,8 @@ fixed 3-D point (image centre, reference depth); once the image error is within
 consecutive servo frames, the joints are averaged over the next ``average_frames`` frames (a
 frame out of tolerance restarts the count) and recorded. The legs' model is refined as
 configurations come in (the tool first, then the full point-link solution), so that later legs
-can be longer. A configuration that does not get there within ``timeout`` (ROS seconds, from
+can be longer, and faster as far as the object's drift in the image over the last legs allows
+(``leg_speed``). A configuration that does not get there within ``timeout`` (ROS seconds, from
 its first leg) is skipped and counted, never recorded. The recorded joints are corrected by the
 mean residual centring error measured over the averaged frames (``Convergence.record``).
 
@@ -165,7 +166,8 @@ class AcquisitionSettings:
     max_leg_refined: float = math.radians(3.0)   # … once the running model is refined
     refine_after: int = 3                   # recorded configurations before refining
     speed: float = math.radians(1.0)        # revolute speed along a leg [rad/s] …
-    speed_refined: float = math.radians(1.0)    # … once it is the point-link solution
+    speed_refined: float = math.radians(1.0)    # … at most, once the model is refined …
+    leg_drift: float = 2e-6                 # … as the drift measured allows [m/s in image]
     recentre_px: float = 3.0                # between legs: re-centred within [px]
     converge_px: float = 0.5                # recorded when within [px] …
     depth_tolerance: float = 3e-6           # … and within this of the reference depth [m] …
@@ -305,6 +307,11 @@ class PointLinkAcquisition:
         self.convergence_residual = np.zeros(3)
         self.nominal = self.model
         self.refined = ''                   # how the running model was refined, if it was
+        self.drift_rates: list[float] = []  # image drift per radian of the last legs [m/rad]
+        self._leg_angle = 0.0
+        self._leg_start_xy: np.ndarray | None = None     # servo error before the leg [m]
+        self._last_xy: np.ndarray | None = None
+        self._after_leg = False
 
     @property
     def total(self) -> int:
@@ -325,6 +332,13 @@ class PointLinkAcquisition:
         when not measured), the joints at the time and, if any, the better measured depth
         error to record (``Convergence.frame``)."""
         self.error_px, self.error_depth = error_px, float(error_cam[2])
+        xy = np.asarray(error_cam[:2], dtype=float)
+        if self._after_leg and self._leg_start_xy is not None and np.all(np.isfinite(xy)):
+            self._after_leg = False
+            if self._leg_angle >= self.settings.max_leg / 2:     # short legs: noise / angle
+                rate = float(np.linalg.norm(xy - self._leg_start_xy)) / self._leg_angle
+                self.drift_rates = [*self.drift_rates[-1:], rate]
+        self._last_xy = xy
         if self.phase == 'converge':
             self.convergence.frame(error_px, error_cam, q, depth)
 
@@ -349,11 +363,10 @@ class PointLinkAcquisition:
             big = float(np.max(np.abs(d)))
             leg = s.max_leg_refined if self.refined else s.max_leg
             end = th if big <= leg else q[3:] + d * (leg / big)
-            # The faster legs only with a full solution: with a tool fitted to 4
-            # configurations a 3° leg at 1°/s threw the object out of the field (a test run).
-            fast = self.refined.startswith('point-link')
-            traj = leg_trajectory(self.model, q, end, s.speed_refined if fast else s.speed)
+            traj = leg_trajectory(self.model, q, end, self.leg_speed())
             self._leg_end, self._t_leg_end = end, t + traj[-1][0]
+            self._leg_angle = float(np.max(np.abs(end - q[3:])))
+            self._leg_start_xy, self._after_leg = self._last_xy, False
             self.phase = 'travel'
             return Action('trajectory', traj)
         if self.phase == 'travel':
@@ -361,6 +374,7 @@ class PointLinkAcquisition:
             if arrived or t > self._t_leg_end + 2.0:
                 self.phase = 'recentre'
                 self.error_px = math.nan
+                self._after_leg = True        # the next servo frame measures the drift
                 return Action('servo', True)
             return None
         if self.phase == 'recentre':
@@ -380,6 +394,21 @@ class PointLinkAcquisition:
             self._next()
             return Action('recorded', q_mean)
         return None
+
+    def leg_speed(self) -> float:
+        """The revolute speed of the next leg [rad/s]: ``speed`` with the nominal model;
+        once the model is refined, the speed at which the object would drift in the image by
+        ``leg_drift`` per second at the largest drift per radian measured over the last two
+        legs (image error after the leg minus before it, legs of at least half ``max_leg``),
+        within [``speed``, ``speed_refined``]. The refined model's drift is measured, not
+        assumed: with a tool fitted to 4 configurations a 3° leg at a fixed 1°/s threw the
+        object out of the field (a test run), while later models drift a few px per degree."""
+        s = self.settings
+        if not self.refined or not self.drift_rates or s.leg_drift <= 0:
+            return s.speed
+        rate = max(self.drift_rates)
+        fast = s.leg_drift / rate if rate > 0 else math.inf
+        return float(min(max(fast, s.speed), max(s.speed_refined, s.speed)))
 
     def _refine(self) -> None:
         """The running model of the legs: the nominal one with its tool fitted once

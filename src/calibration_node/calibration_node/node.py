@@ -95,10 +95,12 @@ class CalibrationNode(Node):
                   'refined (0: never)', lo=0, hi=100000)
         p.declare('leg_speed', math.radians(1.0), 'revolute speed of a leg [rad/s]',
                   lo=1e-4, hi=0.5)
-        p.declare('leg_speed_refined', math.radians(1.0), 'the same once the legs\' model is '
-                  'the point-link solution (from 20 configurations; the object then drifts '
-                  'far less per degree) [rad/s]',
-                  lo=1e-4, hi=0.5)
+        p.declare('leg_speed_refined', math.radians(1.0), 'the largest revolute speed of a '
+                  'leg once the legs\' model is refined [rad/s]', lo=1e-4, hi=0.5)
+        p.declare('leg_drift', 2e-6, 'legs of a refined model run as fast as keeps the '
+                  'object\'s drift in the image (measured per radian over the last legs) '
+                  'within this, between leg_speed and leg_speed_refined [m/s] (0: leg_speed)',
+                  lo=0.0, hi=1e-3)
         p.declare('recentre_px', 3.0, 'between legs: the servo re-centres within [px]',
                   lo=0.1, hi=100.0)
         p.declare('converge_px', 0.5, 'a configuration is converged within [px] …',
@@ -505,7 +507,7 @@ class CalibrationNode(Node):
         return AcquisitionSettings(
             n_configurations=p['n_configurations'], ranges=tuple(p['ranges']), seed=p['seed'],
             max_leg=p['max_leg'], speed=p['leg_speed'], max_leg_refined=p['max_leg_refined'],
-            speed_refined=p['leg_speed_refined'],
+            speed_refined=p['leg_speed_refined'], leg_drift=p['leg_drift'],
             refine_after=p['refine_after'] or 10 ** 9, recentre_px=p['recentre_px'],
             converge_px=p['converge_px'], depth_tolerance=p['depth_tolerance'],
             converge_frames=p['converge_frames'], average_frames=p['average_frames'],
@@ -655,6 +657,7 @@ class CalibrationNode(Node):
                         yield from self._servo(False)
                         servo_on = False
                     self._send_trajectory(action.value)
+                    self.values['leg_speed'] = acq.leg_speed()
                 elif action.kind == 'servo':
                     yield from self._servo(True)
                     servo_on = True
@@ -668,7 +671,9 @@ class CalibrationNode(Node):
                              f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '
                              f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
                              f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
-                             + (f'; legs now by the {acq.refined}' if acq.refined else ''))
+                             + (f'; legs now by the {acq.refined} at '
+                                f'{math.degrees(acq.leg_speed()):.2f} deg/s'
+                                if acq.refined else ''))
                 elif action.kind == 'skipped':
                     log.warning(action.value)
                 self.values.update(configurations_done=len(acq.recorded),
