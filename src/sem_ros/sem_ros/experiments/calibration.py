@@ -70,6 +70,7 @@ def run(args, out: Path, say) -> dict:
                      'real_time_factor': args.real_time_factor, 'stages': {}}
     with Graph(out / 'logs') as graph:
         say(f'ROS_DOMAIN_ID {graph.domain_id}; real-time factor {args.real_time_factor:g}')
+        clock = graph.probe.subscribe('/clock/status', DiagnosticStatus, latched=True)
         st = start_graph(graph, out, args.configurations, args.real_time_factor)
         for node, inbox in st.items():
             try:
@@ -90,6 +91,8 @@ def run(args, out: Path, say) -> dict:
         if last >= 3:
             summary.update(validate(graph, st, say))
             summary['stages']['validate'] = round(time.monotonic() - t_start, 1)
+        if clock.last is not None:       # wall time the clock waited for the camera/tracker
+            summary['clock_held_s'] = number(clock.last, 'held_s')
         results = graph.close()
     unclean = [n for n, r in results.items() if r.returncode != 0 or r.seconds > 2.0]
     say('stopped every process' + (f'; not cleanly: {", ".join(unclean)}' if unclean else ''))
@@ -192,11 +195,12 @@ def _print_summary(s: dict, say) -> None:
         return '–' if v is None or (isinstance(v, float) and math.isnan(v)) else \
             f'{v * 1e6:.2f} µm'
     say('summary: frames to focus {}, configurations used {} of {}, r.m.s. residual {}, '
-        'open-loop max error nominal {} → calibrated {}; {:.0f} s wall'.format(
+        'open-loop max error nominal {} → calibrated {}; {:.0f} s wall ({:.0f} s of it with '
+        'the clock held for the camera or tracker)'.format(
             s.get('frames_to_focus', '–'), s.get('configurations_used', '–'),
             s.get('configurations_requested'), um('rms_residual_m'),
             um('open_loop_max_error_nominal_m'), um('open_loop_max_error_calibrated_m'),
-            s.get('wall_s', 0.0)))
+            s.get('wall_s', 0.0), s.get('clock_held_s', 0.0)))
 
 
 def write_report(out: Path, s: dict) -> Path:
@@ -218,7 +222,9 @@ def write_report(out: Path, s: dict) -> Path:
             ('open-loop max error, calibrated model (truth)',
              um('open_loop_max_error_calibrated_m')),
             ('real-time factor', s.get('real_time_factor')),
-            ('wall time', f'{s.get("wall_s", 0.0):.0f} s')]
+            ('wall time', f'{s.get("wall_s", 0.0):.0f} s'),
+            ('of it, the clock held for the camera or tracker',
+             f'{s.get("clock_held_s", 0.0):.0f} s')]
     lines = [f'# Point-link calibration experiment: {out.name}', '',
              '| figure | value |', '|---|---|']
     lines += [f'| {k} | {v} |' for k, v in rows]
