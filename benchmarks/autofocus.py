@@ -14,7 +14,10 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 4. topography of the step sample at ×3800 and the inclined plane at four angles;
 5. the tracking depth fit the calibration records (``--only depth_fit``): its scatter over
    independent tracking runs of the still sphere (×4000, 256², the calibration experiment's
-   Adam settings), for fits through 10, 20 and 40 samples.
+   Adam settings), for fits through 10, 20 and 40 samples, with Adam alone and with the
+   estimate pulled towards the fit (``track_fit_pull`` 0.2);
+6. (with 5) that fit for the sphere held at one point in 12 orientations of the robot: the
+   bias that changes with the orientation, for two ROI sizes.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -309,34 +312,98 @@ def topography(quick: bool) -> None:
 def depth_fit(quick: bool) -> None:
     """What one calibration record's depth is worth: tracking_peak at the end of separate
     tracking runs of the still sphere (each its own noise seed, started within ±0.2 DOF of
-    the focus), against the simulator's best focus. Consecutive fits of one run share most of
-    their samples and scatter far less than fits of separate windows."""
+    the focus), against the simulator's best focus, with Adam alone and with the estimate
+    pulled towards the fit after each step (``AdamLaw.recentre``, the node's
+    ``track_fit_pull``). Consecutive fits of one run share most of their samples and scatter
+    far less than fits of separate windows."""
     print('\n### 5. Tracking depth fit, ×4000, 256², Adam α 0.1 DOF, dither ±0.5 DOF, Brenner '
           'in an 80-px ROI\n')
-    runs, frames = (6, 45) if quick else (16, 45)
-    rng = np.random.default_rng(0)
-    errs = {10: [], 20: [], 40: []}
-    for k in range(runs):
-        sem = column('sphere', 4000.0, seed=100 + k)
-        first = sem.acquire(256, 256, 7.5e-6)
-        best = first.truth['best_focus_wd']
-        dof = 4 * first.state.pixel_size * best / sem.s.aperture
-        law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
-                      dither=0.5 * dof, alpha=0.1 * dof)
-        roi = (88, 88, 80, 80)
-        wd = best + rng.uniform(-0.2, 0.2) * dof
-        for n in range(frames + 1):
-            sem.set_working_distance(wd)
-            sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
-            wd = (law.start(sample) if n == 0 else law.update(sample)).wd
-        for n in errs:
-            errs[n].append(tracking_peak(law.samples, n, dof) - best)
+    runs, frames = (6, 60) if quick else (16, 60)
+    rows = []
+    for pull in (0.0, 0.2):
+        rng = np.random.default_rng(0)
+        errs = {10: [], 20: [], 40: []}
+        for k in range(runs):
+            sem = column('sphere', 4000.0, seed=100 + k)
+            first = sem.acquire(256, 256, 7.5e-6)
+            best = first.truth['best_focus_wd']
+            dof = 4 * first.state.pixel_size * best / sem.s.aperture
+            law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
+                          dither=0.5 * dof, alpha=0.1 * dof)
+            roi = (88, 88, 80, 80)
+            wd = best + rng.uniform(-0.2, 0.2) * dof
+            for n in range(frames + 1):
+                sem.set_working_distance(wd)
+                sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
+                                              roi))
+                wd = (law.start(sample) if n == 0 else law.update(sample)).wd
+                fit = tracking_peak(law.samples, 20, dof) if pull > 0 else None
+                if fit is not None:
+                    law.recentre(fit, pull)
+            for n in errs:
+                peak = tracking_peak(law.samples, n, dof)
+                errs[n].append(math.nan if peak is None else peak - best)
+        rows += [(pull, n, np.array(e) * 1e6) for n, e in errs.items()]
     print(f'DOF {dof * 1e6:.1f} µm, {runs} runs of {frames} frames\n')
-    print('| samples in the fit | mean − best focus [µm] | std over runs [µm] |')
+    print('| pull towards the fit | samples in the fit | mean − best focus [µm] | '
+          'std over runs [µm] |')
+    print('|---|---|---|---|')
+    for pull, n, e in rows:
+        print(f'| {pull:g} | {n} | {np.nanmean(e):+.2f} | {np.nanstd(e):.2f} |')
+    base = {n: np.nanstd(e) for p_, n, e in rows if p_ == 0.0}
+    ratios = ', '.join(f'{base[n] / np.nanstd(e):.1f}× through {n}' for p_, n, e in rows
+                       if p_ > 0)
+    print(f'\nscatter without the pull / with it: {ratios}')
+
+
+def depth_fit_orientation(quick: bool) -> None:
+    """The depth fit of the still sphere held at one point in the robot's orientations (the
+    calibration's records; the true robot model's inverse kinematics), pulled onto the fit:
+    what changes with the orientation (texture and micro-beam in the ROI) is a bias the
+    calibration sees as depth noise. Two noise seeds per orientation separate it from the
+    scatter of the fit itself."""
+    import yaml
+
+    from calibration_node.point_link import PAPER_RANGES, random_orientations
+    from sem_core.kinematics import KinematicModel
+    root = Path(__file__).resolve().parents[1]
+    true = KinematicModel.load(root / 'config' / 'robot_true.yaml')
+    cam = yaml.safe_load((root / 'config' / 'sem_camera_node.yaml').read_text())
+    base = cam['/**']['ros__parameters']['robot_base_pose']
+    robot_base = Pose.from_xyz_rpy(base[:3], base[3:])
+    p0 = true.tcp_position(np.zeros(6))
+    n = 6 if quick else 12
+    poses = [Pose.from_matrix(true.tcp_pose(true.inverse_position(p0, q)).homogeneous)
+             for q in [np.zeros(6), *random_orientations(n - 1, 5, PAPER_RANGES)]]
+    print(f'\n### 6. Depth fit over {n} orientations of the sphere (paper ranges), pulled '
+          '(0.2), 20 samples, two seeds each\n')
+    print('| ROI | std over orientations [µm] | seed-to-seed std [µm] |')
     print('|---|---|---|')
-    for n, e in errs.items():
-        e = np.array(e) * 1e6
-        print(f'| {n} | {e.mean():+.2f} | {e.std():.2f} |')
+    for size in (80, 44):
+        roi = (128 - size // 2, 128 - size // 2, size, size)
+        e = np.zeros((n, 2))
+        for i, pose in enumerate(poses):
+            for j in range(2):
+                sem = column('sphere', 4000.0, seed=200 + 7 * i + j, drift_rate=0.0,
+                             robot_base=robot_base)
+                sem.tcp_pose = lambda t, pose=pose: pose
+                first = sem.acquire(256, 256, 7.5e-6)
+                best = first.truth['best_focus_wd']
+                dof = 4 * first.state.pixel_size * best / sem.s.aperture
+                law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale),
+                              converge=False, dither=0.5 * dof, alpha=0.1 * dof)
+                wd = best
+                for k in range(61):
+                    sem.set_working_distance(wd)
+                    sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image,
+                                                  'brenner', roi))
+                    wd = (law.start(sample) if k == 0 else law.update(sample)).wd
+                    fit = tracking_peak(law.samples, 20, dof)
+                    if fit is not None:
+                        law.recentre(fit, 0.2)
+                e[i, j] = (tracking_peak(law.samples, 20, dof) - best) * 1e6
+        seeds = math.sqrt(float(np.mean(np.var(e, axis=1, ddof=1))))
+        print(f'| {size} px | {np.std(e.mean(axis=1)):.2f} | {seeds:.2f} |')
 
 
 def main() -> None:
@@ -353,6 +420,7 @@ def main() -> None:
         depth_control(args.quick)
         topography(args.quick)
     depth_fit(args.quick)
+    depth_fit_orientation(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

@@ -174,6 +174,42 @@ def test_tracking_peak_is_less_noisy_than_the_tracking_estimate():
     assert tracking_peak(law.samples[-2:], 10, dof) is None
 
 
+@pytest.mark.slow
+def test_pulling_the_estimate_onto_the_fit_removes_its_wander():
+    """The 20-sample depth fit at the end of separate tracking runs of the still sphere
+    (each its own noise seed and start within ±0.2 DOF): Adam alone lets the probes follow ξ's
+    wander and the fit with them; pulled onto the fit after each step (AdamLaw.recentre, 0.2)
+    the probes straddle the peak and the fit scatters several times less over the runs."""
+    def final_fit(pull: float, k: int) -> float:
+        rng = np.random.default_rng(k)
+        sem = column('sphere', 4000.0, seed=300 + k, drift_rate=0.0)
+        first = sem.acquire(256, 256, 7.5e-6)
+        best = first.truth['best_focus_wd']
+        dof = 4 * first.state.pixel_size * best / sem.s.aperture
+        law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
+                      dither=0.5 * dof, alpha=0.1 * dof)
+        wd = best + rng.uniform(-0.2, 0.2) * dof
+        for n in range(46):
+            sem.set_working_distance(wd)
+            sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
+                                          (88, 88, 80, 80)))
+            wd = (law.start(sample) if n == 0 else law.update(sample)).wd
+            fit = tracking_peak(law.samples, 20, dof)
+            if fit is not None:
+                law.recentre(fit, pull)
+        return tracking_peak(law.samples, 20, dof) - best
+    plain = np.array([final_fit(0.0, k) for k in range(6)])
+    pulled = np.array([final_fit(0.2, k) for k in range(6)])
+    print(f'fit − best focus over 6 runs: Adam alone {plain.mean() * 1e6:+.2f} ± '
+          f'{plain.std() * 1e6:.2f} µm, pulled {pulled.mean() * 1e6:+.2f} ± '
+          f'{pulled.std() * 1e6:.2f} µm')
+    assert pulled.std() < plain.std() / 2 and pulled.std() < 0.4e-6
+    law = AdamLaw(FocusContext(1e-4, 3e-3, 50e-3), converge=False, dither=0.0)
+    law.start(Sample(9.6e-3, 1.0))
+    law.recentre(9.7e-3, 0.5)                  # no dither: the paper's Algorithm 1, untouched
+    assert law.xi == 9.6e-3
+
+
 def test_depth_approach_slows_to_the_edge_of_the_reference_dof_and_never_backs():
     """DepthApproach: the target is the near edge of the reference's DOF; the speed is the gain
     times what is left, capped, zero once within the tolerance, beyond, or on a non-finite

@@ -295,6 +295,19 @@ class AdamLaw(FocusLaw):
                 return Decision(failure=f'no sharpness peak found in {self.max_frames} frames')
         return Decision(wd=sample.wd + step)
 
+    def recentre(self, peak: float, weight: float) -> None:
+        """Tracking with dither: ξ moves ``weight`` of the way to ``peak``, the vertex of a
+        parabola through the recent samples (``tracking_peak``), before the next probes.
+
+        Without it the probes straddle Adam's ξ, which wanders by ~1 µm (its steps are
+        normalised: ±α whatever the gradient), and the parabola's vertex follows them: over
+        ±0.5 DOF the sharpness curve is no parabola, and the vertex moved 0.67 µm per µm of
+        the samples' mean (16 tracking runs of the still sphere, ×4000). Pulled onto the
+        vertex, the probes straddle the peak itself, where that bias vanishes: the 20-sample
+        fit's scatter over the runs fell from 1.01 to 0.09 µm with a weight of 0.3."""
+        if self.dither > 0 and math.isfinite(peak) and weight > 0:
+            self.xi += min(weight, 1.0) * (peak - self.xi)
+
     @property
     def estimate(self) -> float:
         """Tracking: the in-focus working distance (ξ; with no dither, the last WD)."""

@@ -72,6 +72,9 @@ class AutofocusNode(Node):
         p.declare('track_alpha', 0.25, 'tracking: Adam step α [DOF]', lo=0.001, hi=10.0)
         p.declare('track_fit_samples', 10, 'tracking: autofocus/depth_fit is the peak of a '
                   'parabola through this many samples (0: not published)', lo=0, hi=200)
+        p.declare('track_fit_pull', 0.0, 'tracking: after each step the estimate moves this '
+                  'fraction of the way to the depth fit, so that the probes straddle the '
+                  'fitted peak (0: Adam alone)', lo=0.0, hi=1.0)
         p.declare('track_fit_all_frames', False, 'tracking: the depth fit also takes the '
                   'frames the tracker skips (scanned before its last WD command applied, at '
                   'the WD their sem/state gives): twice the samples in the same time')
@@ -289,7 +292,9 @@ class AutofocusNode(Node):
         self.expected = wd
         self.pub_wd.publish(Float64(data=wd))
         self._publish_depth(self.tracker.estimate, img)
-        self._fit_sample(sample, img)
+        fit = self._fit_sample(sample, img)
+        if fit is not None and self.params['track_fit_pull'] > 0:
+            self.tracker.recentre(fit, self.params['track_fit_pull'])
         self._report('tracking', state)
 
     def _fit_frame(self, arr, state: dict, img: Image) -> None:
@@ -300,17 +305,18 @@ class AutofocusNode(Node):
             return
         self._fit_sample(Sample(self.wd, s, state.get('focus_step')), img)
 
-    def _fit_sample(self, sample: Sample, img: Image) -> None:
+    def _fit_sample(self, sample: Sample, img: Image) -> float | None:
         """autofocus/depth_fit: the peak of a parabola through the last track_fit_samples
-        samples (``tracking_peak``)."""
+        samples (``tracking_peak``); returned, None when there is none."""
         n = self.params['track_fit_samples']
         if not n or self.fit_samples is None:
-            return
+            return None
         self.fit_samples.append(sample)
         del self.fit_samples[:-n]
         fit = tracking_peak(self.fit_samples, n, self.tracker.ctx.dof)
         if fit is not None:
             self._publish_depth(fit, img, self.pub_depth_fit)
+        return fit
 
     # -- topography ----------------------------------------------------------------------
 
