@@ -55,3 +55,61 @@ def test_rate_changes_keep_time_continuous():
     assert c.now(S) == 2 * S and c.now(2 * S) == 12 * S
     with pytest.raises(ValueError):
         PacedClock(0, 0, 0.0)
+
+
+def test_header_stamp_is_read_from_the_serialised_message():
+    from geometry_msgs.msg import PointStamped
+    from rclpy.serialization import serialize_message
+
+    from sem_ros.clock import header_stamp_ns
+    msg = PointStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_797_000_000, 123_456_789
+    msg.header.frame_id = 'sem'
+    assert header_stamp_ns(serialize_message(msg)) == 1_797_000_000_123_456_789
+    assert header_stamp_ns(b'\x00\x01\x00\x00') is None
+
+
+@pytest.mark.graph
+def test_sem_clock_holds_for_a_late_topic_and_lets_go_of_a_silent_one(graph):
+    """sem_clock at 10× pacing on one topic: while that topic keeps arriving with an old
+    stamp, simulated time stands still (held_by names it); once it falls silent for
+    max_hold, time runs on at 10× from where it stood."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+
+    from sem_ros.conversions import stamp_ns
+    clock = graph.probe.subscribe('/clock', Clock)
+    status = graph.probe.subscribe('/clock/status', DiagnosticStatus, latched=True)
+    graph.start_node('sem_clock', '-p', 'real_time_factor:=10.0',
+                     '-p', "pace_topics:=['/test/stamped']", '-p', 'max_lag:=1.0',
+                     '-p', 'max_hold:=3.0')
+    clock.wait(timeout=30, what='/clock')
+    old = PointStamped()
+    old.header.stamp = clock.last.clock              # the stamp stays at this time
+    pub = graph.probe.publisher('/test/stamped', PointStamped)
+
+    def sim() -> float:
+        return stamp_ns(clock.last.clock) * 1e-9
+
+    def feed(seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            pub.publish(old)
+            time.sleep(0.05)
+    n = len(status)
+    feed(3.0)                                         # discovery within ~1 s, then held
+    status.wait(lambda m: m.message == 'held', since=n, timeout=10, what='held')
+    t0 = sim()
+    feed(1.5)
+    assert sim() - t0 < 0.05, (t0, sim())             # still while the old stamps come
+    held = {kv.key: kv.value for kv in status.last.values}
+    assert status.last.message == 'held' and held['held_by'] == '/test/stamped', held
+    time.sleep(3.5)                                   # silent for longer than max_hold
+    t1, w1 = sim(), time.monotonic()
+    time.sleep(1.0)
+    rate = (sim() - t1) / (time.monotonic() - w1)
+    assert 7.0 < rate < 13.0, rate                    # 10× again
+    assert sim() - t0 < 5.0 * 10                      # from where it stood, no jump

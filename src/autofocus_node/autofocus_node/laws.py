@@ -302,9 +302,10 @@ class AdamLaw(FocusLaw):
         Without it the probes straddle Adam's ξ, which wanders by ~1 µm (its steps are
         normalised: ±α whatever the gradient), and the parabola's vertex follows them: over
         ±0.5 DOF the sharpness curve is no parabola, and the vertex moved 0.67 µm per µm of
-        the samples' mean (16 tracking runs of the still sphere, ×4000). Pulled onto the
-        vertex, the probes straddle the peak itself, where that bias vanishes: the 20-sample
-        fit's scatter over the runs fell from 1.01 to 0.09 µm with a weight of 0.3."""
+        the samples' mean (20 tracking runs of the still sphere, ×4000). Pulled onto the
+        vertex, the probes straddle the peak itself, where that bias vanishes: with a weight
+        of 0.2 the 20-sample fit's scatter over 16 runs fell from 0.74 to 0.19 µm
+        (``benchmarks/autofocus.py --only depth_fit``); 0.5 oscillates."""
         if self.dither > 0 and math.isfinite(peak) and weight > 0:
             self.xi += min(weight, 1.0) * (peak - self.xi)
 
