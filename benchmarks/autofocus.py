@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 
 import cv2
 import numpy as np
-from helpers.focus_sim import column, run_law, sweep
+from helpers.focus_sim import column, run_law, sweep, track_still
 
 from autofocus_node.depth_control import approach_in_passes
 from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
@@ -324,22 +324,8 @@ def depth_fit(quick: bool) -> None:
         rng = np.random.default_rng(0)
         errs = {10: [], 20: [], 40: []}
         for k in range(runs):
-            sem = column('sphere', 4000.0, seed=100 + k)
-            first = sem.acquire(256, 256, 7.5e-6)
-            best = first.truth['best_focus_wd']
-            dof = 4 * first.state.pixel_size * best / sem.s.aperture
-            law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
-                          dither=0.5 * dof, alpha=0.1 * dof)
-            roi = (88, 88, 80, 80)
-            wd = best + rng.uniform(-0.2, 0.2) * dof
-            for n in range(frames + 1):
-                sem.set_working_distance(wd)
-                sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
-                                              roi))
-                wd = (law.start(sample) if n == 0 else law.update(sample)).wd
-                fit = tracking_peak(law.samples, 20, dof) if pull > 0 else None
-                if fit is not None:
-                    law.recentre(fit, pull)
+            law, best, dof = track_still(column('sphere', 4000.0, seed=100 + k), frames,
+                                         rng.uniform(-0.2, 0.2), pull)
             for n in errs:
                 peak = tracking_peak(law.samples, n, dof)
                 errs[n].append(math.nan if peak is None else peak - best)
@@ -387,20 +373,7 @@ def depth_fit_orientation(quick: bool) -> None:
                 sem = column('sphere', 4000.0, seed=200 + 7 * i + j, drift_rate=0.0,
                              robot_base=robot_base)
                 sem.tcp_pose = lambda t, pose=pose: pose
-                first = sem.acquire(256, 256, 7.5e-6)
-                best = first.truth['best_focus_wd']
-                dof = 4 * first.state.pixel_size * best / sem.s.aperture
-                law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale),
-                              converge=False, dither=0.5 * dof, alpha=0.1 * dof)
-                wd = best
-                for k in range(61):
-                    sem.set_working_distance(wd)
-                    sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image,
-                                                  'brenner', roi))
-                    wd = (law.start(sample) if k == 0 else law.update(sample)).wd
-                    fit = tracking_peak(law.samples, 20, dof)
-                    if fit is not None:
-                        law.recentre(fit, 0.2)
+                law, best, dof = track_still(sem, 60, pull=0.2, roi=roi)
                 e[i, j] = (tracking_peak(law.samples, 20, dof) - best) * 1e6
         seeds = math.sqrt(float(np.mean(np.var(e, axis=1, ddof=1))))
         print(f'| {size} px | {np.std(e.mean(axis=1)):.2f} | {seeds:.2f} |')

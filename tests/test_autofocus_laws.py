@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers.focus_sim import ROOT, column, run_law, sweep
+from helpers.focus_sim import ROOT, column, run_law, sweep, track_still
 
 from autofocus_node.depth import levels
 from autofocus_node.job import FocusJob
@@ -182,21 +182,8 @@ def test_pulling_the_estimate_onto_the_fit_removes_its_wander():
     the probes straddle the peak and the fit scatters several times less over the runs."""
     def final_fit(pull: float, k: int) -> float:
         rng = np.random.default_rng(k)
-        sem = column('sphere', 4000.0, seed=300 + k, drift_rate=0.0)
-        first = sem.acquire(256, 256, 7.5e-6)
-        best = first.truth['best_focus_wd']
-        dof = 4 * first.state.pixel_size * best / sem.s.aperture
-        law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
-                      dither=0.5 * dof, alpha=0.1 * dof)
-        wd = best + rng.uniform(-0.2, 0.2) * dof
-        for n in range(46):
-            sem.set_working_distance(wd)
-            sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
-                                          (88, 88, 80, 80)))
-            wd = (law.start(sample) if n == 0 else law.update(sample)).wd
-            fit = tracking_peak(law.samples, 20, dof)
-            if fit is not None:
-                law.recentre(fit, pull)
+        law, best, dof = track_still(column('sphere', 4000.0, seed=300 + k, drift_rate=0.0),
+                                     45, rng.uniform(-0.2, 0.2), pull)
         return tracking_peak(law.samples, 20, dof) - best
     plain = np.array([final_fit(0.0, k) for k in range(6)])
     pulled = np.array([final_fit(0.2, k) for k in range(6)])

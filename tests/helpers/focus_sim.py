@@ -11,7 +11,7 @@ from pathlib import Path
 
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import FocusJob
-from autofocus_node.laws import LAWS, FocusContext, Sample
+from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import sharpness
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.optics import depth_of_field
@@ -75,3 +75,26 @@ def sweep(sem: SimBackend, lo: float, hi: float, step: float, window=(64, 64), s
         topo.add(wd, sem.acquire(size, size, 180e-9).image)
     px = sem.acquire(size, size, 180e-9).state.pixel_size
     return topo, px
+
+
+def track_still(sem: SimBackend, frames: int, offset: float = 0.0, pull: float = 0.0,
+                roi=(88, 88, 80, 80)):
+    """Dithered Adam tracking as the calibration experiment runs it (256², 7.5 µs, Brenner in
+    ``roi``, α 0.1 DOF, probes ±0.5 DOF) of what the column shows, from ``offset`` DOF off
+    best focus, for ``frames`` + 1 frames after the first; after each step the estimate is
+    pulled by ``pull`` onto the 20-sample fit (``AdamLaw.recentre``). Returns (the law, the
+    best focus, the DOF)."""
+    first = sem.acquire(256, 256, 7.5e-6)
+    best = first.truth['best_focus_wd']
+    dof = 4 * first.state.pixel_size * best / sem.s.aperture
+    law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
+                  dither=0.5 * dof, alpha=0.1 * dof)
+    wd = best + offset * dof
+    for n in range(frames + 1):
+        sem.set_working_distance(wd)
+        sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
+        wd = (law.start(sample) if n == 0 else law.update(sample)).wd
+        fit = tracking_peak(law.samples, 20, dof) if pull > 0 else None
+        if fit is not None:
+            law.recentre(fit, pull)
+    return law, best, dof
