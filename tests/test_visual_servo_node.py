@@ -297,38 +297,46 @@ def _texture(n=256, shift=(0.0, 0.0), seed=5):
     return np.clip(img * 200 + 20, 0, 255).astype(np.uint8)
 
 
-def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
-    """The probe plays the camera: frames stamped 1 s in the past, wrong encodings, sizes
-    that disagree with the state, NaN and out-of-frame targets give no motion; the same
-    frames stamped now do (so the test can fail)."""
-    from rcl_interfaces.msg import Log
-    from sensor_msgs.msg import Image
+class ProbeCamera:
+    """The probe plays the SEM camera: ``send`` publishes a frame and its state, stamped
+    ``age`` seconds ago (wall time: the node runs without use_sim_time)."""
 
-    from sem_ros.conversions import image_msg, to_stamp
-    rosout = graph.probe.subscribe('/rosout', Log)
-    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
-    graph.start_node('robot_driver_node')
-    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
-                     '-p', 'use_depth:=false', '-p', 'feature_radius:=80.0')
-    pub_img = graph.probe.publisher('/sem/image', Image)
-    pub_state = graph.probe.publisher('/sem/state', JointState)
-    graph.probe.wait_for_subscriber('/sem/image')
-    graph.probe.wait_for_subscriber('/sem/state')
-    names = ['working_distance', 'magnification', 'pixel_size', 'width', 'height']
+    NAMES = ('working_distance', 'magnification', 'pixel_size', 'width', 'height')
 
-    def send(img, age=0.0, encoding='mono8', state_size=None):
+    def __init__(self, graph):
+        from sensor_msgs.msg import Image
+        self.pub_img = graph.probe.publisher('/sem/image', Image)
+        self.pub_state = graph.probe.publisher('/sem/state', JointState)
+        graph.probe.wait_for_subscriber('/sem/image')
+        graph.probe.wait_for_subscriber('/sem/state')
+
+    def send(self, img, age=0.0, encoding='mono8', state_size=None) -> float:
+        from sem_ros.conversions import image_msg, to_stamp
         ns = time.time_ns() - int(age * 1e9)
         stamp = to_stamp(ns)
         msg = image_msg(img, 'mono8', stamp, 'sem_image')
         msg.encoding = encoding
         w, h = state_size or (img.shape[1], img.shape[0])
-        st = JointState(name=names, position=[9.6e-3, 4000.0, 0.29 / (4000 * 256),
-                                              float(w), float(h)])
+        st = JointState(name=list(self.NAMES), position=[9.6e-3, 4000.0, 0.29 / (4000 * 256),
+                                                   float(w), float(h)])
         st.header.stamp = stamp
-        pub_img.publish(msg)
-        pub_state.publish(st)
+        self.pub_img.publish(msg)
+        self.pub_state.publish(st)
         time.sleep(0.05)
+        return ns * 1e-9
 
+
+def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
+    """The probe plays the camera: frames stamped 1 s in the past, wrong encodings, sizes
+    that disagree with the state, NaN and out-of-frame targets give no motion; the same
+    frames stamped now do (so the test can fail)."""
+    from rcl_interfaces.msg import Log
+    rosout = graph.probe.subscribe('/rosout', Log)
+    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
+    graph.start_node('robot_driver_node')
+    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                     '-p', 'use_depth:=false', '-p', 'feature_radius:=80.0')
+    send = ProbeCamera(graph).send
     for _ in range(10):                       # the reference frames, themselves 2 s old
         send(_texture(), age=2.0)
     call(graph, '/visual_servo/set_reference')
@@ -355,6 +363,57 @@ def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
         if any(any(m.data) for m in cmds.messages[n:]):
             break
     cmds.wait(lambda m: any(m.data), since=n, timeout=5, what='a command from fresh frames')
+
+
+def test_a_frame_ahead_of_the_joint_states_waits_for_them(graph):
+    """The probe plays the camera and the drive: a frame 0.6 s newer than the last
+    joint_states commands nothing until joint_states of its time arrive, and then does, with
+    no other frame (at a high real-time factor the drive's messages lag the camera's); one whose
+    joint_states come after it went stale commands nothing."""
+    from rcl_interfaces.msg import Log
+    rosout = graph.probe.subscribe('/rosout', Log)
+    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
+    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                     '-p', 'use_depth:=false', '-p', 'feature_radius:=80.0',
+                     '-p', 'stale_periods:=20.0')       # stale 1 s after a frame's end
+    cam = ProbeCamera(graph)
+    pub_joints = graph.probe.publisher('/joint_states', JointState)
+    graph.probe.wait_for_subscriber('/joint_states')
+
+    def joints(t: float) -> None:
+        from sem_ros.conversions import to_stamp
+        msg = JointState(name=[f'j{i}' for i in range(1, 7)], position=[0.0] * 6,
+                         velocity=[0.0] * 6)
+        msg.header.stamp = to_stamp(int(t * 1e9))
+        pub_joints.publish(msg)
+
+    for _ in range(10):
+        joints(cam.send(_texture()))
+    call(graph, '/visual_servo/set_reference')
+    call(graph, '/visual_servo/enable', SetBool, True)
+    shifted = _texture(shift=(20.0, 0.0))
+    for wait, commanded in ((0.3, True), (1.6, False)):
+        time.sleep(0.6)                    # the last joint_states 0.6 s behind the next frame
+        n = len(cmds)
+        t = cam.send(shifted)
+        time.sleep(wait)
+        moving = [m for m in cmds.messages[n:] if any(m.data)]
+        assert not moving, f'{len(moving)} commands from a frame ahead of its joints'
+        joints(t + 0.01)                   # now the joints reach the frame's time
+        if commanded:
+            cmds.wait(lambda m: any(m.data), since=n, timeout=5,
+                      what='the waiting frame\'s command once its joints came')
+            call(graph, '/visual_servo/enable', SetBool, False)
+            for _ in range(3):             # a fresh start: no command left to keep alive
+                joints(cam.send(_texture()))
+            call(graph, '/visual_servo/set_reference')
+            call(graph, '/visual_servo/enable', SetBool, True)
+        else:
+            time.sleep(0.5)
+            moving = [m for m in cmds.messages[n:] if any(m.data)]
+            assert not moving, f'{len(moving)} commands from a frame that went stale waiting'
+    said = ' | '.join(m.msg for m in rosout.messages if m.name == 'visual_servo_node')
+    assert 'when its joint_states came' in said, said
 
 
 def test_target_trajectory_publishes_the_shape(graph):

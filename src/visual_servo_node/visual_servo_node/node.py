@@ -50,6 +50,8 @@ from visual_servo_node.tracking import HomographyTracker
 
 MODES = ['center_homography', 'ibvs_calibrated', 'ibvs_uncalibrated', 'pbvs_stereo']
 JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time factor
+JOINT_HOLD_S = 0.5        # s: a frame this far past the last joint_states uses them as they are
+JOINT_WAIT_S = JOINT_HISTORY_S   # … further (up to this), it waits for newer ones (_joints)
 
 
 class VisualServoNode(Node):
@@ -180,6 +182,8 @@ class VisualServoNode(Node):
         self.state = 'idle'
         self.detail: dict = {}
         self.last_cmd: tuple[np.ndarray, float, int] | None = None   # (qdot, frame t, cam)
+        # a servoed frame newer than the joint_states: commanded once they reach its time
+        self.pending: tuple[Frame, float] | None = None
         self.converged_frames = 0
         self.job = None
         self.job_cmd = np.zeros(6)
@@ -200,6 +204,13 @@ class VisualServoNode(Node):
                                  '(need 6 finite values)')
             return
         t = stamp_ns(msg.header.stamp) * 1e-9
+        h = self.joint_history
+        if h and t < h[-1][0]:
+            if h[-1][0] - t <= JOINT_HISTORY_S:
+                self._warn('joints', f'ignoring joint_states {h[-1][0] - t:.3f} s older than '
+                                     'the last ones')
+                return
+            h.clear()                                # time started again (a new sim clock)
         q = np.array(msg.position, dtype=float)
         qd = np.array(msg.velocity, dtype=float) if len(msg.velocity) == 6 else np.zeros(6)
         self.joint_history.append((t, q, qd))
@@ -207,11 +218,15 @@ class VisualServoNode(Node):
             self.joint_history.popleft()
         if self.job is not None:
             self.job.walk.joints(q, qd, t)
+        if self.pending is not None and t >= self.pending[0].t:
+            frame, T = self.pending
+            self.pending = None
+            self._servo_pending(frame, T)
 
     def _joints_at(self, t: float) -> np.ndarray | None:
         """Joint positions at time t, interpolated in the history (None when none near)."""
         h = self.joint_history
-        if not h or t < h[0][0] - 0.05 or t > h[-1][0] + 0.5:
+        if not h or t < h[0][0] - 0.05 or t > h[-1][0] + JOINT_HOLD_S:
             return None
         ts = np.array([e[0] for e in h])
         k = int(np.searchsorted(ts, t))
@@ -325,6 +340,14 @@ class VisualServoNode(Node):
 
     def _servo(self, frame: Frame, T: float) -> None:
         q = self._joints_at(frame.t)
+        h = self.joint_history
+        if q is None and h and h[-1][0] < frame.t <= h[-1][0] + JOINT_WAIT_S:
+            # The drive's joint_states lag the frame (a loaded machine, a high real-time
+            # factor): the frame waits for them (_joints) rather than being dropped; a newer
+            # frame replaces it, and one gone stale meanwhile commands nothing.
+            self.pending = (frame, T)
+            return
+        self.pending = None
         if q is None:
             self._warn('joints', 'no joint_states near the frame time: no command')
             self._zero_once()
@@ -358,6 +381,21 @@ class VisualServoNode(Node):
             self.converged_frames = 0
         self.state = 'converged' if self.converged_frames >= self.params['converge_frames'] \
             else 'servoing'
+
+    def _servo_pending(self, frame: Frame, T: float) -> None:
+        """The waiting frame, now that joint_states cover its time: commanded unless it went
+        stale meanwhile, or servoing stopped or lost the object."""
+        if not (self.enabled and self.job is None and self.law is not None and
+                self.reference is not None and self.tracked[0] is not None):
+            return
+        limit = self.max_age(0)
+        age = self._age(frame.t, 0, self._now())
+        if limit is not None and age > limit:
+            self._warn('stale', f'a frame {age:.3f} s old when its joint_states came (more '
+                                f'than {limit:.3f} s after its end): no command')
+            self._zero_once()
+            return
+        self._servo(frame, T)
 
     def _command(self, frame: Frame, centre, tgt, q, T, px) -> Command | None:
         if self.mode == 'center_homography':
