@@ -35,21 +35,29 @@ def uv(msg: JointState) -> np.ndarray:
     return np.array([t['object_u'], t['object_v']])
 
 
-def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, steps=1):
-    """Position set-point q; with ``steps``, a ramp of that many set-points 0.1 s apart from
-    the current joints (slow enough for the trackers whatever the machine's load)."""
-    graph.probe.wait_for_subscriber('/position_controller/commands')
+def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, duration=0.0):
+    """To joints q: a position set-point, or with ``duration`` [s] one timed trajectory from
+    the current joints (the driver interpolates it: a smooth motion). Set-point steps of 1 px
+    every 0.1 s, each crossed in a few ms, lost the cube of the affine IBVS test in 4 of 10
+    runs of an idle machine (double edges in the frames); the trajectory in 2 of 13."""
     joints.wait_count(1, timeout=30)
     q = np.asarray(q, dtype=float)
-    q_start = np.array(joints.last.position) if steps > 1 else q
-    for k in range(1, steps + 1):
-        qk = q_start + (q - q_start) * k / steps
-        graph.probe.publish('/position_controller/commands', Float64MultiArray(data=list(qk)))
-        if k < steps:
-            time.sleep(0.1)
+    if duration > 0:
+        from builtin_interfaces.msg import Duration
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        topic = '/joint_trajectory_controller/joint_trajectory'
+        graph.probe.wait_for_subscriber(topic)
+        end = JointTrajectoryPoint(positions=list(q), velocities=[0.0] * 6)
+        end.time_from_start = Duration(sec=int(duration),
+                                       nanosec=int(round(duration % 1 * 1e9)))
+        graph.probe.publish(topic, JointTrajectory(joint_names=list(joints.last.name),
+                                                   points=[end]))   # from where it is
+    else:
+        graph.probe.wait_for_subscriber('/position_controller/commands')
+        graph.probe.publish('/position_controller/commands', Float64MultiArray(data=list(q)))
     joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol)
                 and np.all(np.abs(m.velocity[:3]) < 1e-6), since=len(joints) - 1,
-                timeout=timeout, what=f'joints at {q}')
+                timeout=timeout + duration, what=f'joints at {q}')
 
 
 def call(graph, name, srv=Trigger, data=None, retry_on='', patience=30.0):
@@ -113,7 +121,7 @@ def test_center_homography_recentres_from_30_px(graph):
     px = 0.29 / (4000 * 256)                          # pixel size at ×4000, 256 px
     q = np.zeros(6)
     q[0] = 34 * px                                     # j1 moves the object along image x
-    move_joints(graph, joints, q, steps=10)
+    move_joints(graph, joints, q, duration=1.0)
     tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
             what='the object 30 px off')
     off = uv(tr.last) - ref
@@ -147,7 +155,7 @@ def offset_and_servo(graph, tr, joints, status, label, dq=(30 * PX_1X, 0.0)):
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[:2] = dq
-    move_joints(graph, joints, q, steps=30)       # 1 px per set-point: KLT keeps every feature
+    move_joints(graph, joints, q, duration=3.0)   # 10 px/s: 0.3 px per optical frame
     tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
             what='the object 30 px off')
     tr.wait_count(len(tr) + 3, timeout=10)
@@ -183,11 +191,16 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
     assert cam.pixel_size == pytest.approx(PX_1X, rel=0.01)
     assert cam.residual_px < 0.3
     grid.stop()
+    cube_status = graph.probe.subscribe('/sem/status', DiagnosticStatus, latched=True)
     optical_camera(graph, name='cube_camera')
-    # the new camera renders the cube at the scene's pose until it has /sim/tcp_pose (its
-    # discovery takes ~1.5 s, more under load): the reference only once the cube is still
+    # The new camera draws the cube at the scene's own pose until /sim/tcp_pose reaches it
+    # (discovery takes ~1.5 s, more under load): the reference once its status counts poses
+    # and the cube is still. (The cube is still lost now and then while it moves: its fine
+    # texture changes from frame to frame under sub-pixel motion, as if aliased.)
+    cube_status.wait(lambda m: int(values(m).get('tcp_poses', '0')) > 0, timeout=60,
+                     what='the cube camera taking /sim/tcp_pose')
     n0 = len(tr)
-    tr.wait(lambda m: len(tr) >= n0 + 40 and np.ptp([uv(x) for x in tr.messages[-20:]],
+    tr.wait(lambda m: len(tr) >= n0 + 20 and np.ptp([uv(x) for x in tr.messages[-20:]],
                                                        axis=0).max() < 0.05,
             since=n0, timeout=90, what='the cube still in the new camera')
     offset_and_servo(graph, tr, joints, status, 'ibvs_calibrated')
@@ -249,7 +262,7 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[:3] = [45e-6, -50e-6, 40e-6]          # ~30 px in camera 1
-    move_joints(graph, joints, q, steps=10)
+    move_joints(graph, joints, q, duration=1.0)
     trs[0].wait(lambda m: np.hypot(*(uv(m) - refs[0])) > 29, since=len(trs[0]) - 1,
                 timeout=10, what='the object off in camera 1')
     trs[1].wait_count(len(trs[1]) + 3, timeout=10)

@@ -253,6 +253,7 @@ class SemCameraNode(Node):
         self._degauss = False
         self._last_step: int | None = None
         self.frames = 0
+        self.tcp_poses = 0                  # /sim/tcp_pose messages taken (0: the scene's pose)
         self.refused = 0
         self.status.publish('starting', backend=self.caps.name, scene=scene)
         self.get_logger().info(f'{self.caps.name} {instrument}: scene {scene}, '
@@ -322,6 +323,7 @@ class SemCameraNode(Node):
             self._refuse('refused /sim/tcp_pose with a non-finite position or quaternion')
             return
         self.tcp.add(stamp_ns(msg.header.stamp) * 1e-9, pos, quat / np.linalg.norm(quat))
+        self.tcp_poses += 1
 
     def _on_degauss(self, request, response):
         if not self.caps.degauss:
@@ -419,7 +421,8 @@ class SemCameraNode(Node):
                             working_distance=s.working_distance,
                             magnification=s.magnification, pixel_size=s.pixel_size,
                             dwell_time=s.dwell_time, refused=self.refused,
-                            render_ms=1e3 * sum(acq.timings.values()))
+                            render_ms=1e3 * sum(acq.timings.values()),
+                            tcp_poses=self.tcp_poses)
 
     def shutdown(self) -> None:
         with self._publishing:        # a frame being published is finished, no other starts
