@@ -51,7 +51,7 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
-    """18 configurations over half the paper's ranges at real-time factor 10 (3 frames to
+    """18 configurations over half the paper's ranges at real-time factor 4 (3 frames to
     converge, 10 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
     better than the nominal one in open loop over the full ranges (against the simulator's
     truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
@@ -81,7 +81,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     )
 
     half = [float(r) / 2 for r in PAPER_RANGES]
-    st = start_graph(graph, tmp_path, 19, 10.0, extra={'calibration_node': [
+    st = start_graph(graph, tmp_path, 19, 4.0, extra={'calibration_node': [
         '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=10',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
