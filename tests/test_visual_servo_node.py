@@ -82,6 +82,17 @@ def wait_frames(tr, status, n=3):
                 timeout=60, what='frames and joints at the servo')
 
 
+def wait_tcp_poses(graph, node='/sem_camera_node'):
+    """Until camera ``node`` (its fully qualified name) draws the robot-held object at
+    /sim/tcp_pose: until then it draws it at the scene's own pose (discovery takes ~1.5 s,
+    more under load). Frames from before misled the affine calibration (6.98 against 6.23 µm
+    per px, a fresh-clone suite) and the reference of the cube's IBVS."""
+    ns = node.rsplit('/', 1)[0]
+    status = graph.probe.subscribe(f'{ns}/sem/status', DiagnosticStatus, latched=True)
+    status.wait(lambda m: m.name == node and int(values(m).get('tcp_poses', '0')) > 0,
+                timeout=60, what=f'{node} taking /sim/tcp_pose')
+
+
 def settle(truth_inbox, ref_uv, status, timeout=60.0, tol=1.0, frames=5):
     """Wait until the truth stays within tol px of ref_uv for `frames` frames."""
     try:
@@ -111,6 +122,7 @@ def sem_centring(graph, *servo_args):
     graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
                      '-p', 'use_depth:=false', '-p', 'feature_radius:=60.0', *servo_args)
     wait_frames(tr, status)
+    wait_tcp_poses(graph)
     return tr, joints, status
 
 
@@ -180,6 +192,7 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
                      '-p', 'calibration_step:=20e-6', '-p', 'feature_radius:=30.0',
                      *LOADED)
     wait_frames(tr, status)
+    wait_tcp_poses(graph)
     call(graph, '/visual_servo/calibrate')
     done = status.wait(lambda m: m.message in ('calibrated',) or m.message.startswith('failed'),
                        since=len(status) - 1, timeout=120, what='calibration')
@@ -191,14 +204,8 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
     assert cam.pixel_size == pytest.approx(PX_1X, rel=0.01)
     assert cam.residual_px < 0.3
     grid.stop()
-    cube_status = graph.probe.subscribe('/sem/status', DiagnosticStatus, latched=True)
-    optical_camera(graph, name='cube_camera')
-    # The new camera draws the cube at the scene's own pose until /sim/tcp_pose reaches it
-    # (discovery takes ~1.5 s, more under load): the reference once its status counts poses
-    # and the cube is still. (The cube is still lost now and then while it moves: its fine
-    # texture changes from frame to frame under sub-pixel motion, as if aliased.)
-    cube_status.wait(lambda m: int(values(m).get('tcp_poses', '0')) > 0, timeout=60,
-                     what='the cube camera taking /sim/tcp_pose')
+    optical_camera(graph, '-r', '__node:=cube_camera', name='cube_camera')
+    wait_tcp_poses(graph, '/cube_camera')
     n0 = len(tr)
     tr.wait(lambda m: len(tr) >= n0 + 20 and np.ptp([uv(x) for x in tr.messages[-20:]],
                                                        axis=0).max() < 0.05,
@@ -219,6 +226,7 @@ def test_uncalibrated_ibvs_converges_from_a_wrong_jacobian(graph):
                      '-p', f'initial_jacobian:={[float(v) for v in J0.ravel()]}',
                      '-p', 'feature_radius:=30.0', *LOADED)
     tr.wait_count(40, timeout=60)
+    wait_tcp_poses(graph)
     offset_and_servo(graph, tr, joints, status, 'ibvs_uncalibrated', dq=(20 * PX_1X,
                                                                          -23 * PX_1X))
 
@@ -244,6 +252,8 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
                      '-p', 'max_features:=150', '-p', 'min_inliers:=8', *LOADED)
     for tr in trs:
         tr.wait_count(40, timeout=60)
+    for c in (1, 2):
+        wait_tcp_poses(graph, f'/cam{c}/sem_camera_node')
     wait_frames(trs[0], status)
     # the servo's frame count is of either camera: a pair may come a little later (a loaded
     # fresh-clone run was refused "no frame yet from both cameras")
