@@ -17,6 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_ros.conversions import image_msg
+from sem_ros.experiments.steps import truth_at_wd
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,6 +46,7 @@ def wait_status(status, words, timeout=120.0):
                                            ('search', +200e-6), ('adam', -40e-6)])
 def test_run_converges_on_the_simulated_sem(graph, method, offset):
     tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    state = graph.probe.subscribe('/sem/state', JointState)
     status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
     depth = graph.probe.subscribe('/autofocus/depth', Range)
     start_camera(graph, '-p', 'scene:=particles', '-p', 'magnification:=9000.0',
@@ -52,12 +54,12 @@ def test_run_converges_on_the_simulated_sem(graph, method, offset):
     graph.start_node('autofocus_node', '-p', f'method:={method}')
     tr.wait_count(3, timeout=60)
     status.wait(timeout=30)
+    n = len(state)
     assert graph.probe.call('/autofocus/run', Trigger).success
     done = wait_status(status, ['converged', 'failed'])
     assert done.message == 'converged', values(done)
-    n = len(tr)
-    tr.wait_count(n + 2, timeout=10)
-    t = truth(tr.last)
+    # the truth of a frame at the result, by stamp (tr.last may be frames behind the status)
+    t = truth(truth_at_wd(state, tr, float(values(done)['result']), since=n, timeout=10))
     dof = 4 * (0.29 / (9000 * 256)) * 9.6e-3 / 100e-6
     err = t['lens_wd'] - t['best_focus_wd']
     print(f'{method}: {values(done)["frames"]} frames, lens {err * 1e6:+.2f} µm from best focus '

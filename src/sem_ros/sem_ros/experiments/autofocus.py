@@ -32,6 +32,7 @@ from sem_ros.experiments.steps import (
     set_params,
     start_recorder,
     stop_recorder,
+    truth_at_wd,
 )
 from sem_ros.graph import Graph, WaitTimeout
 
@@ -111,14 +112,15 @@ def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict
                    timeout=30, what=f'the start WD {start * 1e3:.4f} mm')
     except WaitTimeout as exc:
         raise ExperimentFailed(str(exc)) from None
+    n1 = len(state)
     msg = autofocus_run(graph, af, f'{law} autofocus')
     frames = int(number(msg, 'frames'))
-    n1 = len(truth)
+    at = number(msg, 'result') if msg.message == 'converged' else start
     try:
-        truth.wait_count(n1 + 2, timeout=30)        # a frame scanned at the result
+        t = truth_at_wd(state, truth, at, since=n1)     # a frame scanned at the result
     except WaitTimeout as exc:
         raise ExperimentFailed(str(exc)) from None
-    err = named(truth.last, 'lens_wd') - named(truth.last, 'best_focus_wd')
+    err = named(t, 'lens_wd') - named(t, 'best_focus_wd')
     period = SIZE * SIZE * DWELL                    # scan time of a frame (flyback aside)
     r = {'law': law, 'start_offset_m': start - best, 'status': msg.message, 'frames': frames,
          'seconds': frames * period, 'error_m': err}

@@ -15,7 +15,8 @@ from sem_ros.experiments import ExperimentFailed
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 __all__ = ['autofocus_finished', 'autofocus_run', 'call', 'number', 'ramp_joints', 'servo_ready',
-           'set_params', 'start_recorder', 'stop_recorder', 'values', 'wait_state']
+           'set_params', 'start_recorder', 'stop_recorder', 'truth_at_wd', 'values',
+           'wait_state']
 
 
 def values(msg: DiagnosticStatus) -> dict[str, str]:
@@ -81,6 +82,35 @@ def autofocus_run(graph: Graph, af: Inbox, what: str, timeout: float = 300.0) ->
     n0 = len(af)
     call(graph, '/autofocus/run')
     return wait_state(af, autofocus_finished, timeout, what, n0)
+
+
+def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: int = 3,
+                timeout: float = 30.0, tol: float = 1e-9):
+    """``/sim/sem_truth`` of a frame scanned once the column stays at ``wd`` [m]: the frame
+    of the last of ``frames`` consecutive ``/sem/state`` messages at it (index >= ``since``),
+    matched by stamp.
+
+    Not simply the latest truth: messages of one topic arrive in order, but not in order with
+    another topic's, and a loaded subscriber can be frames behind on one of them (a CI run
+    read the truth of an autofocus run's third frame after its ``converged``).
+    """
+    from sem_ros.conversions import stamp_ns
+
+    t_end = time.monotonic() + timeout
+    run, i = 0, since
+    while run < frames:
+        try:
+            state.wait_count(i + 1, timeout=max(t_end - time.monotonic(), 0.0))
+        except WaitTimeout:
+            raise WaitTimeout(f'{frames} frames in a row at the working distance '
+                              f'{wd * 1e3:.6f} mm within {timeout:.1f} s') from None
+        m = state.messages[i]
+        run = run + 1 if abs(m.position[m.name.index('working_distance')] - wd) < tol else 0
+        i += 1
+    stamp = stamp_ns(m.header.stamp)
+    return truth.wait(lambda t: stamp_ns(t.header.stamp) == stamp,
+                      timeout=max(t_end - time.monotonic(), 0.1),
+                      what=f'/sim/sem_truth of the frame at {stamp} ns')
 
 
 def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 0.1,
