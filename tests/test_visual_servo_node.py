@@ -62,12 +62,15 @@ def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, duration=0.0):
 
 def call(graph, name, srv=Trigger, data=None, retry_on='', patience=30.0):
     """Call a service; a refusal containing ``retry_on`` (not ready yet) is retried for
-    ``patience`` seconds."""
+    ``patience`` seconds. set_reference is also retried while the servo's last frame is stale
+    (its subscription meets a camera started seconds ago later than the probe's: the node
+    still had the previous camera's last frame, and a reference on it was lost at once)."""
     req = SetBool.Request(data=data) if srv is SetBool else None
+    waits = [w for w in (retry_on, 'stale' if name.endswith('set_reference') else '') if w]
     t_end = time.monotonic() + patience
     while True:
         res = graph.probe.call(name, srv, req, timeout=30)
-        if res.success or not retry_on or retry_on not in res.message or \
+        if res.success or not any(w in res.message for w in waits) or \
                 time.monotonic() > t_end:
             break
         time.sleep(0.2)
@@ -350,9 +353,10 @@ class ProbeCamera:
 
 
 def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
-    """The probe plays the camera: frames stamped 1 s in the past, wrong encodings, sizes
-    that disagree with the state, NaN and out-of-frame targets give no motion; the same
-    frames stamped now do (so the test can fail)."""
+    """The probe plays the camera: a reference on frames stamped 2 s in the past is refused;
+    frames stamped 1 s in the past, wrong encodings, sizes that disagree with the state, NaN
+    and out-of-frame targets give no motion; the same frames stamped now do (so the test can
+    fail)."""
     from rcl_interfaces.msg import Log
     rosout = graph.probe.subscribe('/rosout', Log)
     cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
@@ -360,12 +364,17 @@ def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
     graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
                      '-p', 'use_depth:=false', '-p', 'feature_radius:=80.0')
     send = ProbeCamera(graph).send
-    for _ in range(10):                       # the reference frames, themselves 2 s old
+    for _ in range(10):                       # 2 s old: no reference on them
         send(_texture(), age=2.0)
+    res = graph.probe.call('/visual_servo/set_reference', Trigger, timeout=30)
+    assert not res.success and 'stale' in res.message, res.message
+    for _ in range(3):
+        send(_texture())
     call(graph, '/visual_servo/set_reference')
     call(graph, '/visual_servo/enable', SetBool, True)
     n = len(cmds)
     shifted = _texture(shift=(20.0, 0.0))
+    time.sleep(1.2)                          # frames 1 s old, yet newer than the reference's
     for _ in range(10):
         send(shifted, age=1.0)                                   # stale
     for _ in range(5):

@@ -448,6 +448,16 @@ class VisualServoNode(Node):
         if any(f is None for f in self.last):
             raise ValueError('no frame yet from ' + ('both cameras' if len(self.last) > 1
                                                      else 'the camera'))
+        # The reference is the object as it is now: not a frame from before a gap (a camera
+        # stopped or replaced: a new camera's frames can reach this node seconds after they
+        # reach other subscribers), which the next frame may not resemble.
+        now = self._now()
+        for cam, f in enumerate(self.last):
+            limit, age = self.max_age(cam), self._age(f.t, cam, now)
+            if limit is not None and age > limit:
+                which = f'camera {cam + 1}' if len(self.last) > 1 else 'the camera'
+                raise ValueError(f'the last frame from {which} is {age:.3f} s old (stale: more '
+                                 f'than {limit:.3f} s); no reference on it')
         trackers = []
         for f in self.last:
             h, w = f.image.shape

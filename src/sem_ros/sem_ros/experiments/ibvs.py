@@ -49,9 +49,16 @@ def stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def ok(graph, name: str, srv=Trigger, data: bool | None = None) -> str:
+def ok(graph, name: str, srv=Trigger, data: bool | None = None, patience: float = 10.0) -> str:
+    """A service call that must succeed; a refusal for stale frames (set_reference before
+    the servo has a frame of a camera just started) is retried for ``patience`` seconds."""
     req = SetBool.Request(data=data) if srv is SetBool else None
-    res = graph.probe.call(name, srv, req, timeout=30)
+    t_end = time.monotonic() + patience
+    while True:
+        res = graph.probe.call(name, srv, req, timeout=30)
+        if res.success or 'stale' not in res.message or time.monotonic() > t_end:
+            break
+        time.sleep(0.2)
     if not res.success:
         raise ExperimentFailed(f'{name} refused: {res.message}')
     return res.message
