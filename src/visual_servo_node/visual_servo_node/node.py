@@ -49,9 +49,9 @@ from visual_servo_node.servo import (
 from visual_servo_node.tracking import HomographyTracker
 
 MODES = ['center_homography', 'ibvs_calibrated', 'ibvs_uncalibrated', 'pbvs_stereo']
-JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time factor
+JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time factor; a frame
+                          # up to this far past the last joint_states waits for newer ones
 JOINT_HOLD_S = 0.5        # s: a frame this far past the last joint_states uses them as they are
-JOINT_WAIT_S = JOINT_HISTORY_S   # … further (up to this), it waits for newer ones (_joints)
 
 
 class VisualServoNode(Node):
@@ -341,7 +341,7 @@ class VisualServoNode(Node):
     def _servo(self, frame: Frame, T: float) -> None:
         q = self._joints_at(frame.t)
         h = self.joint_history
-        if q is None and h and h[-1][0] < frame.t <= h[-1][0] + JOINT_WAIT_S:
+        if q is None and h and h[-1][0] < frame.t <= h[-1][0] + JOINT_HISTORY_S:
             # The drive's joint_states lag the frame (a loaded machine, a high real-time
             # factor): the frame waits for them (_joints) rather than being dropped; a newer
             # frame replaces it, and one gone stale meanwhile commands nothing.
