@@ -4,7 +4,7 @@
 /**:
   ros__parameters:
     use_sim_time: true
-    publish_rate: 10.0            # joint_states per (simulated) second: 5 a frame (the servo
-                                  # interpolates them at each frame's time); at real-time
-                                  # factor 10 the graph took 1.59 cores with 20, 1.38 with 10
+    publish_rate: 20.0            # joint_states per (simulated) second (10 saved CPU at factor
+                                  # 10, 1.38 cores against 1.59, but two runs at 4 validated
+                                  # at 1.07 and 1.60 µm, their models alone 0.54 and 0.84 µm)
     command_timeout: 1.0          # frames are 0.5 s apart: the servo commands at 10 Hz
