@@ -17,6 +17,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
+from sem_ros.experiments.steps import call as steps_call
+
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 OPTICAL_IBVS = str(ROOT / 'config' / 'optical' / 'ibvs_camera.yaml')
@@ -61,21 +63,13 @@ def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, duration=0.0):
 
 
 def call(graph, name, srv=Trigger, data=None, retry_on='', patience=30.0):
-    """Call a service; a refusal containing ``retry_on`` (not ready yet) is retried for
-    ``patience`` seconds. set_reference is also retried while the servo's last frame is stale
-    (its subscription meets a camera started seconds ago later than the probe's: the node
-    still had the previous camera's last frame, and a reference on it was lost at once)."""
-    req = SetBool.Request(data=data) if srv is SetBool else None
-    waits = [w for w in (retry_on, 'stale' if name.endswith('set_reference') else '') if w]
-    t_end = time.monotonic() + patience
-    while True:
-        res = graph.probe.call(name, srv, req, timeout=30)
-        if res.success or not any(w in res.message for w in waits) or \
-                time.monotonic() > t_end:
-            break
-        time.sleep(0.2)
-    assert res.success, f'{name}: {res.message}'
-    return res
+    """Call a service that must succeed (``steps.call``); a refusal containing ``retry_on``
+    (not ready yet) is retried for ``patience`` seconds. set_reference is also retried while
+    the servo's last frame is stale (its subscription meets a camera started seconds ago later
+    than the probe's: the node still had the previous camera's last frame, and a reference on
+    it was lost at once)."""
+    waits = tuple(w for w in (retry_on, 'stale' if name.endswith('set_reference') else '') if w)
+    return steps_call(graph, name, retry_on=waits, patience=patience, srv=srv, data=data)
 
 
 def wait_frames(tr, status, n=3):

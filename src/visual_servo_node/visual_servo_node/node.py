@@ -300,6 +300,12 @@ class VisualServoNode(Node):
             return None
         return self.params['stale_periods'] * max(T, float(np.median(np.diff(np.array(a)))))
 
+    def _stale(self, t: float, cam: int, now: float) -> tuple[float, float] | None:
+        """(age, limit) [s] when a frame of camera ``cam`` stamped ``t`` is stale at ``now``;
+        None when it is fresh or the limit is not known yet (too few frames)."""
+        limit, age = self.max_age(cam), self._age(t, cam, now)
+        return (age, limit) if limit is not None and age > limit else None
+
     def _frame(self, cam: int, frame: Frame) -> None:
         if self.stamps[cam] and frame.t <= self.stamps[cam][-1]:
             self._warn('order', 'skipping a frame not newer than the last one')
@@ -324,9 +330,9 @@ class VisualServoNode(Node):
                 obj.header = frame.msg.header
                 obj.point.x, obj.point.y = float(res.centre[0]), float(res.centre[1])
                 self.pub_obj.publish(obj)
-        T, limit = self.period(cam), self.max_age(cam)
-        age = self._age(frame.t, cam, now)
-        if limit is not None and age > limit:
+        T, stale = self.period(cam), self._stale(frame.t, cam, now)
+        if stale is not None:
+            age, limit = stale
             self._warn('stale', f'a frame {age:.3f} s old (more than {limit:.3f} s after its '
                                 'end): tracked, but no command from stale frames')
             self._zero_once()
@@ -453,8 +459,9 @@ class VisualServoNode(Node):
         # reach other subscribers), which the next frame may not resemble.
         now = self._now()
         for cam, f in enumerate(self.last):
-            limit, age = self.max_age(cam), self._age(f.t, cam, now)
-            if limit is not None and age > limit:
+            stale = self._stale(f.t, cam, now)
+            if stale is not None:
+                age, limit = stale
                 which = f'camera {cam + 1}' if len(self.last) > 1 else 'the camera'
                 raise ValueError(f'the last frame from {which} is {age:.3f} s old (stale: more '
                                  f'than {limit:.3f} s); no reference on it')

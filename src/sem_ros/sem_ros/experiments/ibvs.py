@@ -26,7 +26,13 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.steps import ramp_joints, servo_ready, start_recorder, stop_recorder
+from sem_ros.experiments.steps import (
+    call,
+    ramp_joints,
+    servo_ready,
+    start_recorder,
+    stop_recorder,
+)
 from sem_ros.graph import Graph, WaitTimeout
 
 PX = 9.9e-6 / 1.59                  # optical pixel size at the paper's 1× [m]
@@ -52,16 +58,7 @@ def stamp(msg) -> float:
 def ok(graph, name: str, srv=Trigger, data: bool | None = None, patience: float = 10.0) -> str:
     """A service call that must succeed; a refusal for stale frames (set_reference before
     the servo has a frame of a camera just started) is retried for ``patience`` seconds."""
-    req = SetBool.Request(data=data) if srv is SetBool else None
-    t_end = time.monotonic() + patience
-    while True:
-        res = graph.probe.call(name, srv, req, timeout=30)
-        if res.success or 'stale' not in res.message or time.monotonic() > t_end:
-            break
-        time.sleep(0.2)
-    if not res.success:
-        raise ExperimentFailed(f'{name} refused: {res.message}')
-    return res.message
+    return call(graph, name, retry_on='stale', patience=patience, srv=srv, data=data)
 
 
 def run(args, out: Path, say) -> dict:

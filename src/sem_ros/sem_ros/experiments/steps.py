@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
+from sem_ros.conversions import stamp_ns
 from sem_ros.experiments import ExperimentFailed
+from sem_ros.experiments.run_report import named
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 __all__ = ['autofocus_finished', 'autofocus_run', 'call', 'number', 'ramp_joints', 'servo_ready',
@@ -51,15 +53,19 @@ def wait_state(inbox: Inbox, done, timeout: float, what: str, since: int,
             progress(msg)
 
 
-def call(graph: Graph, name: str, retry_on: str = '', patience: float = 60.0) -> str:
-    """Call a Trigger service; a refusal containing ``retry_on`` (a node not ready yet) is
-    retried for ``patience`` seconds."""
+def call(graph: Graph, name: str, retry_on: str | tuple[str, ...] = '',
+         patience: float = 60.0, srv=Trigger, data: bool | None = None) -> str:
+    """Call a Trigger (or, with ``srv=SetBool``, a SetBool with ``data``) service; a refusal
+    containing ``retry_on`` (a node not ready yet; or any of several) is retried for
+    ``patience`` seconds; any other refusal, or one past it, fails the experiment."""
+    waits = [w for w in ((retry_on,) if isinstance(retry_on, str) else retry_on) if w]
+    req = SetBool.Request(data=data) if srv is SetBool else None
     t_end = time.monotonic() + patience
     while True:
-        res = graph.probe.call(name, Trigger, timeout=30)
+        res = graph.probe.call(name, srv, req, timeout=30)
         if res.success:
             return res.message
-        if not retry_on or retry_on not in res.message or time.monotonic() > t_end:
+        if not any(w in res.message for w in waits) or time.monotonic() > t_end:
             raise ExperimentFailed(f'{name} refused: {res.message}')
         time.sleep(0.5)
 
@@ -94,8 +100,6 @@ def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: i
     another topic's, and a loaded subscriber can be frames behind on one of them (a CI run
     read the truth of an autofocus run's third frame after its ``converged``).
     """
-    from sem_ros.conversions import stamp_ns
-
     t_end = time.monotonic() + timeout
     run, i = 0, since
     while run < frames:
@@ -105,7 +109,7 @@ def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: i
             raise WaitTimeout(f'{frames} frames in a row at the working distance '
                               f'{wd * 1e3:.6f} mm within {timeout:.1f} s') from None
         m = state.messages[i]
-        run = run + 1 if abs(m.position[m.name.index('working_distance')] - wd) < tol else 0
+        run = run + 1 if abs(named(m, 'working_distance') - wd) < tol else 0
         i += 1
     stamp = stamp_ns(m.header.stamp)
     return truth.wait(lambda t: stamp_ns(t.header.stamp) == stamp,
