@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.robot_sim import play, sim_robot
 
 from calibration_node.acquisition import (
     AcquisitionSettings,
@@ -23,6 +24,7 @@ from calibration_node.acquisition import (
     despiked_last,
     leg_trajectory,
     sinusoid_trajectory,
+    take_up_play,
 )
 from calibration_node.point_link import PAPER_RANGES, PointLinkSolver, open_loop_error
 from sem_core.kinematics import KinematicModel
@@ -236,29 +238,92 @@ def test_backlash_lead_puts_the_stage_on_its_target():
     assert compensate_backlash(target, np.zeros(1)) is target
 
 
+PLAY = np.array([2e-6] * 3 + [0.0] * 3)
+
+
+def true_drift(true, stage, drive0, drive) -> float:
+    """The true TCP's largest distance from its start [m] while the robot interpolates its
+    drives linearly from ``drive0`` through the timed ``drive`` points, the stages (from
+    ``stage``) behind the play ``PLAY``."""
+    t = np.array([0.0] + [ti for ti, _ in drive])
+    D = np.vstack([drive0] + [qi for _, qi in drive])
+    stage = np.array(stage, dtype=float)
+    p0, err = true.tcp_position(stage), 0.0
+    for k, tk in enumerate(np.arange(0.0, t[-1], 0.002)):
+        stage = follow_play(stage, np.array([np.interp(tk, t, D[:, j]) for j in range(6)]),
+                            PLAY)
+        if k % 25 == 0:
+            err = max(err, float(np.linalg.norm(true.tcp_position(stage) - p0)))
+    return err
+
+
+def test_validation_from_a_wrong_estimate_of_the_stages_unless_the_play_is_taken_up(models):
+    """The stages sit somewhere in their play when the validation starts; started from an
+    estimate that is 0.8 µm off per stage (the dead band followed through sampled
+    joint_states), a perfect model's true TCP leaves its start by about that; with the play
+    taken up first (take_up_play), by no more than from a known start (< 0.1 µm)."""
+    _, true = models
+    drive0 = true.inverse_position(true.tcp_position(np.zeros(6)), np.zeros(6))
+    traj = sinusoid_trajectory(true, drive0, PAPER_RANGES, 120.0)
+    stage = drive0.copy()
+    stage[:3] += 0.8e-6 * np.array([1.0, -1.0, 1.0])       # the truth, unknown to the node
+    estimated = compensate_backlash(traj, PLAY)               # targets from the estimate
+    off = true_drift(true, stage, drive0, estimated)
+    take, q0 = take_up_play(drive0, traj, PLAY)
+    assert np.all(np.abs(take - drive0)[:3] == pytest.approx(2e-6))
+    settled = follow_play(follow_play(stage, drive0, PLAY), take, PLAY)
+    np.testing.assert_allclose(settled, q0, atol=1e-12)      # the stages now where it says
+    after = true_drift(true, settled, take, compensate_backlash(
+        sinusoid_trajectory(true, q0, PAPER_RANGES, 120.0), PLAY))
+    print(f'true TCP drift with the true model from a stage estimate 0.8 µm off: '
+          f'{off * 1e6:.3f} µm; with the play taken up first: {after * 1e6:.3f} µm')
+    assert off > 0.5e-6
+    assert after < 0.1e-6
+
+
+def test_validation_through_the_robots_tracking_starts_where_the_stages_are(models):
+    """The same through the simulated robot's own tracking (its lag and set-point gain), a
+    60 s validation with the true model from stages 0.8 µm off the node's estimate: without
+    the take-up the true TCP leaves its start by more than 1 µm; with the play taken up along
+    the first motion by no more than the robot's tracking alone costs at the reversals
+    (0.26 µm measured); the drive a play against the first motion instead, the run
+    crossed the play in its first 0.05 s and the tracking overshot it (0.46 µm)."""
+    _, true = models
+    q = true.inverse_position(true.tcp_position(np.zeros(6)), np.zeros(6))
+
+    def drift(take_up: bool) -> float:
+        robot = sim_robot(q)
+        robot.stage[:3] += 0.8e-6 * np.array([1.0, -1.0, 1.0])
+        q0 = robot.read()[0]                              # the estimate: the drive
+        if take_up:
+            plan = sinusoid_trajectory(true, q0, PAPER_RANGES, 60.0)
+            take, q0 = take_up_play(robot.read()[0], plan, PLAY)
+            play(robot, [(1.0, take)], hold=0.5)
+            np.testing.assert_allclose(robot.true_positions()[:3], q0[:3], atol=2e-9)
+        p0 = true.tcp_position(robot.true_positions())
+        run = play(robot, compensate_backlash(sinusoid_trajectory(true, q0, PAPER_RANGES,
+                                                                  60.0), PLAY))
+        return max(float(np.linalg.norm(true.tcp_position(s) - p0)) for _, s in run[::5])
+    off, taken = drift(False), drift(True)
+    print(f'true TCP drift through the robot\'s tracking, true model, stages 0.8 µm off the '
+          f'estimate: {off * 1e6:.3f} µm; play taken up first: {taken * 1e6:.3f} µm')
+    assert off > 1e-6
+    assert taken < 0.35e-6
+
+
 def test_validation_motion_between_its_points_behind_the_play(models):
     """The robot interpolates the validation motion linearly between its points, its stages
     behind 2 µm of play: with a perfect model (the true one) the true TCP stays within
     0.1 µm of its start at the default spacing of the points (0.04 µm measured), while
     0.25 s apart the reversals alone throw it ≈ 1 µm off."""
     _, true = models
-    play = np.array([2e-6] * 3 + [0.0] * 3)
     q0 = true.inverse_position(true.tcp_position(np.zeros(6)), np.zeros(6))
-    p0 = true.tcp_position(q0)
 
     def worst(dt=None):
         kw = {} if dt is None else {'dt': dt}
         drive = compensate_backlash(sinusoid_trajectory(true, q0, PAPER_RANGES, 120.0, **kw),
-                                    play)
-        t = np.array([0.0] + [ti for ti, _ in drive])
-        D = np.vstack([q0] + [qi for _, qi in drive])
-        stage, err = q0.copy(), 0.0
-        for k, tk in enumerate(np.arange(0.0, t[-1], 0.002)):
-            stage = follow_play(stage, np.array([np.interp(tk, t, D[:, j]) for j in range(6)]),
-                                play)
-            if k % 25 == 0:
-                err = max(err, float(np.linalg.norm(true.tcp_position(stage) - p0)))
-        return err
+                                    PLAY)
+        return true_drift(true, q0, q0, drive)
     fine, coarse = worst(), worst(0.25)
     print(f'true TCP drift with the true model: {fine * 1e6:.3f} µm at the default spacing, '
           f'{coarse * 1e6:.3f} µm at 0.25 s')

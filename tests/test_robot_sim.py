@@ -7,32 +7,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.robot_sim import LIMITS, sim_robot
 
-from robot_driver_node.backends import JointLimits
-from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
+from robot_driver_node.backends.sim import SimRobot
 from robot_driver_node.commands import (
     CommandError,
     Trajectory,
     check_positions,
     check_velocities,
 )
-from sem_core.kinematics import KinematicModel
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 DEG = math.pi / 180
-LIMITS = JointLimits(np.array([-6e-3] * 3 + [-10 * DEG] * 2 + [-math.pi]),
-                     np.array([6e-3] * 3 + [10 * DEG] * 2 + [math.pi]),
-                     np.array([False] * 5 + [True]),
-                     np.array([1e-3] * 3 + [0.05] * 2 + [0.5]),
-                     np.array([50e-3] * 3 + [2.0] * 2 + [10.0]))
-
-
-def robot(**kw) -> SimRobot:
-    r = SimRobot(KinematicModel.load(ROOT / 'config' / 'robot_true.yaml'),
-                 SimRobotConfig(LIMITS, **kw))
-    r.update(0.0)
-    return r
 
 
 def run(r: SimRobot, t0: float, t1: float, dt: float = 0.005) -> float:
@@ -44,7 +31,7 @@ def run(r: SimRobot, t0: float, t1: float, dt: float = 0.005) -> float:
 
 
 def test_velocity_is_reached_and_integrated():
-    r = robot()
+    r = sim_robot()
     r.set_velocity(np.array([0.5e-3, 0, 0, 0, 0, 0.2]))
     run(r, 0.0, 1.0)
     assert r.v[0] == pytest.approx(0.5e-3, rel=1e-6)
@@ -53,7 +40,7 @@ def test_velocity_is_reached_and_integrated():
 
 
 def test_stop_halts_quickly():
-    r = robot()
+    r = sim_robot()
     r.set_velocity(np.array([1e-3, 0, 0, 0, 0, 0]))
     run(r, 0.0, 0.5)
     r.stop()
@@ -62,7 +49,7 @@ def test_stop_halts_quickly():
 
 
 def test_move_reaches_target_without_overshoot():
-    r = robot()
+    r = sim_robot()
     target = np.array([1e-3, -0.5e-3, 0.2e-3, 2 * DEG, -3 * DEG, 1.0])
     r.move_absolute(target)
     peak = 0.0
@@ -75,14 +62,14 @@ def test_move_reaches_target_without_overshoot():
 
 
 def test_stroke_end_stops_the_axis():
-    r = robot()
+    r = sim_robot()
     r.set_velocity(np.array([1e-3, 0, 0, 0, 0, 0]))
     run(r, 0.0, 8.0)
     assert r.x[0] == pytest.approx(6e-3) and r.v[0] == 0.0
 
 
 def test_backlash_depends_on_direction():
-    r = robot(backlash=np.array([2e-6] * 3 + [0.0] * 3))
+    r = sim_robot(backlash=np.array([2e-6] * 3 + [0.0] * 3))
     r.move_absolute(np.array([100e-6, 0, 0, 0, 0, 0]))
     run(r, 0.0, 1.0)
     up = r.true_positions()[0] - r.x[0]
@@ -97,7 +84,7 @@ def test_backlash_depends_on_direction():
 
 
 def test_encoder_quantizes():
-    r = robot(encoder_noise=np.zeros(6))
+    r = sim_robot(encoder_noise=np.zeros(6))
     r.move_absolute(np.array([1.23456789e-4, 0, 0, 0.1234567, 0, 0]))
     run(r, 0.0, 4.0)
     q, _ = r.read()

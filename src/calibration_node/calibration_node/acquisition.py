@@ -41,7 +41,7 @@ from sem_core.kinematics import KinematicModel
 MAX_TOOL_CHANGE = 5e-3      # m: a refined tool farther than this from nominal is not trusted
 
 __all__ = ['AcquisitionSettings', 'Convergence', 'PointLinkAcquisition', 'design_orientations',
-           'despiked_last', 'leg_trajectory', 'sinusoid_trajectory']
+           'despiked_last', 'leg_trajectory', 'sinusoid_trajectory', 'take_up_play']
 
 
 def design_orientations(n: int, ranges, seed: int = 0, start=(0.0, 0.0, 0.0),
@@ -141,6 +141,14 @@ def compensate_backlash(points: list[tuple[float, np.ndarray]], backlash,
     if not np.any(half > 0) or len(points) < 2:
         return points
     t = np.array([p[0] for p in points])
+    drive = np.array([p[1] for p in points]) + half * _leads(points, v_still)
+    return [(float(ti), qi) for ti, qi in zip(t, drive, strict=True)]
+
+
+def _leads(points: list[tuple[float, np.ndarray]], v_still: float) -> np.ndarray:
+    """(n, axes): per point, the sign of the axis' motion there (held through pauses, before
+    its first motion that of the first; 0 for an axis that never moves)."""
+    t = np.array([p[0] for p in points])
     q = np.array([p[1] for p in points])
     v = np.gradient(q, t, axis=0)
     lead = np.zeros_like(q)
@@ -153,8 +161,29 @@ def compensate_backlash(points: list[tuple[float, np.ndarray]], backlash,
             if moving[k]:
                 current = np.sign(v[k, j])
             lead[k, j] = current
-    drive = q + half * lead
-    return [(float(ti), qi) for ti, qi in zip(t, drive, strict=True)]
+    return lead
+
+
+def take_up_play(drive, points: list[tuple[float, np.ndarray]], backlash,
+                 v_still: float = 2e-7) -> tuple[np.ndarray, np.ndarray]:
+    """Before a motion along ``points`` (stage targets) that starts from wherever the stages
+    sit in their play: the drive position that pushes each stage along its first motion (the
+    drive a full play that way, which moves the stage by up to the play), and the stages'
+    position once it is reached, then known exactly: half the play behind the drive. The
+    motion's first drive set-point (its target plus half the play, ``compensate_backlash``)
+    is then where the drive already is, so the motion does not start by crossing the play.
+
+    Started instead from an estimate of the stages (the dead band followed through sampled
+    joint_states), an error e of it leaves the true stages off their targets by e — a jump at
+    the start or a lag until the targets pass them — up to half the play. Taken up the other
+    way (the drive a full play against the motion), the motion's first 0.05 s crossed the
+    play at 40 µm/s and the drive's lag overshot it: 0.46 µm of TCP error that took 2 s to
+    go (ROS-free replica of the robot's tracking)."""
+    b = np.asarray(backlash, dtype=float)
+    lead = _leads(points, v_still)[0] if len(points) >= 2 else np.zeros_like(b)
+    lead = np.where(b > 0, lead, 0.0)
+    take = np.asarray(drive, dtype=float) + lead * b
+    return take, take - lead * b / 2
 
 
 @dataclass

@@ -50,6 +50,7 @@ from calibration_node.acquisition import (
     PointLinkAcquisition,
     compensate_backlash,
     sinusoid_trajectory,
+    take_up_play,
 )
 from calibration_node.cli import calibrated_model, write_report
 from calibration_node.point_link import (
@@ -715,7 +716,7 @@ class CalibrationNode(Node):
                 if p['use_autofocus']:
                     yield from self._call(self.cli_track, SetBool.Request(data=False),
                                           'autofocus tracking off')
-                q0 = self.stage.copy()
+                q0 = yield from self._take_up_play(model)
                 traj = compensate_backlash(sinusoid_trajectory(
                     model, q0, p['ranges'], p['validate_period']), p['backlash'])
                 run = ValidationRun(name, self._now())
@@ -753,6 +754,22 @@ class CalibrationNode(Node):
             self.destroy_subscription(self.sub_truth)
             self.sub_truth = None
             self._hold()
+
+    def _take_up_play(self, model: KinematicModel) -> Iterator:
+        """Before an open-loop run: each stage pushed along the run's first motion by its drive
+        moving a full play that way in 1 s (``take_up_play``), so that the run starts from
+        where the stages really are, not from the dead-band estimate (``self.stage``), which
+        is off when joint_states missed the drives' last reversals; returns that start."""
+        p = self.params
+        if not np.any(np.asarray(p['backlash']) > 0):
+            return self.stage.copy()
+        plan = sinusoid_trajectory(model, self.stage.copy(), p['ranges'], p['validate_period'])
+        take, q0 = take_up_play(self.q, plan, p['backlash'])
+        self._send_trajectory([(1.0, take)])
+        yield from self._wait(lambda: np.max(np.abs(self.q - take)[:3]) < 20e-9,
+                              'the stages\' play taken up before the open-loop run',
+                              servo=False)
+        return q0
 
     # -- solve -----------------------------------------------------------------------------
 
