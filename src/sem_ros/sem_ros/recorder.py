@@ -17,7 +17,7 @@ import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = install_stop_handlers()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = Recorder(writer, args.topics)
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     executor.add_node(node)
     try:
         while not stop.is_set():

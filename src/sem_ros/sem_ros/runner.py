@@ -3,6 +3,12 @@
 rclpy's own signal handlers are replaced by ours so that a node gets to run its ``shutdown()``
 (halt the robot, close files) before the context goes away, and does so within a fraction of
 a second of the signal.
+
+Nodes spin in rclpy's EventsExecutor (C++, ``rclpy.experimental``): the SingleThreadedExecutor
+rebuilds its wait set in Python for every callback, which at real-time factor 10 was most of
+the recorder's and the calibration node's CPU (py-spy); a subscriber of 3 topics at 600
+messages/s and a 20 Hz timer of simulated time took 3.51 s of CPU in 10 s with it and 0.56 s
+with the EventsExecutor (``benchmarks/executor_overhead.py``).
 """
 
 from __future__ import annotations
@@ -13,11 +19,8 @@ import threading
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import (
-    ExternalShutdownException,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
-)
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
 __all__ = ['StartupError', 'install_stop_handlers', 'run_node']
@@ -39,8 +42,7 @@ def install_stop_handlers() -> threading.Event:
     return stop
 
 
-def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = None,
-             threads: int = 1) -> int:
+def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = None) -> int:
     """Create the node with ``factory`` and spin it until a stop signal; returns the exit code.
 
     A node that needs work done after the signal defines ``shutdown()``; it is called while
@@ -57,8 +59,7 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
             name = getattr(factory, '__name__', 'node')
             print(f'[{name}] cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
-        executor = (SingleThreadedExecutor() if threads <= 1
-                    else MultiThreadedExecutor(num_threads=threads))
+        executor = EventsExecutor()
         executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok():
