@@ -362,9 +362,13 @@ def test_stale_frames_bad_frames_and_bad_targets_move_nothing(graph):
         send(_texture(), age=2.0)
     res = graph.probe.call('/visual_servo/set_reference', Trigger, timeout=30)
     assert not res.success and 'stale' in res.message, res.message
-    for _ in range(3):
-        send(_texture())
-    call(graph, '/visual_servo/set_reference')
+    for _ in range(40):                       # fresh frames: a reference, once one is
+        send(_texture())                      # taken within stale_periods of the last
+        res = graph.probe.call('/visual_servo/set_reference', Trigger, timeout=30)
+        if res.success:
+            break
+        assert 'stale' in res.message, res.message
+    assert res.success, res.message
     call(graph, '/visual_servo/enable', SetBool, True)
     n = len(cmds)
     shifted = _texture(shift=(20.0, 0.0))
