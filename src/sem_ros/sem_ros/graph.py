@@ -156,11 +156,22 @@ class GraphProbe:
             self.node.create_subscription(msg_type, topic, inbox._put, qos, raw=raw)
         return inbox
 
-    def publisher(self, topic: str, msg_type, qos: QoSProfile | int = 10):
+    def publisher(self, topic: str, msg_type, qos: QoSProfile | int = 10,
+                  match_timeout: float = 5.0):
+        """The probe's publisher of ``topic``; a new one is returned once it has matched
+        every subscription the graph already knows of (up to ``match_timeout`` s): published
+        at once, a message went nowhere (a trajectory a test sent right after creating its
+        publisher was never received, the robot's subscription long known to the graph)."""
         with self._lock:
-            if topic not in self._pubs:
-                self._pubs[topic] = self.node.create_publisher(msg_type, topic, qos)
-            return self._pubs[topic]
+            pub = self._pubs.get(topic)
+            new = pub is None
+            if new:
+                pub = self._pubs[topic] = self.node.create_publisher(msg_type, topic, qos)
+        t_end = time.monotonic() + match_timeout
+        while new and time.monotonic() < t_end and \
+                pub.get_subscription_count() < self.node.count_subscribers(topic):
+            time.sleep(0.01)
+        return pub
 
     def publish(self, topic: str, msg) -> None:
         self.publisher(topic, type(msg)).publish(msg)
