@@ -1,6 +1,6 @@
 """The simulated robot as the robot driver node runs it, without ROS: its limits and play
-from ``config/robot_driver_node.yaml`` and a trajectory played as the node plays one (sampled
-into the axes at its control rate, then held at the last point)."""
+from ``config/robot_driver_node.yaml`` and a trajectory played as the node plays one
+(``play_step`` at its control rate, then held at the last point)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import yaml
 
 from robot_driver_node.backends import JointLimits
 from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
-from robot_driver_node.commands import Trajectory
+from robot_driver_node.commands import Trajectory, play_step
 from sem_core.kinematics import KinematicModel
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -45,13 +45,10 @@ def play(robot: SimRobot, points, hold: float = 0.0) -> list[tuple[float, np.nda
     traj = Trajectory.from_points(t0, NAMES, NAMES, [(t, list(q), []) for t, q in points],
                                   LIMITS, robot.read()[0], t0)
     out = []
-    t = t0
+    t, done = t0, False
     while t < traj.end + hold:
         t += CONTROL_PERIOD
-        if t < traj.end:
-            robot.track(*traj.sample(t))
-        else:
-            robot.move_absolute(traj.positions[-1])
+        done = done or play_step(robot, traj, t)
         robot.update(t)
         out.append((t - t0, robot.true_positions()))
     return out

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_driver_node.backends.base import JointLimits
+from robot_driver_node.backends.base import JointLimits, RobotBackend
 
-__all__ = ['CommandError', 'Trajectory', 'check_positions', 'check_velocities']
+__all__ = ['CommandError', 'Trajectory', 'check_positions', 'check_velocities', 'play_step']
 
 
 class CommandError(ValueError):
@@ -123,3 +123,14 @@ class Trajectory:
         q = h00 * P[k] + h10 * h * V[k] + h01 * P[k + 1] + h11 * h * V[k + 1]
         qd = (d00 * P[k] + d10 * h * V[k] + d01 * P[k + 1] + d11 * h * V[k + 1]) / h
         return q, qd
+
+
+def play_step(backend: RobotBackend, traj: Trajectory, t: float) -> bool:
+    """One control step of a trajectory at time t, as a ros2_control trajectory controller
+    plays it: the sampled set-point and its velocity tracked before its end; from its end on,
+    a move to its last point (the controller's own profile) and True: the trajectory is done."""
+    if t >= traj.end:
+        backend.move_absolute(traj.positions[-1])
+        return True
+    backend.track(*traj.sample(t))
+    return False

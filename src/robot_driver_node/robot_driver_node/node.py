@@ -28,6 +28,7 @@ from robot_driver_node.commands import (
     Trajectory,
     check_positions,
     check_velocities,
+    play_step,
 )
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.transforms import quat_from_matrix
@@ -240,12 +241,9 @@ class RobotDriverNode(Node):
             self.mode = 'stopped: watchdog'
             self.watchdog_stops += 1
             self.get_logger().warning(f'no velocity command for {self.timeout} s: stopping')
-        elif self.mode == 'trajectory' and self.traj is not None:
-            if t >= self.traj.end:
-                self.backend.move_absolute(self.traj.positions[-1])
-                self.mode, self.traj = 'position', None
-            else:
-                self.backend.track(*self.traj.sample(t))
+        elif self.mode == 'trajectory' and self.traj is not None and \
+                play_step(self.backend, self.traj, t):
+            self.mode, self.traj = 'position', None
 
     def _tick(self) -> None:
         now = self._now()
