@@ -3,11 +3,13 @@ validation on the simulated graph (the calibration experiment's start-up, shorte
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -108,6 +110,12 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     end = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 30, 'the cancel',
                      cal.messages.index(last))
     assert end.message == 'cancelled', end.message
+    request = GetParameters.Request(names=['use_depth'])   # hold_depth: put back on cancel
+    t_end = time.monotonic() + 5.0
+    while not graph.probe.call('/visual_servo_node/get_parameters', GetParameters,
+                               request).values[0].bool_value:
+        assert time.monotonic() < t_end, 'the servo\'s depth axis is still held'
+        time.sleep(0.1)
     done = int(number(end, 'configurations_done'))
     print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')
     assert done >= 16, done                            # the solver needs > 15

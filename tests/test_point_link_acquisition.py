@@ -133,33 +133,46 @@ def test_a_jump_of_the_depth_fit_is_not_recorded_as_the_residual():
 
 
 def _run(acq, true, p, noise=0.0, gain=0.5, stuck=False, seed=0, max_steps=200000,
-         legs=None):
+         legs=None, depth_gain=1.0, frames=None, actions=None, kick=None):
     """Drive the acquisition with an ideal servo on the true robot; returns the steps.
     ``legs``: a list that gets (how the legs' model was refined, start q, trajectory, its
-    speed, the drift rates it was planned from) per leg."""
+    speed, the drift rates it was planned from) per leg. The servo's depth axis moves
+    ``depth_gain`` of the gain, nothing while the acquisition holds it; ``frames`` gets
+    (the depth axis driven, the TCP's true camera frame error) per servoed frame,
+    ``actions`` the kind of every action; ``kick``: a camera-frame offset [m] that every leg
+    leaves the TCP off by."""
     rng = np.random.default_rng(seed)
     q = np.array(acq.start, dtype=float)
-    servo, t, dt = False, 0.0, 0.5
+    servo, depth_on, t, dt = False, True, 0.0, 0.5
     for step in range(max_steps):
         t += dt
         if servo:
             e_base = true.tcp_position(q) - p
             e_cam = R_CAM.T @ e_base + rng.normal(0.0, noise, 3)
+            if frames is not None:
+                frames.append((depth_on, R_CAM.T @ e_base))
             acq.servo_frame(float(np.hypot(*e_cam[:2]) / PX), e_cam, q)
             if not stuck:
                 _, A = true.prismatic_map(q)
-                q[:3] -= gain * np.linalg.solve(A, R_CAM @ e_cam)
+                axes = np.array([1.0, 1.0, depth_gain if depth_on else 0.0])
+                q[:3] -= gain * np.linalg.solve(A, R_CAM @ (axes * e_cam))
         action = acq.step(t, q)
+        if action is not None and actions is not None:
+            actions.append(action.kind)
         if action is None:
             if acq.phase == 'done':
                 return step
             continue
+        if action.kind == 'depth_axis':
+            depth_on = bool(action.value)
         if action.kind == 'trajectory':
             servo = False
             if legs is not None:
                 legs.append((acq.refined, q.copy(), action.value, acq.leg_speed(),
                              list(acq.drift_rates)))
             q = np.array(action.value[-1][1], dtype=float)    # the robot follows the leg
+            if kick is not None:
+                q[:3] += np.linalg.solve(true.prismatic_map(q)[1], R_CAM @ np.asarray(kick))
         elif action.kind == 'servo':
             servo = True
     raise AssertionError(f'not done after {max_steps} steps (phase {acq.phase})')
@@ -205,6 +218,52 @@ def test_acquisition_on_an_ideal_loop_calibrates_the_robot(models):
     print(f'ideal loop, 30 configurations: open-loop error {err * 1e6:.3f} µm '
           f'(nominal {open_loop_error(nominal, true) * 1e6:.1f} µm)')
     assert err < 1e-6
+
+
+def test_the_depth_axis_is_held_while_the_joints_are_averaged(models):
+    """hold_depth: once a configuration has converged the servo's depth axis is held (the
+    image axes still servo) until it is recorded, and driven again before the next leg; the
+    object stands still along the beam over the averaged frames, and the record removes the
+    depth left over, measured there. Each leg leaves the object 5 µm off along the beam and
+    a slow depth axis (0.1 of the gain) leaves tens of micrometres at convergence. The
+    records' correction goes through the model's stage axes (2.2 % off in the nominal model:
+    0.4 µm at 20 µm), so the acquisition runs with the true model here."""
+    _, true = models
+    start = np.zeros(6)
+    p = true.tcp_position(start)
+    s = AcquisitionSettings(n_configurations=4, converge_px=0.5, depth_tolerance=1e-4,
+                            converge_frames=3, average_frames=8, hold_depth=True)
+    design = design_orientations(50, s.ranges)[:4]    # the experiment's first four
+    acq = PointLinkAcquisition(true, s, start, R_CAM, design=design)
+    frames, actions = [], []
+    _run(acq, true, p, depth_gain=0.1, frames=frames, actions=actions,
+         kick=np.array([0.0, 0.0, 5e-6]))
+    assert len(acq.recorded) == 4 and not acq.skipped
+    # per configuration: held after convergence, recorded, driven again before the next leg
+    seq = [a for a in actions if a in ('depth_axis', 'recorded', 'trajectory')]
+    text = ' '.join(seq)
+    assert text.count('depth_axis recorded') == 4, text
+    assert text.count('recorded depth_axis trajectory') == 3, text
+    assert not acq.depth_axis                      # the node drives it again after the last
+    held = [e for on, e in frames if not on]
+    assert len(held) >= 4 * s.average_frames
+    runs, cur = [], []
+    for on, e in frames:                           # each stretch of held frames
+        if not on:
+            cur.append(e[2])
+        elif cur:
+            runs.append(cur)
+            cur = []
+    runs.append(cur)
+    assert len(runs) == 4
+    left = [abs(r[0]) for r in runs]
+    assert min(left) > 1e-6, left                  # depth left at convergence …
+    assert max(np.ptp(r) for r in runs) < 1e-12    # … and still while held
+    spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in acq.recorded]) - p,
+                            axis=1)
+    print(f'depth left at convergence {np.round(np.array(left) * 1e6, 2).tolist()} µm; '
+          f'records within {spread.max() * 1e9:.1f} nm of the point')
+    assert spread.max() < 0.05e-6
 
 
 def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):

@@ -14,8 +14,12 @@
     recentre_px: 10.0             # between legs the object only has to stay well in view
     converge_px: 1.0
     depth_tolerance: 1.0e-4       # the depth residual is measured and removed, not waited out
-    average_frames: 20            # 10 s: the window of autofocus/depth_fit (10 samples, one
-                                  # every other frame), whose last value is recorded
+    hold_depth: true              # the servo's depth axis held from convergence to the record:
+    average_frames: 30            # 15 s of a still object, the last 10 s of them the window
+                                  # of autofocus/depth_fit (20 samples), whose last value is
+                                  # recorded; the fit needs ~5 s to settle once the object
+                                  # stops (its error over 49 records 0.73 µm at 10 s, 0.61 at
+                                  # 15 s, 0.58 at 20 s; a bag of the experiment)
     configuration_timeout: 180.0
     validate_period: 120.0        # s: the sinusoids at half the default speeds (the robot's
                                   # following error adds to the model's at 60 s)

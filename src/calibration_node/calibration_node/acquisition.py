@@ -9,12 +9,15 @@ kind) and on between legs, re-centring the object before the next leg starts (wi
 fixed 3-D point (image centre, reference depth); once the image error is within
 ``converge_px`` and the depth error within ``depth_tolerance`` on ``converge_frames``
 consecutive servo frames, the joints are averaged over the next ``average_frames`` frames (a
-frame out of tolerance restarts the count) and recorded. The legs' model is refined as
-configurations come in (the tool first, then the full point-link solution), so that later legs
-can be longer, and faster as far as the object's drift in the image over the last legs allows
-(``leg_speed``). A configuration that does not get there within ``timeout`` (ROS seconds, from
-its first leg) is skipped and counted, never recorded. The recorded joints are corrected by the
-mean residual centring error measured over the averaged frames (``Convergence.record``).
+frame out of tolerance restarts the count) and recorded; with ``hold_depth`` the servo's
+depth axis is held over the averaged frames (the image axes still servo), so that the depth
+measured from focus over that window is that of an object standing still. The legs' model is
+refined as configurations come in (the tool first, then the full point-link solution), so that
+later legs can be longer, and faster as far as the object's drift in the image over the last
+legs allows (``leg_speed``). A configuration that does not get there within ``timeout`` (ROS
+seconds, from its first leg) is skipped and counted, never recorded. The recorded joints are
+corrected by the mean residual centring error measured over the averaged frames
+(``Convergence.record``).
 
 Design (``design_orientations``): a Lissajous path through the paper's ranges (default) or
 a Latin hypercube in nearest-neighbour order; the nominal model's error grows with the
@@ -203,14 +206,16 @@ class AcquisitionSettings:
     converge_frames: int = 5                # … for this many frames
     average_frames: int = 10                # joints averaged over this many frames
     timeout: float = 60.0                   # per configuration [s]
+    hold_depth: bool = False                # the servo's depth axis held while averaging
     arrive_tol: float = 1e-5                # a leg has arrived when within [rad]
 
 
 @dataclass
 class Action:
     """What the node must do now: ``kind`` is ``trajectory`` (servo off, then the timed
-    joints ``value``: list of (t, q)), ``servo`` (on), ``recorded`` (``value`` the averaged
-    joints) or ``skipped`` (``value`` the reason)."""
+    joints ``value``: list of (t, q)), ``servo`` (on), ``depth_axis`` (the servo's depth
+    axis driven if ``value``, held if not), ``recorded`` (``value`` the averaged joints) or
+    ``skipped`` (``value`` the reason)."""
     kind: str
     value: object = None
 
@@ -341,6 +346,7 @@ class PointLinkAcquisition:
         self._leg_start_xy: np.ndarray | None = None     # servo error before the leg [m]
         self._last_xy: np.ndarray | None = None
         self._after_leg = False
+        self.depth_axis = True              # the servo's depth axis as last asked
 
     @property
     def total(self) -> int:
@@ -385,6 +391,10 @@ class PointLinkAcquisition:
                       f'{self.error_depth * 1e6:+.2f} µm): skipped')
             self._next()
             return Action('skipped', reason)
+        drive = not (s.hold_depth and self.phase == 'converge' and self.convergence.converged)
+        if drive != self.depth_axis:
+            self.depth_axis = drive
+            return Action('depth_axis', drive)
         q = np.asarray(q, dtype=float)
         if self.phase == 'move':
             th = self.target

@@ -36,8 +36,10 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState, Range
@@ -73,6 +75,11 @@ from sem_ros.runner import run_node
 from sem_ros.status import StatusPublisher
 
 JOINTS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+
+
+def _use_depth(on: bool) -> SetParameters.Request:
+    """The request that sets the visual servo's use_depth parameter."""
+    return SetParameters.Request(parameters=[Parameter('use_depth', value=on).to_parameter_msg()])
 
 
 class JobFailed(Exception):
@@ -114,6 +121,12 @@ class CalibrationNode(Node):
                   hi=10000)
         p.declare('configuration_timeout', 60.0, 'a configuration not converged within '
                   'this is skipped [s]', lo=1.0, hi=3600.0)
+        p.declare('hold_depth', False, 'acquisition: hold the servo\'s depth axis '
+                  '(visual_servo use_depth false) while the joints are averaged, so that '
+                  'autofocus/depth_fit measures a still object (needs depth_fit)')
+        p.declare('servo_node', 'visual_servo_node', 'the visual servo\'s node name (in this '
+                  'namespace): hold_depth sets its parameter through its set_parameters',
+                  read_only=True)
         p.declare('depth_age', 3.0, 'a servo frame\'s depth error counts only when an '
                   'autofocus/depth this recent exists [s]', lo=0.01, hi=60.0)
         p.declare('backlash', [0.0] * 6, 'play between each drive (its encoder) and its axis '
@@ -180,6 +193,8 @@ class CalibrationNode(Node):
         self.cli_reference = self.create_client(Trigger, 'visual_servo/set_reference')
         self.cli_track = self.create_client(SetBool, 'autofocus/track')
         self.cli_stop = self.create_client(Trigger, 'robot/stop')
+        self.cli_servo_params = self.create_client(
+            SetParameters, f'{self.params["servo_node"]}/set_parameters')
         self.solving = Background('solve')
         self.state = 'idle'
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
@@ -430,8 +445,10 @@ class CalibrationNode(Node):
             self.get_logger().info(f'{self.job_name}: {state}')
         self._report()
 
-    def _call(self, client, request, what: str) -> Iterator:
-        """Call a service and yield until it answers; JobFailed unless it succeeds."""
+    def _call(self, client, request, what: str,
+              verdict: Callable[[object], tuple[bool, str]] | None = None) -> Iterator:
+        """Call a service and yield until it answers; JobFailed unless it succeeds (by
+        ``verdict`` of the response: (accepted, reason), else its success and message)."""
         t_end = time.monotonic() + 10.0
         while not client.service_is_ready():
             if time.monotonic() > t_end:
@@ -443,14 +460,22 @@ class CalibrationNode(Node):
                 raise JobFailed(f'{what}: no answer from {client.srv_name}')
             yield
         res = future.result()
-        if res is None or not res.success:
-            raise JobFailed(f'{what}: {client.srv_name} refused: '
-                            f'{getattr(res, "message", "no response")}')
+        ok, why = ((False, 'no response') if res is None else verdict(res) if verdict
+                   else (res.success, res.message))
+        if not ok:
+            raise JobFailed(f'{what}: {client.srv_name} refused: {why}')
         return res
 
     def _servo(self, on: bool) -> Iterator:
         yield from self._call(self.cli_enable, SetBool.Request(data=on),
                               'servo on' if on else 'servo off')
+
+    def _servo_depth(self, on: bool) -> Iterator:
+        """The servo's depth axis driven (on) or held (its use_depth parameter)."""
+        yield from self._call(self.cli_servo_params, _use_depth(on),
+                              'servo depth axis ' + ('on' if on else 'held'),
+                              lambda r: (bool(r.results) and r.results[0].successful,
+                                         r.results[0].reason if r.results else 'no result'))
 
     def _wait(self, condition: Callable[[], bool], what: str, servo: bool = True) -> Iterator:
         t_end = self._now() + self.params['step_timeout']
@@ -512,7 +537,8 @@ class CalibrationNode(Node):
             refine_after=p['refine_after'] or 10 ** 9, recentre_px=p['recentre_px'],
             converge_px=p['converge_px'], depth_tolerance=p['depth_tolerance'],
             converge_frames=p['converge_frames'], average_frames=p['average_frames'],
-            timeout=p['configuration_timeout'])
+            timeout=p['configuration_timeout'],
+            hold_depth=p['hold_depth'] and self.fit_ref is not None)
 
     def _start_recorder(self) -> None:
         bag = self.params['bag_dir']
@@ -574,6 +600,7 @@ class CalibrationNode(Node):
         re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
         s.refine_after, s.max_leg_refined, s.speed, s.speed_refined = 10 ** 9, leg, speed, speed
+        s.hold_depth = False                              # nothing is recorded
         R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
         move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
@@ -662,6 +689,8 @@ class CalibrationNode(Node):
                 elif action.kind == 'servo':
                     yield from self._servo(True)
                     servo_on = True
+                elif action.kind == 'depth_axis':
+                    yield from self._servo_depth(action.value)
                 elif action.kind == 'recorded':
                     save_dataset(out, np.array(acq.recorded))
                     msg = JointState(name=JOINTS, position=[float(v) for v in action.value])
@@ -680,9 +709,15 @@ class CalibrationNode(Node):
                 self.values.update(configurations_done=len(acq.recorded),
                                    skipped=len(acq.skipped))
                 yield
+            if not acq.depth_axis:                  # held over the last configuration
+                yield from self._servo_depth(True)
+                acq.depth_axis = True
             return f'acquired: {acq.reason}'
         finally:
             self.acq = None
+            if acq is not None and not acq.depth_axis and \
+                    self.cli_servo_params.service_is_ready():     # fire and forget
+                self.cli_servo_params.call_async(_use_depth(True))
             if acq is not None and acq.recorded:
                 save_dataset(out, np.array(acq.recorded))
                 self.values.update(configurations_done=len(acq.recorded),

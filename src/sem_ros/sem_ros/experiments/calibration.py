@@ -125,7 +125,9 @@ def global_focus(graph, st, say) -> dict:
     cam = yaml.safe_load((graph.root / 'config' / 'calibration_experiment' /
                           'sem_camera_node.yaml').read_text())['/**']['ros__parameters']
     w, h = int(cam['width']), int(cam['height'])
-    half = w * 40 // 256                    # 80 px of 256: the sphere and a margin
+    half = w * 18 // 256                    # 36 px of 256 (10 µm): the sphere; the micro-beam
+    # beside it moves the depth fit's peak with the orientation (refits of the frames of one
+    # experiment's bag: 0.58 µm std over its 50 records at 36 px, 0.69 at 44, 0.77 at 80)
     set_params(graph, '/autofocus_node', roi=[w // 2 - half, h // 2 - half, 2 * half, 2 * half])
     return {'frames_to_focus': frames, 'focus_working_distance_m': wd}
 
