@@ -225,19 +225,30 @@ def test_the_depth_axis_is_held_while_the_joints_are_averaged(models):
     image axes still servo) until it is recorded, and driven again before the next leg; the
     object stands still along the beam over the averaged frames, and the record removes the
     depth left over, measured there. Each leg leaves the object 5 µm off along the beam and
-    a slow depth axis (0.1 of the gain) leaves tens of micrometres at convergence. The
-    records' correction goes through the model's stage axes (2.2 % off in the nominal model:
-    0.4 µm at 20 µm), so the acquisition runs with the true model here."""
-    _, true = models
+    a slow depth axis (0.1 of the gain) leaves tens of micrometres at convergence. The legs
+    run by the true model; the records' correction goes through the nominal stage axes
+    (2.2 % off) until the running model is a point-link solution, then through its axes
+    (here the true ones)."""
+    nominal, true = models
     start = np.zeros(6)
     p = true.tcp_position(start)
-    s = AcquisitionSettings(n_configurations=4, converge_px=0.5, depth_tolerance=1e-4,
-                            converge_frames=3, average_frames=8, hold_depth=True)
-    design = design_orientations(50, s.ranges)[:4]    # the experiment's first four
-    acq = PointLinkAcquisition(true, s, start, R_CAM, design=design)
+
+    def acquire(refined, frames=None, actions=None):
+        s = AcquisitionSettings(n_configurations=4, converge_px=0.5, depth_tolerance=1e-4,
+                                converge_frames=3, average_frames=8, hold_depth=True,
+                                refine_after=10 ** 9)
+        design = design_orientations(50, s.ranges)[:4]    # the experiment's first four
+        acq = PointLinkAcquisition(nominal, s, start, R_CAM, design=design)
+        acq.model, acq.refined = true, refined
+        _run(acq, true, p, depth_gain=0.1, frames=frames, actions=actions,
+             kick=np.array([0.0, 0.0, 5e-6]))
+        spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in acq.recorded]) - p,
+                                axis=1)
+        return acq, spread, s
+
     frames, actions = [], []
-    _run(acq, true, p, depth_gain=0.1, frames=frames, actions=actions,
-         kick=np.array([0.0, 0.0, 5e-6]))
+    acq, spread, s = acquire('point-link solution of 20 configurations', frames, actions)
+    assert acq.stage_axes is true
     assert len(acq.recorded) == 4 and not acq.skipped
     # per configuration: held after convergence, recorded, driven again before the next leg
     seq = [a for a in actions if a in ('depth_axis', 'recorded', 'trajectory')]
@@ -259,11 +270,13 @@ def test_the_depth_axis_is_held_while_the_joints_are_averaged(models):
     left = [abs(r[0]) for r in runs]
     assert min(left) > 1e-6, left                  # depth left at convergence …
     assert max(np.ptp(r) for r in runs) < 1e-12    # … and still while held
-    spread = np.linalg.norm(np.array([true.tcp_position(qi) for qi in acq.recorded]) - p,
-                            axis=1)
+    plain, spread0, _ = acquire('tool fitted to 3 configurations')
+    assert plain.stage_axes is nominal
     print(f'depth left at convergence {np.round(np.array(left) * 1e6, 2).tolist()} µm; '
-          f'records within {spread.max() * 1e9:.1f} nm of the point')
+          f'records within {spread.max() * 1e9:.1f} nm of the point through the point-link '
+          f'stage axes, {spread0.max() * 1e9:.0f} nm through the nominal ones')
     assert spread.max() < 0.05e-6
+    assert spread0.max() > 0.01 * max(left)
 
 
 def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):

@@ -426,13 +426,23 @@ class PointLinkAcquisition:
                 self.phase = 'move'           # the node turns the servo off for each leg
             return None
         if self.phase == 'converge' and self.convergence.averaged:
-            q_mean = self.convergence.record(self.nominal, self.R_base_cam)
+            q_mean = self.convergence.record(self.stage_axes, self.R_base_cam)
             self.convergence_residual = self.convergence.residual()
             self.recorded.append(q_mean)
             self._refine()
             self._next()
             return Action('recorded', q_mean)
         return None
+
+    @property
+    def stage_axes(self) -> KinematicModel:
+        """The model whose stage axes remove a record's residual centring error: the running
+        point-link solution once there is one (it calibrates them), else the nominal model.
+        The nominal axes are 2.2 % off the simulated robot's (j3 tilted by 21 mrad), and
+        along the beam the residual is micrometres (up to ~20 µm with ``hold_depth``): 0.02 µm
+        of image-plane error per µm of depth (a slope of 0.018-0.025 in the records of four
+        experiment runs), 0.0002 through a point-link solution's axes."""
+        return self.model if self.refined.startswith('point-link') else self.nominal
 
     def leg_speed(self) -> float:
         """The revolute speed of the next leg [rad/s]: ``speed`` with the nominal model;
@@ -454,7 +464,8 @@ class PointLinkAcquisition:
         ``refine_after`` configurations are recorded, the full point-link solution once
         there are enough for it. The nominal model's error is dominated by where the object
         sits on the tool (mm); fitting it lets the legs grow from ``max_leg`` to
-        ``max_leg_refined``. The recorded joints never depend on it."""
+        ``max_leg_refined``. The recorded joints depend on it only through its stage axes
+        (``stage_axes``)."""
         n = len(self.recorded)
         if n < max(self.settings.refine_after, 3):     # 3: the tool and p over-determined
             return
