@@ -36,7 +36,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -123,7 +123,8 @@ class CalibrationNode(Node):
                   'this is skipped [s]', lo=1.0, hi=3600.0)
         p.declare('hold_depth', False, 'acquisition: hold the servo\'s depth axis '
                   '(visual_servo use_depth false) while the joints are averaged, so that '
-                  'autofocus/depth_fit measures a still object (needs depth_fit)')
+                  'autofocus/depth_fit measures a still object (needs depth_fit, and the '
+                  'servo\'s use_depth true)')
         p.declare('servo_node', 'visual_servo_node', 'the visual servo\'s node name (in this '
                   'namespace): hold_depth sets its parameter through its set_parameters',
                   read_only=True)
@@ -195,6 +196,8 @@ class CalibrationNode(Node):
         self.cli_stop = self.create_client(Trigger, 'robot/stop')
         self.cli_servo_params = self.create_client(
             SetParameters, f'{self.params["servo_node"]}/set_parameters')
+        self.cli_servo_get = self.create_client(
+            GetParameters, f'{self.params["servo_node"]}/get_parameters')
         self.solving = Background('solve')
         self.state = 'idle'
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
@@ -477,6 +480,18 @@ class CalibrationNode(Node):
                               lambda r: (bool(r.results) and r.results[0].successful,
                                          r.results[0].reason if r.results else 'no result'))
 
+    def _servo_drives_depth(self) -> Iterator:
+        """Whether the servo drives its depth axis (its use_depth parameter): hold_depth
+        holds and restores it only then, never turning on an axis its user turned off."""
+        res = yield from self._call(self.cli_servo_get, GetParameters.Request(names=['use_depth']),
+                                    'servo use_depth', lambda r: (len(r.values) == 1,
+                                                                  'no use_depth'))
+        on = bool(res.values[0].bool_value)
+        if not on:
+            self.get_logger().info('the servo does not drive its depth axis (use_depth false): '
+                                   'hold_depth has nothing to hold')
+        return on
+
     def _wait(self, condition: Callable[[], bool], what: str, servo: bool = True) -> Iterator:
         t_end = self._now() + self.params['step_timeout']
         while not condition():
@@ -537,8 +552,7 @@ class CalibrationNode(Node):
             refine_after=p['refine_after'] or 10 ** 9, recentre_px=p['recentre_px'],
             converge_px=p['converge_px'], depth_tolerance=p['depth_tolerance'],
             converge_frames=p['converge_frames'], average_frames=p['average_frames'],
-            timeout=p['configuration_timeout'],
-            hold_depth=p['hold_depth'] and self.fit_ref is not None)
+            timeout=p['configuration_timeout'])
 
     def _start_recorder(self) -> None:
         bag = self.params['bag_dir']
@@ -665,7 +679,10 @@ class CalibrationNode(Node):
                     yield
             yield from self._prepare(p['set_reference'])
             R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
-            acq = PointLinkAcquisition(self._nominal(), self._settings(), self.q, R)
+            s = self._settings()
+            if p['hold_depth'] and self.fit_ref is not None:
+                s.hold_depth = yield from self._servo_drives_depth()
+            acq = PointLinkAcquisition(self._nominal(), s, self.q, R)
             self.acq = acq
             self.acquisition_start = self.q.copy()
             self.values.update(configurations_total=acq.total, configurations_done=0,
