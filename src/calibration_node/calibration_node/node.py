@@ -614,7 +614,6 @@ class CalibrationNode(Node):
         re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
         s.refine_after, s.max_leg_refined, s.speed, s.speed_refined = 10 ** 9, leg, speed, speed
-        s.hold_depth = False                              # nothing is recorded
         R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
         move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
