@@ -192,3 +192,29 @@ def test_stop_service_halts(robot):
     late = [m for m in joints.messages if t_of(m) > t_stop + 0.05]
     assert all(abs(m.velocity[0]) < 1e-9 for m in late)
     assert late[-1].position[0] < 2e-3
+
+
+def test_ramp_joints_sends_a_lost_command_again(robot, capsys):
+    """The experiments' and tests' motion helper (``steps.ramp_joints``) sends the command
+    again when the joints have not moved: with the drives disabled the driver ignores every
+    command (as it would never see a lost one); enabled while the first is pending, the second
+    moves the robot there."""
+    import threading
+
+    from sem_ros.experiments import ExperimentFailed
+    from sem_ros.experiments.steps import ramp_joints
+    graph, _, joints, *_ = robot
+    assert graph.probe.call('/robot/enable', SetBool, SetBool.Request(data=False)).success
+    q = [2e-5, -1e-5, 0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ExperimentFailed, match='sent 3 times') :
+        ramp_joints(graph, joints, q, duration=0.3, resend_after=0.5, timeout=2.5)
+    assert 'sending it again (2)' in capsys.readouterr().out
+    enable = threading.Timer(0.3, graph.probe.call, ('/robot/enable', SetBool,
+                                                     SetBool.Request(data=True)))
+    enable.start()
+    try:
+        ramp_joints(graph, joints, q, duration=0.3, resend_after=1.0, timeout=10.0)
+    finally:
+        enable.join()
+    assert np.abs(np.array(joints.last.position[:2]) - q[:2]).max() < 0.3e-6
+    assert 'sending it again (1)' in capsys.readouterr().out

@@ -18,6 +18,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from sem_ros.experiments.steps import call as steps_call
+from sem_ros.experiments.steps import ramp_joints
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,31 +36,6 @@ def truth(msg: JointState) -> dict[str, float]:
 def uv(msg: JointState) -> np.ndarray:
     t = truth(msg)
     return np.array([t['object_u'], t['object_v']])
-
-
-def move_joints(graph, joints, q, tol=0.3e-6, timeout=30.0, duration=0.0):
-    """To joints q: a position set-point, or with ``duration`` [s] one timed trajectory from
-    the current joints (the driver interpolates it: a smooth motion). Set-point steps of 1 px
-    every 0.1 s, each crossed in a few ms, lost the cube of the affine IBVS test in 4 of 10
-    runs of an idle machine (double edges in the frames); the trajectory in 2 of 13."""
-    joints.wait_count(1, timeout=30)
-    q = np.asarray(q, dtype=float)
-    if duration > 0:
-        from builtin_interfaces.msg import Duration
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-        topic = '/joint_trajectory_controller/joint_trajectory'
-        graph.probe.wait_for_subscriber(topic)
-        end = JointTrajectoryPoint(positions=list(q), velocities=[0.0] * 6)
-        end.time_from_start = Duration(sec=int(duration),
-                                       nanosec=int(round(duration % 1 * 1e9)))
-        graph.probe.publish(topic, JointTrajectory(joint_names=list(joints.last.name),
-                                                   points=[end]))   # from where it is
-    else:
-        graph.probe.wait_for_subscriber('/position_controller/commands')
-        graph.probe.publish('/position_controller/commands', Float64MultiArray(data=list(q)))
-    joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol)
-                and np.all(np.abs(m.velocity[:3]) < 1e-6), since=len(joints) - 1,
-                timeout=timeout + duration, what=f'joints at {q}')
 
 
 def call(graph, name, srv=Trigger, data=None, retry_on='', patience=30.0):
@@ -130,7 +106,7 @@ def test_center_homography_recentres_from_30_px(graph):
     px = 0.29 / (4000 * 256)                          # pixel size at ×4000, 256 px
     q = np.zeros(6)
     q[0] = 34 * px                                     # j1 moves the object along image x
-    move_joints(graph, joints, q, duration=1.0)
+    ramp_joints(graph, joints, q, duration=1.0)
     tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
             what='the object 30 px off')
     off = uv(tr.last) - ref
@@ -164,7 +140,10 @@ def offset_and_servo(graph, tr, joints, status, label, dq=(30 * PX_1X, 0.0)):
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[:2] = dq
-    move_joints(graph, joints, q, duration=3.0)   # 10 px/s: 0.3 px per optical frame
+    # a smooth trajectory, 10 px/s (0.3 px per optical frame): set-point steps of 1 px every
+    # 0.1 s, each crossed in a few ms, lost the cube of the affine IBVS test in 4 of 10 runs
+    # of an idle machine (double edges in the frames); the trajectory in 2 of 13
+    ramp_joints(graph, joints, q, duration=3.0)
     tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 29, since=len(tr) - 1, timeout=10,
             what='the object 30 px off')
     tr.wait_count(len(tr) + 3, timeout=10)
@@ -264,12 +243,12 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
     print(f'stereo calibration residuals {calib.residual[0] * 1e6:.3f}, '
           f'{calib.residual[1] * 1e6:.3f} µm')
     assert max(calib.residual) < 1e-6
-    move_joints(graph, joints, np.zeros(6))
+    ramp_joints(graph, joints, np.zeros(6))
     refs = [uv(tr.last) for tr in trs]
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[:3] = [45e-6, -50e-6, 40e-6]          # ~30 px in camera 1
-    move_joints(graph, joints, q, duration=1.0)
+    ramp_joints(graph, joints, q, duration=1.0)
     trs[0].wait(lambda m: np.hypot(*(uv(m) - refs[0])) > 29, since=len(trs[0]) - 1,
                 timeout=10, what='the object off in camera 1')
     trs[1].wait_count(len(trs[1]) + 3, timeout=10)
@@ -292,7 +271,7 @@ def test_lost_object_stops_the_robot(graph):
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)
     q[1] = 10 * 0.29 / (4000 * 256)     # 10 px along image y, an axis the wrong yaw reverses
-    move_joints(graph, joints, q)       # (lost within 1 s; from noise alone it took 5-35 s)
+    ramp_joints(graph, joints, q)       # (lost within 1 s; from noise alone it took 5-35 s)
     call(graph, '/visual_servo/enable', SetBool, True)
     lost = status.wait(lambda m: m.message == 'lost', since=len(status) - 1, timeout=60,
                        what='lost')

@@ -159,9 +159,12 @@ class GraphProbe:
     def publisher(self, topic: str, msg_type, qos: QoSProfile | int = 10,
                   match_timeout: float = 5.0):
         """The probe's publisher of ``topic``; a new one is returned once it has matched
-        every subscription the graph already knows of (up to ``match_timeout`` s): published
-        at once, a message went nowhere (a trajectory a test sent right after creating its
-        publisher was never received, the robot's subscription long known to the graph)."""
+        every subscription the graph already knows of (up to ``match_timeout`` s). That is
+        this side of the match only: the subscriber's side matches the new publisher when
+        discovery reaches its process, and a message published before is lost (a trajectory
+        sent right after creating the publisher never arrived, once in a CI run). Create
+        publishers early, or check the command's effect and send it again
+        (``experiments.steps.ramp_joints`` does)."""
         with self._lock:
             pub = self._pubs.get(topic)
             new = pub is None

@@ -118,27 +118,68 @@ def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: i
 
 
 def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 0.1,
-                tol: float = 0.3e-6, timeout: float = 30.0) -> None:
-    """Position set-points from the current joints to q in ``steps`` ramps ``period`` s apart
-    (slow enough for the trackers whatever the machine's load), then until the stages are
-    there and still."""
+                tol: float = 0.3e-6, timeout: float = 30.0, duration: float = 0.0,
+                resend_after: float = 2.0) -> None:
+    """To joints q, then until the stages are there and still: position set-points from the
+    current joints in ``steps`` ramps ``period`` s apart (slow enough for the trackers whatever
+    the machine's load), or with ``duration`` [s] one timed trajectory from where they are
+    (the driver interpolates it: a smooth motion).
+
+    A command can be lost: the probe's publisher matches the driver's subscription at once,
+    the driver's side matches it when discovery reaches it (a trajectory sent right after
+    creating the publisher never arrived, once in a CI run of the suite). So when the joints
+    have not moved ``resend_after`` s after the motion should have started, the final command
+    is sent again (twice at most; harmless if the first was only late: it is the same end)."""
     from std_msgs.msg import Float64MultiArray
 
-    graph.probe.wait_for_subscriber('/position_controller/commands', timeout=30)
+    topic = '/joint_trajectory_controller/joint_trajectory' if duration > 0 else \
+        '/position_controller/commands'
+    graph.probe.wait_for_subscriber(topic, timeout=30)
+    joints.wait_count(1, timeout=30)
     q = np.asarray(q, dtype=float)
     q0 = np.array(joints.last.position)
+
+    def send(qk) -> None:
+        if duration > 0:
+            from builtin_interfaces.msg import Duration
+            from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+            end = JointTrajectoryPoint(positions=[float(v) for v in qk],
+                                       velocities=[0.0] * len(qk))
+            end.time_from_start = Duration(sec=int(duration),
+                                           nanosec=int(round(duration % 1 * 1e9)))
+            graph.probe.publish(topic, JointTrajectory(joint_names=list(joints.last.name),
+                                                       points=[end]))
+        else:
+            graph.probe.publish(topic, Float64MultiArray(data=[float(v) for v in qk]))
+
+    since = len(joints) - 1
     for k in range(1, steps + 1):
-        qk = q0 + (q - q0) * k / steps
-        graph.probe.publish('/position_controller/commands',
-                            Float64MultiArray(data=[float(v) for v in qk]))
+        send(q0 + (q - q0) * k / steps)
         if k < steps:
             time.sleep(period)
-    try:
-        joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol) and
-                    np.all(np.abs(m.velocity[:3]) < 1e-6), since=len(joints) - 1,
-                    timeout=timeout, what=f'joints at {q.tolist()}')
-    except WaitTimeout as exc:
-        raise ExperimentFailed(str(exc)) from None
+    t_end = time.monotonic() + timeout + duration
+    resent = 0
+    what = f'joints at {q.tolist()}'
+    while True:
+        check = min(t_end, time.monotonic() + duration + resend_after) if resent < 2 else t_end
+        try:
+            joints.wait(lambda m: np.all(np.abs(np.array(m.position[:3]) - q[:3]) < tol) and
+                        np.all(np.abs(m.velocity[:3]) < 1e-6), since=since,
+                        timeout=max(check - time.monotonic(), 0.0), what=what)
+            return
+        except WaitTimeout as exc:
+            if time.monotonic() >= t_end:
+                raise ExperimentFailed(f'{exc}; the command was sent {resent + 1} times') \
+                    from None
+        since = len(joints) - 1
+        # the stages (what the wait is about; the revolute encoders read a few µrad of noise)
+        if resent < 2 and np.all(np.abs(np.array(joints.last.position[:3]) - q0[:3]) < tol):
+            resent += 1
+            print(f'ramp_joints: the joints have not moved toward {q.tolist()}: sending it '
+                  f'again ({resent})', flush=True)
+            send(q)
+        else:
+            resent = 2              # moving: only the time limit is left
 
 
 def servo_ready(truths: list[Inbox], status: Inbox, frames: int = 40) -> None:
