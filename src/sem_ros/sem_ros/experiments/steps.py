@@ -125,11 +125,12 @@ def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 
     the machine's load), or with ``duration`` [s] one timed trajectory from where they are
     (the driver interpolates it: a smooth motion).
 
-    A command can be lost: the probe's publisher matches the driver's subscription at once,
-    the driver's side matches it when discovery reaches it (a trajectory sent right after
-    creating the publisher never arrived, once in a CI run of the suite). So when the joints
-    have not moved ``resend_after`` s after the motion should have started, the final command
-    is sent again (twice at most; harmless if the first was only late: it is the same end)."""
+    A command can be lost: a trajectory sent right after the probe's publisher was created
+    never moved the robot, once in a CI run of the suite (most likely the driver's side had
+    not matched the new publisher yet; 160 such publishes on this machine, idle and loaded,
+    all arrived). So when the stages have not moved ``resend_after`` s after the motion
+    should have started, the final command is sent again (twice at most; harmless if the
+    first was only late: it is the same end)."""
     from std_msgs.msg import Float64MultiArray
 
     topic = '/joint_trajectory_controller/joint_trajectory' if duration > 0 else \
@@ -169,8 +170,9 @@ def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 
             return
         except WaitTimeout as exc:
             if time.monotonic() >= t_end:
-                raise ExperimentFailed(f'{exc}; the command was sent {resent + 1} times') \
-                    from None
+                last = np.array(joints.last.position[:3])
+                raise ExperimentFailed(f'{exc}; the command was sent {resent + 1} times; '
+                                       f'the stages at {last.tolist()}') from None
         since = len(joints) - 1
         # the stages (what the wait is about; the revolute encoders read a few µrad of noise)
         if resent < 2 and np.all(np.abs(np.array(joints.last.position[:3]) - q0[:3]) < tol):
