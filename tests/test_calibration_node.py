@@ -53,7 +53,7 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
-    """18 configurations over half the paper's ranges at real-time factor 4 (3 frames to
+    """18 configurations over half the paper's ranges at real-time factor 8 (3 frames to
     converge, 10 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
     better than the nominal one in open loop over the full ranges (against the simulator's
     truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
@@ -69,7 +69,11 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     experiment (≈ 4° of the rotation stage instead of ≈ 9°), so the first legs, driven by the
     nominal model, keep the sphere in view and each configuration takes ≈ 7 s instead of ≈ 20 s.
     The solution still extrapolates to the full ranges (3-8 µm in a ROS-free probe of 16
-    configurations with 0.2 µm / 1.5 µm noise, against 892 µm nominal)."""
+    configurations with 0.2 µm / 1.5 µm noise, against 892 µm nominal).
+
+    Factor 8 rather than 4: the test took 89 and 93 s instead of 158 s, the calibrated open
+    loop 6.45 and 9.36 µm instead of 3.35 µm (2026-12-18): still below a tenth of the nominal
+    model's 892.7 µm."""
     from calibration_node.point_link import load_dataset
     from sem_core.bag import BagReader
     from sem_ros.experiments.calibration import (
@@ -83,7 +87,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     )
 
     half = [float(r) / 2 for r in PAPER_RANGES]
-    st = start_graph(graph, tmp_path, 19, 4.0, extra={'calibration_node': [
+    st = start_graph(graph, tmp_path, 19, 8.0, extra={'calibration_node': [
         '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=10',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
