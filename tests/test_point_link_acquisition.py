@@ -228,7 +228,7 @@ def test_the_depth_axis_is_held_while_the_joints_are_averaged(models):
     a slow depth axis (0.1 of the gain) leaves tens of micrometres at convergence. The legs
     run by the true model; the records' correction goes through the nominal stage axes
     (2.2 % off) until the running model is a point-link solution, then through its axes
-    (here the true ones)."""
+    (here the true ones), and so does every earlier record's again."""
     nominal, true = models
     start = np.zeros(6)
     p = true.tcp_position(start)
@@ -277,6 +277,13 @@ def test_the_depth_axis_is_held_while_the_joints_are_averaged(models):
           f'stage axes, {spread0.max() * 1e9:.0f} nm through the nominal ones')
     assert spread.max() < 0.05e-6
     assert spread0.max() > 0.01 * max(left)
+    # a point-link solution found later centres the earlier records again through its axes
+    plain.model, plain.refined = true, 'point-link solution of 20 configurations'
+    plain.recentre_records()
+    again = np.linalg.norm(np.array([true.tcp_position(qi) for qi in plain.recorded]) - p,
+                           axis=1)
+    print(f'centred again through the point-link axes: within {again.max() * 1e9:.1f} nm')
+    assert again.max() < 0.05e-6
 
 
 def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):

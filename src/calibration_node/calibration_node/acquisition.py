@@ -272,15 +272,9 @@ class Convergence:
             self.measured.append(float(depth))                      # depth, not per frame)
 
     def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
-        """The averaged joints, with the averaged residual centring error removed through
-        the model's stage axes: q_p − A⁻¹ ⁰R_c ē (the TCP was at the fixed point plus
-        ⁰R_c ē). The stage axes' error is second order here (ē is µm)."""
-        q = np.mean(self.samples, axis=0)
-        e = self.residual()
-        _, A = model.prismatic_map(q)
-        out = q.copy()
-        out[:3] -= np.linalg.solve(A, np.asarray(R_base_cam, dtype=float) @ e)
-        return out
+        """The averaged joints with the averaged residual centring error removed through
+        the model's stage axes (``centred``)."""
+        return centred(np.mean(self.samples, axis=0), self.residual(), model, R_base_cam)
 
     def residual(self) -> np.ndarray:
         """Mean camera-frame error over the collected frames [m]; its depth, when better
@@ -293,6 +287,16 @@ class Convergence:
         if self.measured:
             e[2] = despiked_last(self.measured)
         return np.where(np.isfinite(e), e, 0.0)
+
+
+def centred(q, e, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
+    """Joints q at which the TCP was off the fixed point by ``e`` in the camera frame [m]
+    (⁰R_c e in the base), moved through the model's stage axes to where it would have been
+    at the point: q_p − A⁻¹ ⁰R_c e. The axes' error enters as a fraction of e (e is µm)."""
+    q = np.array(q, dtype=float)
+    _, A = model.prismatic_map(q)
+    q[:3] -= np.linalg.solve(A, np.asarray(R_base_cam, dtype=float) @ np.asarray(e, float))
+    return q
 
 
 def despiked_last(values, k: float = 3.0) -> float:
@@ -320,7 +324,9 @@ class PointLinkAcquisition:
     start: np.ndarray                       # joints at the start
     R_base_cam: np.ndarray = field(default_factory=lambda: np.eye(3))
     design: np.ndarray | None = None        # (n, 3) revolute angles; None: the settings' design
-    recorded: list[np.ndarray] = field(default_factory=list)
+    recorded: list[np.ndarray] = field(default_factory=list)   # the data set's joints
+    # per record: its averaged joints and its residual centring error (camera frame) [m]
+    averaged: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
     index: int = 0
     phase: str = 'move'                     # move, travel, recentre, converge, done
@@ -426,13 +432,25 @@ class PointLinkAcquisition:
                 self.phase = 'move'           # the node turns the servo off for each leg
             return None
         if self.phase == 'converge' and self.convergence.averaged:
-            q_mean = self.convergence.record(self.stage_axes, self.R_base_cam)
-            self.convergence_residual = self.convergence.residual()
-            self.recorded.append(q_mean)
+            c = self.convergence
+            self.convergence_residual = c.residual()
+            self.averaged.append((np.mean(c.samples, axis=0), self.convergence_residual))
+            self.recorded.append(c.record(self.stage_axes, self.R_base_cam))
             self._refine()
+            self.recentre_records()
             self._next()
-            return Action('recorded', q_mean)
+            return Action('recorded', self.recorded[-1])
         return None
+
+    def recentre_records(self) -> None:
+        """Every record centred again through the current ``stage_axes`` (from its averaged
+        joints and residual, ``centred``) once they are a point-link solution's: the records
+        made before the first one went through the nominal axes. Each solution is fitted to
+        the records centred through the previous one's axes, whose error on a record is a
+        fraction of its residual: the records converge with the solution."""
+        if self.stage_axes is not self.nominal:
+            self.recorded = [centred(q, e, self.stage_axes, self.R_base_cam)
+                             for q, e in self.averaged]
 
     @property
     def stage_axes(self) -> KinematicModel:
@@ -441,7 +459,8 @@ class PointLinkAcquisition:
         The nominal axes are 2.2 % off the simulated robot's (j3 tilted by 21 mrad), and
         along the beam the residual is micrometres (up to ~20 µm with ``hold_depth``): 0.02 µm
         of image-plane error per µm of depth (a slope of 0.018-0.025 in the records of four
-        experiment runs), 0.0002 through a point-link solution's axes."""
+        experiment runs), 0.0002 through a point-link solution's axes; the earlier records
+        are centred again through them (``recentre_records``)."""
         return self.model if self.refined.startswith('point-link') else self.nominal
 
     def leg_speed(self) -> float:
