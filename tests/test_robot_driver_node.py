@@ -206,7 +206,7 @@ def test_ramp_joints_sends_a_lost_command_again(robot, capsys):
     graph, _, joints, *_ = robot
     assert graph.probe.call('/robot/enable', SetBool, SetBool.Request(data=False)).success
     q = [2e-5, -1e-5, 0.0, 0.0, 0.0, 0.0]
-    with pytest.raises(ExperimentFailed, match='sent 3 times') :
+    with pytest.raises(ExperimentFailed, match='sent 3 times'):
         ramp_joints(graph, joints, q, duration=0.3, resend_after=0.5, timeout=2.5)
     assert 'sending it again (2)' in capsys.readouterr().out
     enable = threading.Timer(0.3, graph.probe.call, ('/robot/enable', SetBool,

@@ -162,7 +162,7 @@ class GraphProbe:
         every subscription the graph already knows of (up to ``match_timeout`` s). That is
         this side of the match only: the subscriber's side matches the new publisher when
         discovery reaches its process, and a message published before is lost (a trajectory
-        sent right after creating the publisher never arrived, once in a CI run). Create
+        sent right after creating the publisher never arrived, twice in a suite). Create
         publishers early, or check the command's effect and send it again
         (``experiments.steps.ramp_joints`` does)."""
         with self._lock:

@@ -126,11 +126,11 @@ def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 
     (the driver interpolates it: a smooth motion).
 
     A command can be lost: a trajectory sent right after the probe's publisher was created
-    never moved the robot, once in a CI run of the suite (most likely the driver's side had
-    not matched the new publisher yet; 160 such publishes on this machine, idle and loaded,
-    all arrived). So when the stages have not moved ``resend_after`` s after the motion
-    should have started, the final command is sent again (twice at most; harmless if the
-    first was only late: it is the same end)."""
+    never moved the robot, twice in the stereo PBVS test (a fresh clone's suite, then a CI
+    run; most likely the driver's side had not matched the new publisher yet; 160 such
+    publishes on this machine, idle and loaded, all arrived). So when the stages have not
+    moved ``resend_after`` s after the motion should have started, the final command is sent
+    again (twice at most; harmless if the first was only late: it is the same end)."""
     from std_msgs.msg import Float64MultiArray
 
     topic = '/joint_trajectory_controller/joint_trajectory' if duration > 0 else \
