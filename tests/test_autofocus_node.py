@@ -163,9 +163,10 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
     assert moved == pytest.approx(100e-6, abs=5e-6)
     assert len(fit) > 1.4 * len(est)          # the skipped frames are samples of the fit
     # The fit assumes a still object (what the calibration records): its 10 samples span
-    # ~2.2 s here (4.4-4.7 fits per s), 11 µm of this motion. Moving, it was 4.5, 4.5, 6.2 µm r.m.s. in three runs and 7.0 in a
-    # fresh clone's suite (2026-12-18), against DOF/4 = 6.55 µm; judged against the mean truth
-    # of its window instead of its last frame's it was no better (5.0, 5.0, 7.0 µm): not lag.
+    # ~2.2 s here (4.4-4.7 fits per s), 11 µm of this motion. Moving, it was 4.5, 4.5 and
+    # 6.2 µm r.m.s. in three runs and 7.0 in a fresh clone's suite (2026-12-18), against
+    # DOF/4 = 6.55 µm; judged against the mean truth of its window instead of its last
+    # frame's it was no better (5.0, 5.0, 7.0 µm): not lag.
     assert fit_rms < dof / 3
     assert np.sqrt(np.mean(depth_err ** 2)) < dof / 4
     assert np.abs(depth_err).max() < 0.6 * dof
