@@ -111,6 +111,9 @@ def test_tracking_follows_the_object_moved_along_the_beam(graph):
     status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
     depth = graph.probe.subscribe('/autofocus/depth', Range)
     fits = graph.probe.subscribe('/autofocus/depth_fit', Range)
+    # the probe's publisher before the driver: matched both ways by the time it is used (one
+    # created just before its only message can lose it: GraphProbe.publisher)
+    graph.probe.publisher('/joint_trajectory_controller/joint_trajectory', JointTrajectory)
     graph.start_node('robot_driver_node')
     # 512² at 720 ns: 5 frames/s, the calibration paper's tracking rates (1–5 Hz).
     graph.start_node('sem_camera_node', '-p', 'scene:=sphere', '-p', 'magnification:=8300.0',

@@ -34,6 +34,11 @@ def robot(graph):
     true = graph.probe.subscribe('/sim/joint_states', JointState)
     tcp = graph.probe.subscribe('/sim/tcp_pose', PoseStamped)
     rosout = graph.probe.subscribe('/rosout', Log)
+    # the probe's command publishers before the driver: matched both ways by the time the tests
+    # use them (one created just before its only message can lose it: GraphProbe.publisher)
+    for topic, cls in ((VEL, Float64MultiArray), (POS, Float64MultiArray),
+                       (TRAJ, JointTrajectory)):
+        graph.probe.publisher(topic, cls)
     proc = graph.start_node('robot_driver_node')
     joints.wait_count(20, timeout=30)
     for topic in (VEL, POS, TRAJ):

@@ -15,6 +15,7 @@ pytestmark = pytest.mark.graph
 def test_frames_and_working_distance_through_the_demo_microscope(graph):
     image = graph.probe.subscribe('/sem/image', Image)
     state = graph.probe.subscribe('/sem/state', JointState)
+    graph.probe.publisher('/sem/working_distance_cmd', Float64)     # matched when it is used
     proc = graph.start_node('sem_camera_node', '-p', 'backend:=fibsem', '-p', 'width:=128',
                             '-p', 'height:=96', '-p', 'dwell_time:=1e-7',
                             '-p', 'magnification:=5000.0')
