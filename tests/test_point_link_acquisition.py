@@ -19,6 +19,7 @@ from calibration_node.acquisition import (
     AcquisitionSettings,
     Convergence,
     PointLinkAcquisition,
+    centred,
     compensate_backlash,
     design_orientations,
     despiked_last,
@@ -101,7 +102,7 @@ def test_convergence_needs_consecutive_good_frames_and_corrects_the_record(model
     for _ in range(4):
         c.frame(0.3, e, q)
     assert c.averaged
-    rec = c.record(nominal, R_CAM)
+    rec = centred(np.mean(c.samples, axis=0), c.residual(), nominal, R_CAM)
     # the model's TCP at the record is where the TCP was minus its measured offset
     assert np.linalg.norm(nominal.tcp_position(rec) - (nominal.tcp_position(q) - R_CAM @ e)) \
         < 1e-12

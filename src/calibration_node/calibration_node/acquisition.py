@@ -17,7 +17,7 @@ later legs can be longer, and faster as far as the object's drift in the image o
 legs allows (``leg_speed``). A configuration that does not get there within ``timeout`` (ROS
 seconds, from its first leg) is skipped and counted, never recorded. The recorded joints are
 corrected by the mean residual centring error measured over the averaged frames
-(``Convergence.record``).
+(``centred``).
 
 Design (``design_orientations``): a Lissajous path through the paper's ranges (default) or
 a Latin hypercube in nearest-neighbour order; the nominal model's error grows with the
@@ -271,11 +271,6 @@ class Convergence:
                 not self.measured or depth != self.measured[-1]):   # a new fit (one per
             self.measured.append(float(depth))                      # depth, not per frame)
 
-    def record(self, model: KinematicModel, R_base_cam: np.ndarray) -> np.ndarray:
-        """The averaged joints with the averaged residual centring error removed through
-        the model's stage axes (``centred``)."""
-        return centred(np.mean(self.samples, axis=0), self.residual(), model, R_base_cam)
-
     def residual(self) -> np.ndarray:
         """Mean camera-frame error over the collected frames [m]; its depth, when better
         measurements were given, is the last one (a fit over the recent samples: the window
@@ -432,10 +427,11 @@ class PointLinkAcquisition:
                 self.phase = 'move'           # the node turns the servo off for each leg
             return None
         if self.phase == 'converge' and self.convergence.averaged:
-            c = self.convergence
-            self.convergence_residual = c.residual()
-            self.averaged.append((np.mean(c.samples, axis=0), self.convergence_residual))
-            self.recorded.append(c.record(self.stage_axes, self.R_base_cam))
+            q_mean = np.mean(self.convergence.samples, axis=0)
+            self.convergence_residual = self.convergence.residual()
+            self.averaged.append((q_mean, self.convergence_residual))
+            self.recorded.append(centred(q_mean, self.convergence_residual, self.stage_axes,
+                                         self.R_base_cam))
             self._refine()
             self.recentre_records()
             self._next()

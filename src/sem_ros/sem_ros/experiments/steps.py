@@ -131,7 +131,9 @@ def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 
     publishes on this machine, idle and loaded, all arrived). So when the stages have not
     moved ``resend_after`` s after the motion should have started, the final command is sent
     again (twice at most; harmless if the first was only late: it is the same end)."""
+    from builtin_interfaces.msg import Duration
     from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     topic = '/joint_trajectory_controller/joint_trajectory' if duration > 0 else \
         '/position_controller/commands'
@@ -142,8 +144,6 @@ def ramp_joints(graph: Graph, joints: Inbox, q, steps: int = 1, period: float = 
 
     def send(qk) -> None:
         if duration > 0:
-            from builtin_interfaces.msg import Duration
-            from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
             end = JointTrajectoryPoint(positions=[float(v) for v in qk],
                                        velocities=[0.0] * len(qk))
             end.time_from_start = Duration(sec=int(duration),
