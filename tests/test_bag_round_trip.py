@@ -157,3 +157,22 @@ def test_record_read_replay(graph, tmp_path, venv_python):
               f'{len(pairs)} gaps within 10 % or 2 ms; median |error| {median_err * 1e3:.2f} ms')
         assert abs(span - 1.0 / rate) < 0.025
         assert median_err <= 0.001
+
+
+def test_record_stopped_as_soon_as_its_bag_exists(graph, tmp_path):
+    """The calibration node waits for its recorder's bag directory before it stops it (a cancel
+    right after acquire): from that moment a SIGINT finalises the bag and exits 0 (the bag
+    holds at most what the graph's housekeeping topics carried meanwhile)."""
+    bag_dir = tmp_path / 'bag'
+    recorder = graph.start_script('record.sh', str(bag_dir), name='recorder')
+    t_end = time.monotonic() + 60.0
+    while not bag_dir.is_dir():
+        assert recorder.running() and time.monotonic() < t_end, recorder.log_text()
+        time.sleep(0.001)
+    recorder.signal(signal.SIGINT)
+    assert recorder.wait(10) == 0, recorder.log_text()
+    assert (bag_dir / 'metadata.yaml').is_file()
+    with BagReader(bag_dir) as reader:
+        counts = {t.name: t.count for t in reader.topics()}
+        assert set(counts) <= {'/rosout', '/parameter_events'}, counts
+        assert sum(1 for _ in reader.messages()) == sum(counts.values())

@@ -51,6 +51,32 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     assert not bad.success and 'No such file' in bad.message
 
 
+def test_a_cancel_right_after_acquire_keeps_its_bag(graph, tmp_path):
+    """/calibration/cancel within a second of /calibration/acquire: the recorder the acquire
+    started is still importing Python then, and a SIGINT there killed it without a bag; the
+    node now waits for the bag's directory before it stops the recorder."""
+    status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
+    joints = graph.probe.publisher('/joint_states', JointState)
+    graph.start_node('calibration_node', '-p', f'bag_dir:={tmp_path / "bag"}',
+                     '-p', f'dataset_file:={tmp_path / "d.csv"}', name='calibration')
+    status.wait(timeout=30)
+    msg = JointState(name=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'], position=[0.0] * 6)
+    t_end = time.monotonic() + 30.0
+    while True:                                     # until the node has joint_states
+        joints.publish(msg)
+        res = graph.probe.call('/calibration/acquire', Trigger)
+        if res.success or 'joint_states' not in res.message:
+            break
+        assert time.monotonic() < t_end, res.message
+        time.sleep(0.2)
+    assert res.success, res.message
+    res = graph.probe.call('/calibration/cancel', Trigger, timeout=30.0)
+    assert res.success and res.message == 'acquiring cancelled', res.message
+    assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), \
+        (tmp_path / 'bag.log').read_text() if (tmp_path / 'bag.log').exists() else 'no log'
+    assert 'the recorder exited' not in graph.processes.processes[-1].log_text()
+
+
 @pytest.mark.timeout(720)
 def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path):
     """18 configurations over half the paper's ranges at real-time factor 8 (3 frames to

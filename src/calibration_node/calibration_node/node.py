@@ -31,6 +31,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -219,6 +220,7 @@ class CalibrationNode(Node):
         self.convergence: Convergence | None = None
         self.run: ValidationRun | None = None
         self.recorder: ManagedProcess | None = None
+        self.recorder_bag: Path | None = None
         self.values = dict(configurations_done=0, configurations_total=p['n_configurations'],
                            skipped=0, residual_px=math.nan, depth_error=math.nan,
                            rms_residual=math.nan, max_open_loop_error=math.nan,
@@ -565,19 +567,26 @@ class CalibrationNode(Node):
             argv += ['--ros-args', '-p', 'use_sim_time:=true']
         self.recorder = ManagedProcess('recorder', argv,
                                        bag.parent / f'{bag.name}.log', cwd=root).start()
+        self.recorder_bag = bag
         self.get_logger().info(f'recording the acquisition into {bag}')
 
     def _stop_recorder(self) -> None:
         rec, self.recorder = self.recorder, None
         if rec is None:
             return
+        # A recorder still importing would die of the SIGINT and leave no bag: it takes
+        # signals from when its bag directory exists (a cancel right after acquire)
+        bag = self.recorder_bag
+        t_end = time.monotonic() + 10.0
+        while rec.running() and not bag.is_dir() and time.monotonic() < t_end:
+            time.sleep(0.05)
         rec.signal(signal.SIGINT)
         code = rec.wait(10.0)
         if code != 0:
             rec.stop()
             self.get_logger().error(f'the recorder exited with {code}; see {rec.log_path}')
         else:
-            self.get_logger().info(f'bag closed: {self.params["bag_dir"]}')
+            self.get_logger().info(f'bag closed: {bag}')
 
     def _reference(self, attempts: int = 5) -> Iterator:
         """The servo's reference on the current frame; retried on later frames (a frame

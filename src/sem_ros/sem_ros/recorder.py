@@ -5,8 +5,9 @@ Messages are stored as the CDR bytes received, stamped with the node's clock at 
 time when ``use_sim_time`` is set, like ``ros2 bag record --use-sim-time``: what comes before
 the first ``/clock`` is written with its time), under the type name
 and RIHS01 type-description hash their publishers announce. SIGINT or SIGTERM: the recorder
-takes what is already queued, finalises the bag (metadata.yaml included) and exits 0. A bad
-output directory is one error line and exit code 2.
+takes what is already queued, finalises the bag (metadata.yaml included) and exits 0; it does
+so from the moment the bag's directory exists (a signal before, while Python still imports,
+ends it without a bag). A bad output directory is one error line and exit code 2.
 """
 
 from __future__ import annotations
@@ -160,13 +161,13 @@ def drain(executor, node: Recorder, quiet_s: float = 0.15, limit_s: float = 1.5)
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     args = parse_args(remove_ros_args(argv)[1:])
+    stop = install_stop_handlers()      # before the bag directory exists: see the docstring
     try:
         writer = BagWriter(args.output)
         writer.open()
     except BagError as exc:
         print(f'sem_record: error: {exc}', file=sys.stderr)
         return 2
-    stop = install_stop_handlers()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = Recorder(writer, args.topics)
     executor = EventsExecutor()
