@@ -146,6 +146,11 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
                                request).values[0].bool_value:
         assert time.monotonic() < t_end, 'the servo\'s depth axis is still held'
         time.sleep(0.1)
+    # while the servo's depth axis is held its error reads 0: the status shows the depth
+    # measured for the record instead
+    shown = [number(m, 'depth_error') for m in cal.messages[cal.messages.index(started):]
+             if m.message.startswith('acquiring')]
+    assert shown and not any(v == 0.0 for v in shown), shown
     done = int(number(end, 'configurations_done'))
     print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')
     assert done >= 16, done                            # the solver needs > 15

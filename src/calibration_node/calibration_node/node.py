@@ -310,7 +310,12 @@ class CalibrationNode(Node):
             self.acq.servo_frame(err_px, err, self.stage, depth)
         if self.convergence is not None:
             self.convergence.frame(err_px, err, self.stage, depth)
-        self.values.update(residual_px=err_px, depth_error=float(err[2]))
+        shown = float(err[2])
+        if self.acq is not None and not self.acq.depth_axis:
+            # the servo's depth axis is held (its error then reads 0): show the depth measured
+            # for the record instead, NaN when there is none
+            shown = math.nan if depth is None else float(depth)
+        self.values.update(residual_px=err_px, depth_error=shown)
 
     def _object(self, msg: PointStamped) -> None:
         if self.run is not None and math.isfinite(self.pixel_size):

@@ -143,10 +143,11 @@ def acquire(graph, st, say) -> dict:
         done = int(float(v.get('configurations_done', 0)))
         if done != shown['done'] or time.monotonic() - shown['t'] > 15:
             shown.update(done=done, t=time.monotonic())
+            depth = number(m, 'depth_error')
             say(f'acquisition: {done}/{v.get("configurations_total")} configurations, '
                 f'{v.get("skipped", 0)} skipped; {v.get("phase", m.message)}; error '
-                f'{number(m, "residual_px"):.2f} px, depth {number(m, "depth_error") * 1e6:+.1f}'
-                f' µm')
+                f'{number(m, "residual_px"):.2f} px, depth '
+                + (f'{depth * 1e6:+.1f} µm' if math.isfinite(depth) else 'not measured'))
 
     started = wait_state(cal, lambda m: m.message.startswith('acquiring'), 60, 'acquisition '
                          'start', n0)
