@@ -6,10 +6,11 @@ frame is rendered with the robot's pose at mid-frame, the command computed from 
 at the end of the frame (one frame of latency, as over ROS). The simulator's truth (the true
 image position of the TCP) is the reference. Paper figures are printed beside ours.
 
-  .venv/bin/python benchmarks/visual_servo.py [--quick] [--only NAME ...]
+  .venv/bin/python benchmarks/visual_servo.py [--quick] [--only NAME ...] [--calibrated MODEL.yaml]
 
 Sections: calibration (affine camera, circles vs squares), micropositioning (Table III),
-tracking (Tables IV-V), pbvs (stereo paper Table V), centring (rotation 75°, 20 µm jump),
+tracking (Tables IV-V), pbvs (stereo paper Table V), centring (rotation 75° with the nominal,
+a point-link-calibrated and the true model, `--calibrated MODEL.yaml` for one's own; 20 µm jump),
 compute (KLT + RANSAC per frame at 512², 100 features; image-to-command latency).
 """
 
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from calibration_node.point_link import PointLinkSolver, open_loop_error, synthetic_dataset
 from robot_driver_node.backends.base import JointLimits
 from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
@@ -388,7 +390,7 @@ def _centre_step(rig, cam, tracker, law, extra=None):
     return res, tr, t, px, ''
 
 
-def section_centring(quick):
+def section_centring(quick, calibrated: Path | None = None):
     print('\n## Centring by homography on the SEM (sphere, 256², gain 5 /s, use_depth off, '
           'truth): re-centring after a 20 µm jump; centring while the rotation stage turns 75°')
     rig, cam, tracker, law, ref = _centring_rig(4000.0)
@@ -411,11 +413,22 @@ def section_centring(quick):
           + (f'{within:.2f} s' if within is not None else f'— not reached ({reason})'))
     # The rotation stage turns 75° (−37.5° → +37.5°); the TCP, ~6 mm from its axis, sweeps
     # millimetres. The stages follow by feed-forward through a kinematic model plus the image
-    # feedback: the nominal model, and the true one (what a perfect calibration gives).
+    # feedback: the nominal model, a point-link calibration of the robot, and the true model
+    # (what a perfect calibration gives).
     seconds = 30.0 if quick else 60.0
-    for label, model_name in (('nominal model', 'nominal'), ('true model', 'true')):
+    if calibrated is None:
+        data = synthetic_dataset(rig.true, 50, seed=7, xy_noise=0.2e-6, z_noise=0.5e-6)
+        calibrated = PointLinkSolver(rig.nominal).solve(data, folds=0).model
+        source = ('point-link calibration of 50 synthetic records (0.2 µm image-plane, 0.5 µm '
+                  'depth noise, as the experiment\'s records)')
+    else:
+        calibrated, source = KinematicModel.load(calibrated), str(calibrated)
+    print(f'- the calibrated model: {source}; its open-loop error over 40 orientations '
+          f'{open_loop_error(calibrated, rig.true) * 1e6:.2f} µm (nominal '
+          f'{open_loop_error(rig.nominal, rig.true) * 1e6:.1f} µm)')
+    for label, model in (('nominal model', rig.nominal), ('calibrated model', calibrated),
+                         ('true model', rig.true)):
         rig, cam, tracker, law, ref = _centring_rig(ROT_MAG)
-        model = rig.nominal if model_name == 'nominal' else rig.true
         law.model = model
         q = rig.q()
         p0 = rig.true.tcp_position(q)
@@ -488,6 +501,10 @@ def section_compute(quick):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='shorter runs')
+    ap.add_argument('--calibrated', type=Path, default=None,
+                    help='centring: the calibrated model to feed forward (e.g. an experiment\'s '
+                         'robot_calibrated.yaml); default: a point-link solve of synthetic '
+                         'records')
     ap.add_argument('--only', nargs='*', default=None,
                     choices=['calibration', 'micropositioning', 'tracking', 'pbvs',
                              'centring', 'compute'])
@@ -507,7 +524,7 @@ def main(argv=None) -> int:
     if 'pbvs' in want:
         section_pbvs(a.quick)
     if 'centring' in want:
-        section_centring(a.quick)
+        section_centring(a.quick, a.calibrated)
     if 'compute' in want:
         section_compute(a.quick)
     print(f'\n(total {time.perf_counter() - t0:.0f} s)')
