@@ -191,7 +191,9 @@ def ibvs_run(cfg: dict, J_cal: np.ndarray, mode: str, shape: str, duration: floa
         law = OptimalIbvs(J_cal[:, :2], [0, 1], Q, L, UNIT)
     else:   # the nominal optics (pixel size) without any axis knowledge: 20 % off, no rotation
         J0 = np.eye(2) * 0.8 / cam.pixel_size(w)
-        law = OptimalIbvs(J0, [0, 1], Q, L, UNIT, RlsJacobian(J0, 0.95, 1e12))
+        law = OptimalIbvs(J0, [0, 1], Q, L, UNIT, RlsJacobian(
+            J0, float(_SERVO['rls_forgetting']), float(_SERVO['rls_p0']),
+            np.array(_SERVO['backlash'], dtype=float)[:2]))
     T = cam.frame_period(w, h, 180e-9)
     t0 = t
     rows = []

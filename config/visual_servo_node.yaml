@@ -19,6 +19,8 @@
     initial_jacobian: [0.0]
     rls_forgetting: 0.95
     rls_p0: 1.0e12
+    # the stages' play (the robot's datasheet; here the simulated robot's default backlash)
+    backlash: [2.0e-6, 2.0e-6, 2.0e-6, 0.0, 0.0, 0.0]
     object_centre: [-1.0, -1.0]
     feature_radius: 100.0
     max_features: 100

@@ -8,8 +8,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
+from robot_driver_node.backends.base import JointLimits
+from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
+from sem_core.kinematics import KinematicModel
 from visual_servo_node.acquisition import StageWalk
 from visual_servo_node.calibration_jobs import stereo_path
 from visual_servo_node.control import (
@@ -19,6 +23,7 @@ from visual_servo_node.control import (
     clamp,
     optimal_control,
 )
+from visual_servo_node.servo import OptimalIbvs
 from visual_servo_node.tracking import HomographyTracker
 from visual_servo_node.trajectories import SHAPES, target_at
 
@@ -81,6 +86,51 @@ def test_rls_learns_the_jacobian_and_accounts_for_a_moving_target():
         f = J_true @ theta + [320.0, 240.0]
         J = rls.update(theta, f - target, target, t)
     np.testing.assert_allclose(J, J_true, rtol=0.02)
+
+
+def _uncalibrated_step(play, seed: int) -> float:
+    """50 px of step on a camera of 0.566 µm pixels (the SEM at ×1000) by the uncalibrated
+    law from a Jacobian 20 % too small, on the simulated robot (its dynamics, encoders on the
+    drives, 2 µm of play on the stages); the frame shows the stages at mid-frame, the command
+    is applied at its end. The image error after 2.5 s [px]."""
+    root = Path(__file__).resolve().parents[1]
+    drv = yaml.safe_load((root / 'config' / 'robot_driver_node.yaml').read_text())[
+        '/**']['ros__parameters']
+    lim = JointLimits(*(np.array(drv[k]) for k in (
+        'position_min', 'position_max', 'continuous', 'max_velocity', 'max_acceleration')))
+    robot = SimRobot(KinematicModel.load(root / 'config' / 'robot_true.yaml'),
+                     SimRobotConfig(lim, seed=seed))
+    rng = np.random.default_rng(seed)
+    J_true = np.eye(2) / 0.566e-6
+    J0 = 0.8 * J_true
+    law = OptimalIbvs(J0, [0, 1], np.diag([0.9, 0.9]), np.diag([0.025, 0.05]), 7 / 33,
+                      RlsJacobian(J0, 0.95, 1e12, play))
+    T, t = 0.057, 0.0
+    robot.update(t)
+    s0 = robot.true_positions()[:2].copy()
+    target = np.array([305.5, 255.5])
+    for _ in range(44):
+        robot.update(t + T / 2)
+        f = 255.5 + J_true @ (robot.true_positions()[:2] - s0) + rng.normal(0, 0.05, 2)
+        t += T
+        robot.update(t)
+        cmd = law.command(f, target, robot.read()[0], t, T, 0.566e-6)
+        robot.set_velocity(clamp(cmd.qdot, np.array(drv['max_velocity'], dtype=float)))
+    return float(np.hypot(*(f - target)))
+
+
+def test_the_uncalibrated_law_learns_from_the_stages_behind_their_play():
+    """A drive reversing inside its play moves nothing in the image; fed to the Jacobian
+    estimate as motion it taught Ĵ that the axis does not move the image, and the damped law
+    stalled pixels short (the SEM benchmark at ×1000: 6.2 px, 2 µm of play being 3.5 px).
+    Through the dead band (``RlsJacobian(play=…)``) every run settles."""
+    play = np.array([2e-6, 2e-6])
+    with_play = [_uncalibrated_step(play, seed) for seed in range(6)]
+    drives = [_uncalibrated_step(None, seed) for seed in range(6)]
+    print(f'final error with the play {np.round(with_play, 2).tolist()} px, on the drives '
+          f'{np.round(drives, 2).tolist()} px')
+    assert max(with_play) < 0.5, with_play
+    assert max(drives) > 1.0, drives          # the runs do cross the play
 
 
 def test_clamp_scales_the_whole_vector():

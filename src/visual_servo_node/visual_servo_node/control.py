@@ -22,6 +22,7 @@ import yaml
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from sem_core.transmission import follow_play
 from sem_core.yamlfile import write_yaml
 
 __all__ = ['RlsJacobian', 'StereoCalibration', 'centering_velocity', 'clamp',
@@ -55,18 +56,35 @@ def optimal_control(J: np.ndarray, error: np.ndarray, T: float, Q: np.ndarray,
 
 
 class RlsJacobian:
-    """Composite Jacobian Ĵ (features per joint) by recursive least squares (eqs. 11–13)."""
+    """Composite Jacobian Ĵ (features per joint) by recursive least squares (eqs. 11–13).
 
-    def __init__(self, J0: np.ndarray, forgetting: float = 0.95, p0: float = 1.0):
+    With ``play`` (per joint, the backlash between a drive, whose encoder gives θ, and its
+    axis) the estimate sees the axes where the dead band puts them (``follow_play``), not the
+    drives: a drive reversing inside its play moves nothing in the image, and fed as motion
+    that taught Ĵ that the axis does not move the image — the law, damped by L, then
+    commanded almost nothing along it and stalled (the SEM at ×1000: 2 µm of play is 3.5 px;
+    stopped 6.2 px short).
+    """
+
+    def __init__(self, J0: np.ndarray, forgetting: float = 0.95, p0: float = 1.0,
+                 play: np.ndarray | None = None):
         self.J = np.array(J0, dtype=float)
         self.lam = forgetting
         self.P = np.eye(self.J.shape[1]) * p0
+        self.play = None if play is None else np.asarray(play, dtype=float)
+        if self.play is not None and self.play.shape != (self.J.shape[1],):
+            raise ValueError(f'play needs {self.J.shape[1]} values, not {self.play.size}')
+        self.axes: np.ndarray | None = None     # the axes behind their play
         self._last: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
 
     def update(self, theta: np.ndarray, error: np.ndarray, target: np.ndarray,
                t: float) -> np.ndarray:
         """Feed the joints θ_k, the error e_k = f_k − f*_k, the target f*_k at time t."""
         theta, error, target = (np.asarray(x, dtype=float) for x in (theta, error, target))
+        if self.play is not None:
+            self.axes = theta.copy() if self.axes is None else \
+                follow_play(self.axes, theta, self.play)
+            theta = self.axes
         if self._last is not None:
             th0, e0, f0, t0 = self._last
             h = theta - th0

@@ -89,6 +89,9 @@ class VisualServoNode(Node):
                   lo=0.5, hi=1.0)
         p.declare('rls_p0', 1e12, 'ibvs_uncalibrated: initial RLS covariance [1/m²]',
                   lo=1.0, hi=1e20)
+        p.declare('backlash', [0.0] * 6, 'ibvs_uncalibrated: play between each drive (its '
+                  'encoder) and its axis [m, rad]; the Jacobian estimate follows the axes '
+                  'behind it', validate=numbers(6, 'non-negative'))
         p.declare('object_centre', [-1.0, -1.0], 'object centre in the reference frame [px] '
                   '(negative: the image centre)')
         p.declare('feature_radius', 100.0, 'features are taken within this radius of the '
@@ -532,7 +535,8 @@ class VisualServoNode(Node):
             J0 = AffineCamera.load(repo_path(p['camera_file'])).J[:, joints]
         rls = None
         if mode == 'ibvs_uncalibrated':
-            rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'])
+            rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'],
+                              np.array(p['backlash'], dtype=float)[joints])
         return OptimalIbvs(J0, joints, Q, L, p['step_unit'], rls)
 
     def _on_enable(self, request, response):
