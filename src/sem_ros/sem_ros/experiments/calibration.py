@@ -35,8 +35,8 @@ NODES = {'robot_driver_node': '/robot/status', 'sem_camera_node': '/sem/status',
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--configurations', type=int, default=50,
                         help='point-link configurations to acquire (default 50)')
-    parser.add_argument('--real-time-factor', type=float, default=4.0,
-                        help='simulated seconds per wall second (default 4; the clock '
+    parser.add_argument('--real-time-factor', type=float, default=6.0,
+                        help='simulated seconds per wall second (default 6; the clock '
                              'waits for the camera and tracker when the machine cannot '
                              'keep up)')
     parser.add_argument('--stop-after', choices=STAGES, default='validate',
