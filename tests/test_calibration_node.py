@@ -109,6 +109,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
         solve,
         start_graph,
         validate,
+        values,
         wait_state,
     )
 
@@ -149,7 +150,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     # while the servo's depth axis is held its error reads 0: the status shows the depth
     # measured for the record instead
     shown = [number(m, 'depth_error') for m in cal.messages[cal.messages.index(started):]
-             if m.message.startswith('acquiring')]
+             if m.message.startswith('acquiring') and values(m).get('depth_axis') == 'held']
     assert shown and not any(v == 0.0 for v in shown), shown
     done = int(number(end, 'configurations_done'))
     print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')

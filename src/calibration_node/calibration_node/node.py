@@ -706,7 +706,8 @@ class CalibrationNode(Node):
             while acq.phase != 'done':
                 self._check_servo()
                 action = acq.step(self._now(), self.q)
-                self.values['phase'] = acq.phase
+                self.values.update(phase=acq.phase,
+                                   depth_axis='driven' if acq.depth_axis else 'held')
                 if action is None:
                     yield
                     continue
@@ -745,6 +746,7 @@ class CalibrationNode(Node):
             return f'acquired: {acq.reason}'
         finally:
             self.acq = None
+            self.values.pop('depth_axis', None)
             if acq is not None and not acq.depth_axis and \
                     self.cli_servo_params.service_is_ready():     # fire and forget
                 self.cli_servo_params.call_async(_use_depth(True))
