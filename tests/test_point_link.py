@@ -34,7 +34,7 @@ def open_loop(model):
     return open_loop_error(model, TRUE)
 
 
-def test_vectorised_kinematics_match_pinocchio_and_the_jacobian_is_exact():
+def test_point_link_kinematics_match_the_model_and_the_jacobian_is_exact():
     q, _ = synthetic(5)
     xi = np.r_[TRUE.parameter_vector(), GAINS]      # the gains last (when in ξ)
     types = [j.type for j in TRUE.joints]

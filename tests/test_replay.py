@@ -18,6 +18,7 @@ from geometry_msgs.msg import PointStamped
 from std_srvs.srv import Trigger
 
 from autofocus_node.laws import Sample, parabola_peak
+from calibration_node.point_link import open_loop_error
 from sem_core.bag import BagReader, deserialize
 from sem_core.kinematics import KinematicModel
 from sem_core.optics import depth_of_field_of_pixel
@@ -167,12 +168,17 @@ def test_calibration_reproduces_the_recorded_model(graph, tmp_path):
     solved = status.wait(lambda m: m.message in ('solved',) or m.message.startswith('failed'),
                          timeout=60, what='the solve')
     assert solved.message == 'solved', solved.message
-    got = KinematicModel.load(tmp_path / 'model.yaml').parameter_vector()
-    want = KinematicModel.load(DATA / 'acquisition' / 'robot_calibrated.yaml').parameter_vector()
-    diff = np.abs(got - want)
-    print(f'{len(configs)} configurations replayed; largest parameter difference '
-          f'{diff.max():.2e} (m or rad)')
-    assert diff.max() < 1e-9
+    got = KinematicModel.load(tmp_path / 'model.yaml')
+    want = KinematicModel.load(DATA / 'acquisition' / 'robot_calibrated.yaml')
+    # The same model is the same motion: the recorded model's TCP, driven by the stages of
+    # the new one's inverse kinematics about the object, stays put. Parameters need not match
+    # one by one: 16 configurations leave near-equivalent columns (j3.beta, j6.beta) whose
+    # pivoting order a rounding difference flips, another but equivalent parameterisation.
+    same = open_loop_error(got, want)
+    diff = np.abs(got.parameter_vector() - want.parameter_vector())
+    print(f'{len(configs)} configurations replayed; open loop of the recorded model through '
+          f'the new one {same:.2e} m; largest parameter difference {diff.max():.2e} (m or rad)')
+    assert same < 1e-9
     made = json.loads((DATA / 'acquisition' / 'summary.json').read_text())
     assert float(values(solved)['rms_residual']) == pytest.approx(made['rms_residual_m'],
                                                                   rel=1e-6)

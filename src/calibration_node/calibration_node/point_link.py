@@ -8,11 +8,12 @@ N · Σ_c ‖x_c − p‖² at its minimum over p; we solve the second form, one
 configuration and the fixed point p as three extra unknowns (O(N)).
 
 - Forward kinematics and the exact Jacobian with respect to every Khalil–Kleinfinger
-  parameter are computed vectorised over configurations: each joint is the product of five
-  elementary motions rot(y, β) rot(x, α) trans(x, d) rot(z, θ) trans(z, r); the derivative
-  of a product with respect to the amplitude of one factor E_k = exp(a G_k) is
-  P_k G_k S_k (prefix and suffix products). It agrees with Pinocchio's forward kinematics
-  (``sem_core.kinematics``, the model file) to machine precision (tested).
+  parameter come from the project's one kinematic model (``sem_core.kinematics``, on
+  Pinocchio): Pinocchio's kinematic regressor gives the TCP's variation per variation of each
+  joint placement (a twist in that placement's frame), chain-ruled to the five parameters of
+  the placement rot(y, β) rot(x, α) trans(x, d) rot(z, θ) trans(z, r): the derivative by the
+  amplitude of the factor E_k = exp(a ξ_k) is the twist Ad(S_k⁻¹) ξ_k, S_k the product of the
+  factors after it (checked against central differences, tested).
 - Identifiability: the Jacobian at the nominal model, with p projected out and columns scaled
   to unit norm, is factorised by QR with column pivoting; parameters whose pivots fall below
   ``rank_tol`` of the largest are unidentifiable and kept at nominal.
@@ -30,10 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import qr
 from scipy.optimize import least_squares
 
-from sem_core.kinematics import KinematicModel
+from sem_core.kinematics import JointParams, KinematicModel
 
 __all__ = ['PAPER_RANGES', 'SIM_BEAM', 'WEIGHTINGS', 'CalibrationResult', 'DatasetError',
            'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error', 'parse_known_length',
@@ -53,14 +55,11 @@ PAPER_RANGES = np.radians([6.0, 7.5, 75.0])
 
 JOINT_COLUMNS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 
-# Generators of the elementary motions (4 × 4, homogeneous).
-_G = {name: np.zeros((4, 4)) for name in ('rx', 'ry', 'rz', 'tx', 'tz')}
-_G['rx'][1, 2], _G['rx'][2, 1] = -1.0, 1.0
-_G['ry'][0, 2], _G['ry'][2, 0] = 1.0, -1.0
-_G['rz'][0, 1], _G['rz'][1, 0] = -1.0, 1.0
-_G['tx'][0, 3] = 1.0
-_G['tz'][2, 3] = 1.0
-_KINDS = ('ry', 'rx', 'tx', 'rz', 'tz')          # the order of β, α, d, θ, r
+# The elementary motions of a joint placement, in the order of β, α, d, θ, r: each one's
+# twist (linear, angular) per unit amplitude.
+_KINDS = ('ry', 'rx', 'tx', 'rz', 'tz')
+_TWIST = {'rx': (0, 0, 0, 1, 0, 0), 'ry': (0, 0, 0, 0, 1, 0), 'rz': (0, 0, 0, 0, 0, 1),
+          'tx': (1, 0, 0, 0, 0, 0), 'tz': (0, 0, 1, 0, 0, 0)}
 
 
 class DatasetError(ValueError):
@@ -104,24 +103,22 @@ def save_dataset(path: str | Path, q: np.ndarray, extra: dict[str, np.ndarray] |
     Path(path).write_text('\n'.join(lines) + '\n')
 
 
-# -- vectorised kinematics -------------------------------------------------------------------
+# -- kinematics and the parameter Jacobian ---------------------------------------------------
 
-def _elementary(kind: str, a: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) elementary transforms of amplitudes a (N,)."""
-    n = len(a)
-    E = np.tile(np.eye(4), (n, 1, 1))
-    c, s = np.cos(a), np.sin(a)
-    if kind == 'rx':
-        E[:, 1, 1], E[:, 1, 2], E[:, 2, 1], E[:, 2, 2] = c, -s, s, c
-    elif kind == 'ry':
-        E[:, 0, 0], E[:, 0, 2], E[:, 2, 0], E[:, 2, 2] = c, s, -s, c
-    elif kind == 'rz':
-        E[:, 0, 0], E[:, 0, 1], E[:, 1, 0], E[:, 1, 1] = c, -s, s, c
-    elif kind == 'tx':
-        E[:, 0, 3] = a
-    else:
-        E[:, 2, 3] = a
-    return E
+def _elementary(kind: str, a: float) -> pin.SE3:
+    twist = np.array(_TWIST[kind], dtype=float) * a
+    return pin.exp6(pin.Motion(twist[:3], twist[3:]))
+
+
+def _placement_twists(params: np.ndarray) -> np.ndarray:
+    """(6, 5): the twist, in the placement's own frame, of a unit change of each of its five
+    parameters (β, α, d, θ, r)."""
+    out = np.zeros((6, 5))
+    suffix = pin.SE3.Identity()
+    for k in range(4, -1, -1):
+        out[:, k] = suffix.inverse().action @ np.array(_TWIST[_KINDS[k]], dtype=float)
+        suffix = _elementary(_KINDS[k], params[k]) * suffix
+    return out
 
 
 def forward(xi: np.ndarray, types: list[str], q: np.ndarray, jacobian: bool = False):
@@ -133,35 +130,32 @@ def forward(xi: np.ndarray, types: list[str], q: np.ndarray, jacobian: bool = Fa
     xi = np.asarray(xi, dtype=float)
     n_base = 5 * n_j + 3
     gains = xi[n_base:n_base + n_j] if len(xi) > n_base else np.ones(n_j)
-    factors, kinds, moving = [], [], {}          # moving: factor index -> its joint
-    for j in range(n_j):
-        p = xi[5 * j:5 * j + 5]
-        for m, kind in enumerate(_KINDS):
-            a = np.full(n_cfg, p[m])
-            if (kind == 'rz' and types[j] == 'revolute') or \
-                    (kind == 'tz' and types[j] == 'prismatic'):
-                a = a + gains[j] * q[:, j]
-                moving[len(factors)] = j
-            factors.append(_elementary(kind, a))
-            kinds.append(kind)
-    tool = np.append(xi[5 * n_j:5 * n_j + 3], 1.0)
-    prefix = []
-    P = np.tile(np.eye(4), (n_cfg, 1, 1))
-    for E in factors:
-        P = P @ E
-        prefix.append(P)
-    x = (P @ tool)[:, :3]
+    model = KinematicModel([JointParams(f'j{j + 1}', types[j], *map(float, xi[5 * j:5 * j + 5]))
+                            for j in range(n_j)], xi[5 * n_j:n_base])
+    pm, data = model.model, model.data
+    tcp = pm.frames[model.tcp_frame]
+    last, tool = tcp.parentJoint, tcp.placement
+    x = np.empty((n_cfg, 3))
+    if jacobian:
+        J = np.zeros((n_cfg, 3, len(xi)))
+        # the regressor's columns are the six twist components of each joint placement
+        C = np.zeros((6 * n_j, 5 * n_j))
+        for j in range(n_j):
+            C[6 * j:6 * j + 6, 5 * j:5 * j + 5] = _placement_twists(xi[5 * j:5 * j + 5])
+    for i in range(n_cfg):
+        pin.forwardKinematics(pm, data, q[i] * gains)
+        M = data.oMi[last]
+        x[i] = M.act(tool.translation)
+        if jacobian:
+            K = pin.computeJointKinematicRegressor(pm, data, last,
+                                                   pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, tool)
+            J[i, :, :5 * n_j] = K[:3] @ C
+            J[i, :, 5 * n_j:n_base] = M.rotation
     if not jacobian:
         return x
-    J = np.zeros((n_cfg, 3, len(xi)))
-    s = np.tile(tool, (n_cfg, 1))                     # suffix · tool, from the end
-    for k in range(len(factors) - 1, -1, -1):
-        g = _G[kinds[k]]
-        J[:, :, k] = np.einsum('nij,jk,nk->ni', prefix[k], g, s)[:, :3]
-        s = np.einsum('nij,nj->ni', factors[k], s)
-    J[:, :, 5 * n_j:5 * n_j + 3] = P[:, :3, :3]
-    if len(xi) > n_base:                  # ∂x/∂g_j = ∂x/∂(its factor's amplitude) · q_j
-        for k, j in moving.items():
+    if len(xi) > n_base:      # ∂x/∂g_j = ∂x/∂(the offset its value is added to) · q_j
+        for j in range(n_j):
+            k = 5 * j + (3 if types[j] == 'revolute' else 4)
             J[:, :, n_base + j] = J[:, :, k] * q[:, j, None]
     return x, J
 
