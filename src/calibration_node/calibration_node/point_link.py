@@ -12,8 +12,8 @@ configuration and the fixed point p as three extra unknowns (O(N)).
   Pinocchio): Pinocchio's kinematic regressor gives the TCP's variation per variation of each
   joint placement (a twist in that placement's frame), chain-ruled to the five parameters of
   the placement rot(y, β) rot(x, α) trans(x, d) rot(z, θ) trans(z, r): the derivative by the
-  amplitude of the factor E_k = exp(a ξ_k) is the twist Ad(S_k⁻¹) ξ_k, S_k the product of the
-  factors after it (checked against central differences, tested).
+  amplitude a of the factor E_k = exp(a t_k) (t_k its unit twist) is the twist Ad(S_k⁻¹) t_k,
+  S_k the product of the factors after it (checked against central differences, tested).
 - Identifiability: the Jacobian at the nominal model, with p projected out and columns scaled
   to unit norm, is factorised by QR with column pivoting; parameters whose pivots fall below
   ``rank_tol`` of the largest are unidentifiable and kept at nominal.
