@@ -17,7 +17,9 @@ virtual clock), with the simulator's truth as the reference, all in one run:
    Adam settings), for fits through 10, 20 and 40 samples, with Adam alone and with the
    estimate pulled towards the fit (``track_fit_pull`` 0.2);
 6. (with 5) that fit for the sphere held at one point in 12 orientations of the robot: the
-   bias that changes with the orientation, for two ROI sizes.
+   bias that changes with the orientation, for two ROI sizes;
+7. (with 5) the noise-free sharpness curve of the centred sphere in the experiment's 36-px
+   ROI: where it peaks and its largest steps between neighbouring working distances.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -379,6 +381,34 @@ def depth_fit_orientation(quick: bool) -> None:
         print(f'| {size} px | {np.std(e.mean(axis=1)):.2f} | {seeds:.2f} |')
 
 
+def focus_curve_steps(quick: bool) -> None:
+    """The still sphere's noise-free Brenner curve in the calibration experiment's 36-px ROI
+    (×4000, 256², 7.5 µs), over ±1 DOF in steps of DOF/100: a real column's curve is smooth;
+    steps in it move the parabola the tracking fits through its probes with their pattern."""
+    sem = column('sphere', 4000.0, drift_rate=0.0, hysteresis=0.0, scan_jitter=0.0,
+                 noise=False)
+    first = sem.acquire(256, 256, 7.5e-6)
+    best = first.truth['best_focus_wd']
+    dof = 4 * first.state.pixel_size * best / sem.s.aperture
+    offsets = np.linspace(-1.0, 1.0, 51 if quick else 201) * dof
+    curve = []
+    for off in offsets:
+        sem.set_working_distance(best + off)
+        curve.append(sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
+                               (110, 110, 36, 36)))
+    curve = np.array(curve)
+    change = np.diff(curve) / curve[:-1]
+    print(f'\n### 7. Noise-free sharpness of the centred sphere, 36-px ROI, WD steps of '
+          f'{(offsets[1] - offsets[0]) * 1e6:.2f} µm (DOF {dof * 1e6:.1f} µm)\n')
+    print(f'largest at {offsets[np.argmax(curve)] * 1e6:+.1f} µm from best focus (the top of '
+          'the sphere; its limb is 5 µm deeper)\n')
+    print('| between [µm from best focus] | change |')
+    print('|---|---|')
+    for i in np.argsort(-np.abs(change))[:5]:
+        print(f'| {offsets[i] * 1e6:+.1f} and {offsets[i + 1] * 1e6:+.1f} | '
+              f'{change[i] * 100:+.1f} % |')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
@@ -394,6 +424,7 @@ def main() -> None:
         topography(args.quick)
     depth_fit(args.quick)
     depth_fit_orientation(args.quick)
+    focus_curve_steps(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 
