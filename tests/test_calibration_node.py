@@ -168,6 +168,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
                   '/joint_trajectory_controller/joint_trajectory', '/calibration/status'):
         assert counts.get(topic, 0) > 0, (topic, counts)
     solved = solve(graph, st, print)
+    assert 0.0 < solved['solve_s'] < 10.0, solved        # the solver's own time, reported
     true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
     nominal = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
     err = open_loop_error(KinematicModel.load(tmp_path / 'robot_calibrated.yaml'), true)

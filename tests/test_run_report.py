@@ -84,3 +84,23 @@ def test_a_bag_without_those_topics_draws_nothing(tmp_path):
         w.add_topic('/other', 'sensor_msgs/msg/Range')
     run = RunSeries.from_bag(tmp_path / 'bag')
     assert write_run_plots(run, tmp_path / 'report') == []
+
+
+def test_the_calibration_report_names_each_figure_and_its_target(tmp_path):
+    from sem_ros.experiments.calibration import write_report
+
+    write_bag(tmp_path / 'bag')
+    summary = {'frames_to_focus': 7, 'configurations_used': 48, 'configurations_requested': 50,
+               'configurations_skipped': 0, 'rms_residual_m': 3.7e-7, 'holdout_rms_m': 4.1e-7,
+               'open_loop_max_error_nominal_m': 9.4094e-4,
+               'open_loop_max_error_calibrated_m': 7.3e-7, 'acquisition_wall_s': 237.4,
+               'solve_s': float('nan'), 'real_time_factor': 6.0, 'wall_s': 303.0,
+               'clock_held_s': 4.0}
+    text = write_report(tmp_path, summary).read_text()
+    assert '| figure | value | target |' in text
+    assert '| open-loop max error, calibrated model (truth) | 0.73 µm | ≤ 1 µm' in text
+    assert '| acquisition wall time | 237 s | ≤ 300 s at real-time factor 10' in text
+    assert '| solve time | – | ≤ 0.5 s for 50 configurations |' in text   # not measured
+    assert '![Sharpness and working distance](focus.png)' in text
+    summary['solve_s'] = 0.0456
+    assert '| solve time | 0.046 s |' in write_report(tmp_path, summary).read_text()

@@ -859,7 +859,7 @@ class CalibrationNode(Node):
         self.values.update(configurations_done=int(res.used.sum()), rms_residual=rms,
                            model_file=str(out), identifiable=int(res.identifiable.sum()),
                            holdout=res.holdout, spread_nominal=res.nominal_spread,
-                           spread=res.spread)
+                           spread=res.spread, solve_seconds=res.seconds)
         for w in res.warnings:
             self.get_logger().warning(w)
         self.state = 'solved'

@@ -85,8 +85,10 @@ def run(args, out: Path, say) -> dict:
         summary.update(global_focus(graph, st, say))
         summary['stages']['focus'] = round(time.monotonic() - t_start, 1)
         if last >= 1:
+            t_acquire = time.monotonic()
             summary.update(acquire(graph, st, say))
             summary['stages']['acquire'] = round(time.monotonic() - t_start, 1)
+            summary['acquisition_wall_s'] = round(time.monotonic() - t_acquire, 1)
         if last >= 2:
             summary.update(solve(graph, st, say))
             summary['stages']['solve'] = round(time.monotonic() - t_start, 1)
@@ -170,13 +172,15 @@ def solve(graph, st, say) -> dict:
     if msg.message != 'solved':
         raise ExperimentFailed(f'solve: {msg.message}')
     v = {k: number(msg, k) for k in ('configurations_done', 'rms_residual', 'holdout',
-                                     'spread_nominal', 'spread', 'identifiable')}
+                                     'spread_nominal', 'spread', 'identifiable',
+                                     'solve_seconds')}
     say(f'solved: {int(v["configurations_done"])} configurations used, '
         f'{int(v["identifiable"])} parameters identifiable, r.m.s. residual '
         f'{v["rms_residual"] * 1e6:.2f} µm, held-out {v["holdout"] * 1e6:.2f} µm')
     return {'configurations_used': int(v['configurations_done']),
             'rms_residual_m': v['rms_residual'], 'holdout_rms_m': v['holdout'],
-            'identifiable_parameters': int(v['identifiable'])}
+            'identifiable_parameters': int(v['identifiable']),
+            'solve_s': v['solve_seconds']}
 
 
 def validate(graph, st, say) -> dict:
@@ -217,22 +221,30 @@ def write_report(out: Path, s: dict) -> Path:
         v = s.get(key)
         return '–' if v is None or (isinstance(v, float) and math.isnan(v)) else \
             f'{v * 1e6:.2f} µm'
-    rows = [('frames to focus (global autofocus)', s.get('frames_to_focus', '–')),
+    def sec(key, digits=0):
+        v = s.get(key)
+        return '–' if v is None or (isinstance(v, float) and math.isnan(v)) else \
+            f'{v:.{digits}f} s'
+    rows = [('frames to focus (global autofocus)', s.get('frames_to_focus', '–'), ''),
             ('configurations used / requested',
-             f'{s.get("configurations_used", "–")} / {s.get("configurations_requested")}'),
-            ('configurations skipped', s.get('configurations_skipped', '–')),
-            ('r.m.s. residual', um('rms_residual_m')),
-            ('held-out r.m.s. prediction error', um('holdout_rms_m')),
-            ('open-loop max error, nominal model (truth)', um('open_loop_max_error_nominal_m')),
+             f'{s.get("configurations_used", "–")} / {s.get("configurations_requested")}', ''),
+            ('configurations skipped', s.get('configurations_skipped', '–'), ''),
+            ('r.m.s. residual', um('rms_residual_m'), ''),
+            ('held-out r.m.s. prediction error', um('holdout_rms_m'), 'reported'),
+            ('open-loop max error, nominal model (truth)', um('open_loop_max_error_nominal_m'),
+             'hundreds of µm (paper)'),
             ('open-loop max error, calibrated model (truth)',
-             um('open_loop_max_error_calibrated_m')),
-            ('real-time factor', s.get('real_time_factor')),
-            ('wall time', f'{s.get("wall_s", 0.0):.0f} s'),
+             um('open_loop_max_error_calibrated_m'), '≤ 1 µm (paper: < 10 µm)'),
+            ('acquisition wall time', sec('acquisition_wall_s'),
+             '≤ 300 s at real-time factor 10 for 50 configurations'),
+            ('solve time', sec('solve_s', 3), '≤ 0.5 s for 50 configurations'),
+            ('real-time factor', s.get('real_time_factor'), ''),
+            ('wall time', f'{s.get("wall_s", 0.0):.0f} s', ''),
             ('of it, the clock held for the camera or tracker',
-             f'{s.get("clock_held_s", 0.0):.0f} s')]
+             f'{s.get("clock_held_s", 0.0):.0f} s', '')]
     lines = [f'# Point-link calibration experiment: {out.name}', '',
-             '| figure | value |', '|---|---|']
-    lines += [f'| {k} | {v} |' for k, v in rows]
+             '| figure | value | target |', '|---|---|---|']
+    lines += [f'| {k} | {v} | {t} |' for k, v, t in rows]
     lines.append('')
     lines += run_plot_sections(out / 'bag', rep)
     if (rep / 'report.md').is_file():
