@@ -101,6 +101,7 @@ def test_the_calibration_report_names_each_figure_and_its_target(tmp_path):
     assert '| open-loop max error, calibrated model (truth) | 0.73 µm | ≤ 1 µm' in text
     assert '| acquisition wall time | 237 s | ≤ 300 s at real-time factor 10' in text
     assert '| solve time | – | ≤ 0.5 s for 50 configurations |' in text   # not measured
+    assert '| wall time | 303 s | ≤ 600 s with the set-up |' in text
     assert '![Sharpness and working distance](focus.png)' in text
     summary['solve_s'] = 0.0456
     assert '| solve time | 0.046 s |' in write_report(tmp_path, summary).read_text()

@@ -239,7 +239,7 @@ def write_report(out: Path, s: dict) -> Path:
              '≤ 300 s at real-time factor 10 for 50 configurations'),
             ('solve time', sec('solve_s', 3), '≤ 0.5 s for 50 configurations'),
             ('real-time factor', s.get('real_time_factor'), ''),
-            ('wall time', f'{s.get("wall_s", 0.0):.0f} s', ''),
+            ('wall time', f'{s.get("wall_s", 0.0):.0f} s', '≤ 600 s with the set-up'),
             ('of it, the clock held for the camera or tracker',
              f'{s.get("clock_held_s", 0.0):.0f} s', '')]
     lines = [f'# Point-link calibration experiment: {out.name}', '',
