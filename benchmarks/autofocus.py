@@ -43,7 +43,9 @@ from autofocus_node.depth_control import approach_in_passes
 from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
 from sem_core.image import array_to_fields, image_to_array
+from sem_core.optics import depth_of_field_of_pixel
 from sem_core.transforms import Pose
+from sem_ros.experiments.calibration import sphere_roi
 
 SIZE, DWELL = 512, 180e-9
 # the depth experiment's ROIs (src/sem_ros/sem_ros/experiments/depth.py)
@@ -389,13 +391,13 @@ def focus_curve_steps(quick: bool) -> None:
                  noise=False)
     first = sem.acquire(256, 256, 7.5e-6)
     best = first.truth['best_focus_wd']
-    dof = 4 * first.state.pixel_size * best / sem.s.aperture
+    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
+    roi = sphere_roi(256, 256)
     offsets = np.linspace(-1.0, 1.0, 51 if quick else 201) * dof
     curve = []
     for off in offsets:
         sem.set_working_distance(best + off)
-        curve.append(sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner',
-                               (110, 110, 36, 36)))
+        curve.append(sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
     curve = np.array(curve)
     change = np.diff(curve) / curve[:-1]
     print(f'\n### 7. Noise-free sharpness of the centred sphere, 36-px ROI, WD steps of '

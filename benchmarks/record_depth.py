@@ -37,7 +37,10 @@ from helpers.focus_sim import column
 from autofocus_node.laws import Sample, tracking_peak
 from autofocus_node.sharpness import sharpness
 from sem_core.bag import BagReader, deserialize
+from sem_core.optics import depth_of_field_of_pixel
 from sem_core.transforms import Pose
+from sem_ros.experiments.calibration import camera_settings, sphere_roi
+from sem_ros.experiments.run_report import header_seconds, named
 
 ROOT = Path(__file__).resolve().parents[1]
 TOPICS = ['/sem/state', '/sim/sem_truth', '/sim/tcp_pose', '/autofocus/depth_fit',
@@ -48,18 +51,14 @@ def params(*parts: str) -> dict:
     return yaml.safe_load((ROOT / 'config' / Path(*parts)).read_text())['/**']['ros__parameters']
 
 
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
 def read(bag_dir: Path) -> dict:
     wd, truth, poses, fits, records = {}, {}, [], [], []
     with BagReader(bag_dir) as bag:
         for m in bag.messages(TOPICS):
             msg = deserialize(m.data, m.msgtype)
-            t = stamp(msg)
+            t = header_seconds(msg)
             if m.topic == '/sem/state':
-                wd[t] = float(msg.position[list(msg.name).index('working_distance')])
+                wd[t] = named(msg, 'working_distance')
             elif m.topic == '/sim/sem_truth':
                 truth[t] = dict(zip(msg.name, msg.position, strict=True))
             elif m.topic == '/sim/tcp_pose':
@@ -78,12 +77,10 @@ def main() -> int:
     parser.add_argument('--noise', action='store_true', help='re-render with shot noise and '
                         'scan jitter (default: noise-free)')
     args = parser.parse_args()
-    cam, exp = params('sem_camera_node.yaml'), params('calibration_experiment',
-                                                       'sem_camera_node.yaml')
+    cam, exp = params('sem_camera_node.yaml'), camera_settings(ROOT)
     n_fit = int(params('calibration_experiment', 'autofocus_node.yaml')['track_fit_samples'])
     w, h, dwell = int(exp['width']), int(exp['height']), float(exp['dwell_time'])
-    half = w * 18 // 256                  # the experiment's ROI (sem_ros.experiments.calibration)
-    roi = [w // 2 - half, h // 2 - half, 2 * half, 2 * half]
+    roi = sphere_roi(w, h)
     base = cam['robot_base_pose']
     robot_base = Pose.from_xyz_rpy(base[:3], base[3:])
     data = read(args.run / 'bag')
@@ -109,7 +106,7 @@ def main() -> int:
             sem.set_working_distance(data['wd'][t])
             acq = sem.acquire(w, h, dwell)
             samples.append(Sample(data['wd'][t], sharpness(acq.image, 'brenner', roi)))
-        dof = 4 * acq.state.pixel_size * best / sem.s.aperture
+        dof = depth_of_field_of_pixel(acq.state.pixel_size, best, sem.s.aperture)
         peak = tracking_peak(samples, n_fit, dof)
         node.append(fit_v[before][-1] - best)
         again.append(math.nan if peak is None else peak - best)

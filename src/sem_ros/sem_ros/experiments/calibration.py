@@ -116,6 +116,21 @@ def run(args, out: Path, say) -> dict:
     return summary
 
 
+def camera_settings(root: Path) -> dict:
+    """The experiment's settings of the SEM camera (config/calibration_experiment)."""
+    return yaml.safe_load((root / 'config' / 'calibration_experiment' /
+                           'sem_camera_node.yaml').read_text())['/**']['ros__parameters']
+
+
+def sphere_roi(width: int, height: int) -> list[int]:
+    """The autofocus ROI on the sphere, [x, y, w, h] px: 36 px of 256 (10 µm) at the centre;
+    the micro-beam beside it moves the depth fit's peak with the orientation (refits of the
+    frames of one experiment's bag: 0.58 µm std over its 50 records at 36 px, 0.69 at 44,
+    0.77 at 80)."""
+    half = width * 18 // 256
+    return [width // 2 - half, height // 2 - half, 2 * half, 2 * half]
+
+
 def global_focus(graph, st, say) -> dict:
     say('global autofocus on the sphere')
     msg = autofocus_run(graph, st['autofocus_node'], 'global autofocus')
@@ -124,13 +139,8 @@ def global_focus(graph, st, say) -> dict:
     frames = int(number(msg, 'frames'))
     wd = number(msg, 'working_distance')
     say(f'in focus after {frames} frames at WD {wd * 1e3:.4f} mm')
-    cam = yaml.safe_load((graph.root / 'config' / 'calibration_experiment' /
-                          'sem_camera_node.yaml').read_text())['/**']['ros__parameters']
-    w, h = int(cam['width']), int(cam['height'])
-    half = w * 18 // 256                    # 36 px of 256 (10 µm): the sphere; the micro-beam
-    # beside it moves the depth fit's peak with the orientation (refits of the frames of one
-    # experiment's bag: 0.58 µm std over its 50 records at 36 px, 0.69 at 44, 0.77 at 80)
-    set_params(graph, '/autofocus_node', roi=[w // 2 - half, h // 2 - half, 2 * half, 2 * half])
+    cam = camera_settings(graph.root)
+    set_params(graph, '/autofocus_node', roi=sphere_roi(int(cam['width']), int(cam['height'])))
     return {'frames_to_focus': frames, 'focus_working_distance_m': wd}
 
 

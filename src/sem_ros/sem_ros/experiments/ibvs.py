@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from sem_ros.experiments import ExperimentFailed
+from sem_ros.experiments.run_report import header_seconds
 from sem_ros.experiments.steps import (
     call,
     ramp_joints,
@@ -49,10 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def uv(msg: JointState) -> np.ndarray:
     t = dict(zip(msg.name, msg.position, strict=True))
     return np.array([t['object_u'], t['object_v']])
-
-
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def ok(graph, name: str, srv=Trigger, data: bool | None = None, patience: float = 10.0) -> str:
@@ -103,7 +100,7 @@ def run(args, out: Path, say) -> dict:
             msgs = tr.messages[n_on:]
             errs = [np.hypot(*(uv(m) - ref)) for m in msgs]
             if len(errs) >= 10 and max(errs[-10:]) <= 1.0:
-                settled = stamp(msgs[-10]) - stamp(msgs[0])
+                settled = header_seconds(msgs[-10]) - header_seconds(msgs[0])
                 break
             time.sleep(0.2)
         if settled is None:
@@ -139,12 +136,12 @@ def tracking_error(truth_msgs, target_msgs, period: float) -> dict:
     """Distance of the true object from the target it was given, over the second lap."""
     if not truth_msgs or not target_msgs:
         raise ExperimentFailed('tracking: no frames or no targets')
-    tt = np.array([stamp(m) for m in target_msgs])
+    tt = np.array([header_seconds(m) for m in target_msgs])
     tp = np.array([[m.point.x, m.point.y] for m in target_msgs])
     t0 = tt[0] + period                          # the first lap is the pull-in
     rows = []
     for m in truth_msgs:
-        t = stamp(m)
+        t = header_seconds(m)
         if t < t0 or t > tt[-1]:
             continue
         k = int(np.searchsorted(tt, t, side='right')) - 1     # the target in force at t

@@ -19,13 +19,14 @@ import numpy as np
 from sem_core.bag import BagReader, deserialize
 from sem_core.image import image_to_array
 
-__all__ = ['RunSeries', 'named', 'run_plot_sections', 'write_run_plots']
+__all__ = ['RunSeries', 'header_seconds', 'named', 'run_plot_sections', 'write_run_plots']
 
 TOPICS = ('/clock', '/autofocus/status', '/sem/state', '/autofocus/depth',
           '/autofocus/depth_fit', '/sim/sem_truth', '/visual_servo/error', '/sem/image')
 
 
-def _stamp(msg) -> float:
+def header_seconds(msg) -> float:
+    """A stamped message's header time [s]."""
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
@@ -63,7 +64,7 @@ class RunSeries:
                 if m.topic == '/sem/image':
                     if k_img in pick:
                         img = deserialize(m.data, m.msgtype)
-                        out.frames.append((_stamp(img), image_to_array(img)))
+                        out.frames.append((header_seconds(img), image_to_array(img)))
                     k_img += 1
                     continue
                 msg = deserialize(m.data, m.msgtype)
@@ -78,16 +79,16 @@ class RunSeries:
                     if np.isfinite(s):
                         status.append((m.stamp_ns, s))
                 elif m.topic == '/sem/state':
-                    out.wd.append((_stamp(msg), named(msg, 'working_distance')))
+                    out.wd.append((header_seconds(msg), named(msg, 'working_distance')))
                 elif m.topic == '/sim/sem_truth':
-                    out.best_focus.append((_stamp(msg), named(msg, 'best_focus_wd')))
+                    out.best_focus.append((header_seconds(msg), named(msg, 'best_focus_wd')))
                 elif m.topic == '/autofocus/depth':
-                    out.depth.append((_stamp(msg), float(msg.range)))
+                    out.depth.append((header_seconds(msg), float(msg.range)))
                 elif m.topic == '/autofocus/depth_fit':
-                    out.depth_fit.append((_stamp(msg), float(msg.range)))
+                    out.depth_fit.append((header_seconds(msg), float(msg.range)))
                 elif m.topic == '/visual_servo/error':
                     e = msg.vector
-                    out.servo.append((_stamp(msg), e.x, e.y, e.z))
+                    out.servo.append((header_seconds(msg), e.x, e.y, e.z))
         if status:
             ns = np.array([s[0] for s in status], dtype=float)
             if len(clock) >= 2:       # reception time (the recorder's clock) → ROS time
