@@ -13,7 +13,7 @@ import pytest
 from helpers.focus_sim import ROOT, column, run_law, sweep, track_still
 
 from autofocus_node.depth import levels
-from autofocus_node.job import FocusJob
+from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, sharpness
 
@@ -74,6 +74,36 @@ def test_cancel_and_timeout_return_to_the_start():
     assert cmd.wd == 9.7e-3 and job.status.startswith('failed: timeout')
     job = FocusJob(LAW_BIG_JUMP(ctx), ctx, 9.7e-3, 0.0, max_step=30e-6)
     assert abs(job.begin(Sample(9.7e-3, 1.0)).wd - 9.7e-3) <= 30e-6 + 1e-15
+
+
+def test_the_gate_admits_frames_scanned_at_the_command_and_refuses_an_ignored_one():
+    gate = CommandGate(tolerance=1e-6, patience=3, patience_s=0.5)
+    assert gate.admit(9.6e-3, None, 0.0) is Admit.SAMPLE          # nothing commanded yet
+    gate.sent(Command(9.7e-3), t=10.0)
+    assert gate.admit(9.7e-3, None, 9.9) is Admit.SAMPLE          # its state shows the command
+    gate.sent(Command(9.8e-3), t=11.0)
+    assert gate.admit(9.7e-3, None, 10.95) is Admit.WAIT          # started before it was sent
+    assert gate.admit(9.8e-3 + 0.4e-6, None, 11.05) is Admit.SAMPLE   # the instrument rounds
+    gate.sent(Command(9.9e-3), t=12.0)
+    for k in range(2):
+        assert gate.admit(9.8e-3, None, 12.1 + k) is Admit.WAIT   # scanned after, not applied
+    assert gate.admit(9.8e-3, None, 12.2, now=12.3) is Admit.WAIT  # three, but 0.3 s only
+    assert gate.admit(9.8e-3, None, 14.1) is Admit.REFUSED
+    assert 'did not apply the working distance 9.9000 mm' in gate.reason
+    gate.sent(Command(9.6e-3, step=1263), t=20.0)                 # a step of another map
+    for _ in range(3):
+        verdict = gate.admit(31e-3, 1263.0, 20.5)
+    assert verdict is Admit.REFUSED and 'set use_focus_steps false' in gate.reason
+
+
+def test_run_limits_count_every_frame_and_expire_without_frames():
+    lim = RunLimits(t_start=100.0, timeout=5.0, max_frames=3)
+    assert [lim.frame(100.0 + k * 0.1) for k in range(3)] == [None] * 3
+    assert lim.frame(100.4).startswith('frame budget spent: 3 frames')
+    lim = RunLimits(t_start=100.0, timeout=5.0, max_frames=100)
+    lim.frame(100.5)
+    assert lim.expired(104.0) is None
+    assert lim.expired(105.6) == 'timeout after 5 s (frames: 1; none for the last 5.1 s)'
 
 
 def LAW_BIG_JUMP(ctx):

@@ -17,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_ros.conversions import image_msg
-from sem_ros.experiments.steps import truth_at_wd
+from sem_ros.experiments.steps import autofocus_job, truth_at_wd
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +67,55 @@ def test_run_converges_on_the_simulated_sem(graph, method, offset):
     assert abs(err) <= dof / 4
     assert depth.last.header.frame_id == 'sem_pole_piece'
     assert depth.last.range == pytest.approx(float(values(done)['result']))
+
+
+def test_the_shipped_configuration_focuses_the_default_scene(graph):
+    """sem_camera_node and autofocus_node as shipped (the sphere at ×8300, 512², the whole
+    frame, ``method`` model), judged by truth; then with an ROI around the sphere (its limb
+    inside: an ROI within the limb sees a texture-less disc whose sharpness is as high 400 µm
+    off focus, when the limb's blur spills in, as at focus); then the paper's servo law in
+    its two phases on that ROI, which must end (it converges, not always within DOF/4).
+
+    The whole frame's sharpness is flat within 2 % from 35 µm below to 40 µm above the
+    sphere's top (the stage floor, far out of focus, fills most of the frame, and the layered
+    defocus adds steps of ±2 %): any law ends somewhere on that plateau, so the whole-frame
+    run is held to one DOF; around the sphere the curve rises 25× to its peak, and the run is
+    held to DOF/3 of the sphere: from its top (``best_focus_wd``, what the centre pixel
+    shows) to its equator (``object_depth``: under parallel projection the limb, the
+    sharpest feature in that ROI, is the equator, 5 µm deeper). DOF/3, not DOF/4: noise-free
+    the curve in that ROI is flat within 1 % from 20 µm above to 30 µm below the top (the
+    layered defocus's steps, the simulator issue), its plateau centred 3.75 µm past the
+    equator, and runs ended 5.1–6.8 µm past it."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    graph.start_node('sem_camera_node')
+    graph.start_node('autofocus_node')
+    tr.wait_count(3, timeout=60)
+    dof = 4 * (0.29 / (8300 * 512)) * 9.6e-3 / 100e-6
+    around = [176, 176, 160, 160]
+    for label, roi, law, tol in (('whole frame', [0, 0, 0, 0], 'model', dof),
+                                 ('ROI around the sphere', around, 'model', dof / 3),
+                                 ('ROI around the sphere', around, 'servo', None)):
+        assert graph.probe.set_parameters('/autofocus_node', roi=roi, method=law)[0].successful
+        n = len(state)
+        t0 = time.monotonic()
+        done = autofocus_job(graph, status, label, timeout=150)
+        took = time.monotonic() - t0
+        if tol is None:                                     # the paper's law: it must end
+            print(f'{label} ({law}): {done.message} after {values(done)["frames"]} frames, '
+                  f'{took:.1f} s')
+            assert done.message == 'converged' or done.message.startswith('failed: ')
+            continue
+        assert done.message == 'converged', (label, done.message)
+        t = truth(truth_at_wd(state, tr, float(values(done)['result']), since=n, timeout=10))
+        top, equator = t['best_focus_wd'], t['object_depth']
+        err = t['lens_wd'] - min(max(t['lens_wd'], top), equator)    # 0 between the two
+        print(f'{label} ({law}): {values(done)["frames"]} frames, lens '
+              f'{(t["lens_wd"] - top) * 1e6:+.2f} µm from the top, '
+              f'{(t["lens_wd"] - equator) * 1e6:+.2f} µm from the equator (held to '
+              f'{tol * 1e6:.1f} µm of the two)')
+        assert abs(err) <= tol
 
 
 def test_cancel_restores_the_start_and_second_run_is_refused(graph):

@@ -6,15 +6,125 @@
   however the law got there; one frame at the result checks it.
 - ``converged`` only when the law found a bracketed peak; on failure, time-out or cancel the
   working distance goes back to where the run started and the status says why.
+
+Every job ends, whatever the instrument does (``CommandGate``, ``RunLimits``): a frame counts
+for a command when its ``sem/state`` shows the commanded WD, or when it was scanned after the
+command reached the instrument and shows a WD within the tolerance of it (the instrument's
+own rounding; the law then works on the WD the state reports); frames that show another WD
+although scanned after the command mean the instrument did not apply it, a failure after a
+few; and a time-out (from the call) and a frame budget are checked on every frame that
+arrives and between frames.
 """
 
 from __future__ import annotations
 
+import enum
+import math
 from dataclasses import dataclass, field
 
 from autofocus_node.laws import Decision, FocusContext, FocusLaw, Sample
 
-__all__ = ['Command', 'FocusJob']
+__all__ = ['Admit', 'Command', 'CommandGate', 'FocusJob', 'RunLimits']
+
+
+class Admit(enum.Enum):
+    """What a frame is to the job that commanded the WD."""
+
+    SAMPLE = 'sample'       # scanned at the command: a sample at its reported WD
+    WAIT = 'wait'           # scanned before the command could apply: skip it
+    REFUSED = 'refused'     # the instrument did not apply the command: the job fails
+
+
+class CommandGate:
+    """Decides which frames were scanned at the last working-distance command.
+
+    ``sent`` records the command and when it was sent (ROS time); ``admit`` takes each frame's
+    reported WD (and focus step) and the time its scan started (its mid-frame stamp minus
+    half a frame period). A frame whose state shows the command exactly (WD, or the step when
+    a step was commanded) is a sample at once. A frame that started before the command was
+    sent was scanned at the old setting: ``WAIT``. A later frame is a sample when its WD is
+    within ``tolerance`` of the command (an instrument that rounds the WD to its own
+    resolution, or maps focus steps slightly differently), else it counts as a frame that
+    ignored the command; once ``patience`` of those came and the command is ``patience_s``
+    old (ROS time): ``REFUSED`` with ``reason``. Both, because "scanned after the command"
+    is judged on clocks that disagree a little: on simulated time at a real-time factor of
+    10 with 12 ms frames, /clock's steps and a frame in flight made three such frames of a
+    command the camera did apply a moment later.
+    """
+
+    def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5,
+                 latency: float = 0.0):
+        if not (tolerance >= 0 and patience >= 1 and patience_s >= 0):
+            raise ValueError('the command gate needs tolerance >= 0, patience >= 1 and '
+                             'patience_s >= 0')
+        self.tolerance, self.patience, self.latency = tolerance, patience, latency
+        self.patience_s = patience_s
+        self.command: Command | None = None
+        self.t_sent = -math.inf
+        self.ignored = 0                 # frames since the command that show another WD
+        self.reason = ''
+
+    def sent(self, cmd: Command, t: float) -> None:
+        self.command, self.t_sent, self.ignored, self.reason = cmd, t, 0, ''
+
+    def clear(self) -> None:
+        self.command, self.ignored, self.reason = None, 0, ''
+
+    def admit(self, wd: float, step: float | None, start: float,
+              now: float | None = None) -> Admit:
+        """``start``: when the frame's scan started; ``now``: ROS time (default ``start``)."""
+        cmd = self.command
+        if cmd is None:
+            return Admit.SAMPLE
+        exact = abs(wd - cmd.wd) <= 1e-12 or (
+            cmd.step is not None and step is not None and abs(step - cmd.step) < 1e-6)
+        if exact and (cmd.step is None or abs(wd - cmd.wd) <= self.tolerance):
+            self.clear()
+            return Admit.SAMPLE
+        if start < self.t_sent + self.latency:
+            return Admit.WAIT                            # scanning when the command was sent
+        if abs(wd - cmd.wd) <= self.tolerance:
+            self.clear()
+            return Admit.SAMPLE
+        self.ignored += 1
+        age = (start if now is None else now) - self.t_sent
+        if self.ignored < self.patience or age < self.patience_s:
+            return Admit.WAIT
+        if cmd.step is not None:
+            self.reason = (f'the instrument puts focus step {cmd.step} at {wd * 1e3:.4f} mm, '
+                           f'not at {cmd.wd * 1e3:.4f} mm as the node\'s focus-step scale '
+                           f'does ({self.ignored} frames, {age:.2f} s after the command); '
+                           'its focus-step map differs: set use_focus_steps false')
+        else:
+            self.reason = (f'the instrument did not apply the working distance '
+                           f'{cmd.wd * 1e3:.4f} mm: {self.ignored} frames scanned in the '
+                           f'{age:.2f} s after the command show {wd * 1e3:.4f} mm (tolerance '
+                           f'{self.tolerance * 1e6:.2f} µm)')
+        return Admit.REFUSED
+
+
+class RunLimits:
+    """The time-out (ROS time from the call) and the frame budget of one job, checked on
+    every frame that arrives (``frame``) and between frames (``expired``)."""
+
+    def __init__(self, t_start: float, timeout: float, max_frames: int):
+        self.t_start, self.timeout, self.max_frames = t_start, timeout, max_frames
+        self.frames = 0                  # every frame that arrived, used or not
+        self.last_frame = t_start
+
+    def frame(self, t: float) -> str | None:
+        self.frames += 1
+        self.last_frame = t
+        if self.frames > self.max_frames:
+            return f'frame budget spent: {self.max_frames} frames in {t - self.t_start:.1f} s'
+        return self.expired(t)
+
+    def expired(self, t: float) -> str | None:
+        if t - self.t_start > self.timeout:
+            silent = t - self.last_frame
+            return (f'timeout after {self.timeout:g} s (frames: {self.frames}'
+                    + (f'; none for the last {silent:.1f} s' if silent > 1.0 else '') + ')')
+        return None
 
 
 @dataclass(frozen=True)

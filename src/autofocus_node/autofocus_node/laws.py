@@ -8,6 +8,8 @@ time-outs: ``autofocus_node.job.FocusJob`` wraps every law with those.
 - ``ServoLaw`` — Marturi et al. (visual-servoing autofocus): F_{k+1} = F_k + Ψ + Γ on focus
   steps, Ψ = α (s₀/s)² sign(ṡ), secondary task Γ = (Δs/ΔW) L_W⁻¹ with L_W = −W (W in mm),
   stopping when Γ < −0.01 past a bracketed maximum; execution phase from the κ rule with α×5.
+  Ours on top: α is multiplied by ``reversal_gain`` at every reversal of direction (1: the
+  paper's law).
 - ``AdamLaw`` — Algorithm 1 of the calibration paper: backward-difference gradient and Adam
   moments on the working distance; also the continuous tracking law.
 - ``SearchLaw`` — the iterative coarse-to-fine baseline: sweeps of 100, 20 and 1 focus steps.
@@ -152,9 +154,19 @@ class ServoLaw(FocusLaw):
 
     def __init__(self, ctx: FocusContext, alpha: float = 20.0, threshold: float = -0.01,
                  prominence: float = 0.03, max_frames: int = 200,
-                 start_step: int | None = None, bracket: int = 3, s0: float | None = None):
+                 start_step: int | None = None, bracket: int = 3, s0: float | None = None,
+                 reversal_gain: float = 0.5):
+        """``reversal_gain``: α is multiplied by it whenever the direction reverses. The
+        paper's cost (s₀/s)² shrinks the step to about one focus step at focus on an
+        instrument whose sharpness rises ~17× from far to focus (its Table I's α); where it
+        rises less (a noisy frame, a flat sample, a start already near focus) the paper's
+        law crosses the peak back and forth with steps of α (s₀/s_max)² and never stops
+        (200 frames on an independent column rising 2×, from ±3 and ±5 DOF). Halving at
+        each reversal makes it a bracketing search there and leaves the approach untouched;
+        1 is the paper's law unchanged."""
         super().__init__(ctx)
         self.alpha = alpha
+        self.reversal_gain = reversal_gain
         self.bracket = bracket
         self.threshold = threshold
         self.prominence = prominence
@@ -192,7 +204,10 @@ class ServoLaw(FocusLaw):
         f_prev, f = self.ctx.scale.step(prev.wd), self.ctx.scale.step(sample.wd)
         ds = sample.s - prev.s
         if f != f_prev and ds != 0:
-            self.direction = math.copysign(1.0, ds / (f - f_prev))
+            direction = math.copysign(1.0, ds / (f - f_prev))
+            if direction != self.direction and len(self.samples) > 2:
+                self.alpha *= self.reversal_gain
+            self.direction = direction
         dw_mm = abs(sample.wd - prev.wd) * 1e3
         w_mm = sample.wd * 1e3
         # Γ = (∂s/∂W) L_W⁻¹, L_W = −W, along the direction of motion: > 0 while the sharpness
@@ -249,7 +264,7 @@ class AdamLaw(FocusLaw):
 
     def __init__(self, ctx: FocusContext, alpha: float = 1e-5, beta1: float = 0.6,
                  beta2: float = 0.6, delta: float = 1e-5, eps: float = 1e-8,
-                 prominence: float = 0.03, window: int = 8, max_frames: int = 400,
+                 prominence: float = 0.03, window: int = 8, max_frames: int = 1000,
                  converge: bool = True, dither: float = 0.0):
         super().__init__(ctx)
         self.alpha, self.beta1, self.beta2 = alpha, beta1, beta2
@@ -317,7 +332,8 @@ class AdamLaw(FocusLaw):
 
 class SearchLaw(FocusLaw):
     """Sweeps of ``steps`` focus steps (coarse to fine) around the best of the previous one,
-    each in increasing working distance; the best of the last sweep is the result."""
+    each in increasing working distance; the best of the last sweep, refined by the vertex of
+    the parabola through it and its neighbours, is the result."""
 
     name = 'search'
     uses_steps = True
@@ -361,7 +377,11 @@ class SearchLaw(FocusLaw):
         if self.stage >= len(self.sizes):
             if bracketed(self.samples, self.prominence) is None:
                 return Decision(failure='no sharpness peak (flat image?)')
-            return Decision(result=best.wd)
+            # the best step, refined by the parabola through it and its neighbours: one step
+            # is 10 µm at 9.6 mm but 35 µm at 12 mm on this scale, a third of a DOF there
+            k = bracketed(self.stage_samples, 0.0)
+            return Decision(result=best.wd if k is None else
+                            parabola_peak(self.stage_samples, k))
         centre = self.ctx.scale.step(best.wd)
         self.plan = self._plan(centre, self.sizes[self.stage - 1], self.sizes[self.stage])
         self.stage_samples = []
@@ -407,32 +427,39 @@ def lorentz_fit(w: np.ndarray, s: np.ndarray, dof: float, jump: float,
 
 
 class ModelLaw(FocusLaw):
-    """Ours: fit a model of the sharpness curve to all samples and scan at its peak.
+    """Ours: fit a model of the sharpness curve to the samples and scan where it peaks.
 
-    The model is a generalised Lorentzian s = b + a / (1 + |(W − W*)/w|^p), which fits
-    simulated and, judging by the papers' figures, real sharpness curves from far tails to
-    peak. After two probes ``probe`` DOF above and below the start, every frame is taken at
-    the peak W* of the fit to all samples so far (no more than ``max_jump`` DOF beyond
-    them). Once the best sample has neighbours within ``local`` DOF on both sides, the fit
-    uses only those samples, and the run converges when its W* lies within ``tolerance`` DOF
-    of a sample; the result is that W*.
+    Global stage: after two probes ``probe`` DOF above and below the start, every frame is
+    taken at the peak W* of a generalised Lorentzian s = b + a / (1 + |(W − W*)/w|^p) fitted
+    to all samples (no more than ``max_jump`` DOF beyond them), which fits simulated and,
+    judging by the papers' figures, real sharpness curves from far tails to peak. Local
+    stage, once the best sample has neighbours within ``local`` DOF on both sides: the
+    estimate W* is refined from samples placed symmetrically ``refine`` DOF either side of
+    it, by the vertex of a parabola in 1/s (a Lorentzian peak has 1/s a parabola in W)
+    through the samples within 2.5 × ``refine`` DOF; it converges when a refit moves W* by
+    at most ``tolerance`` DOF. Symmetric samples matter: over ±1 DOF no real sharpness curve
+    is a parabola, and a fit through samples on one side of the peak is biased (on an
+    independent column with a flat-topped curve, 9 of 40 runs ended beyond DOF/4 that way).
     """
 
     name = 'model'
 
     def __init__(self, ctx: FocusContext, probe: float = 8.0, max_jump: float = 40.0,
-                 tolerance: float = 0.3, local: float = 4.0, prominence: float = 0.03,
-                 max_frames: int = 30):
+                 tolerance: float = 0.2, local: float = 4.0, prominence: float = 0.03,
+                 max_frames: int = 30, refine: float = 1.0):
         super().__init__(ctx)
         self.probe, self.max_jump, self.tolerance = probe, max_jump, tolerance
         self.local, self.prominence, self.max_frames = local, prominence, max_frames
+        self.refine = refine
         self.plan: list[float] = []
+        self.centre: float | None = None        # local stage: the estimate being refined
 
     def _clip(self, wd: float) -> float:
         return float(np.clip(wd, self.ctx.wd_min, self.ctx.wd_max))
 
     def start(self, first: Sample) -> Decision:
         self.samples = [first]
+        self.centre = None
         dof = self.ctx.dof
         self.plan = [self._clip(first.wd + self.probe * dof),
                      self._clip(first.wd - self.probe * dof)]
@@ -449,40 +476,57 @@ class ModelLaw(FocusLaw):
         s = np.array([x.s for x in self.samples])
         best = int(np.argmax(s))
         near = np.abs(w - w[best]) <= self.local * dof
-        bracket = (np.any(near & (w < w[best])) and np.any(near & (w > w[best]))
-                   and bracketed(self.samples, self.prominence) is not None)
-        if bracket and near.sum() >= 4:
-            # Local fit: only the samples within `local` DOF of the best one.
+        inside = (np.any(near & (w < w[best])) and np.any(near & (w > w[best]))
+                  and bracketed(self.samples, self.prominence) is not None)
+        if self.centre is None and inside and near.sum() >= 3:
             peak, _ = lorentz_fit(w[near], s[near], dof, 1.0)
-            if np.min(np.abs(w - peak)) <= self.tolerance * dof:
-                return Decision(result=float(peak))
-        else:
-            peak, _ = lorentz_fit(w, s, dof, self.max_jump)
-            if np.min(np.abs(w - peak)) < 0.5 * dof:
-                # The fit points at a sampled place. At an end of the sampled range (still
-                # climbing) step on boldly, by the probe; inside it, beside the best sample.
-                # Inside it, on the side of the best sample that has no near neighbour yet.
-                order = np.argsort(w)
-                if best in (order[0], order[-1]):
-                    sign = -1.0 if best == order[0] else 1.0
-                    peak = w[best] + sign * self.probe * dof
-                else:
-                    above = np.any(near & (w > w[best]))
-                    peak = w[best] + (-1.5 if above else 1.5) * dof
+            self.centre = float(peak)
+        if self.centre is not None:
+            return self._refine(w, s)
+        peak, _ = lorentz_fit(w, s, dof, self.max_jump)
+        if np.min(np.abs(w - peak)) < 0.5 * dof:
+            # The fit points at a sampled place. At an end of the sampled range (still
+            # climbing) step on by two refinement steps; inside it, beside the best sample
+            # (where the local stage wants its samples) on the side that has none near yet.
+            order = np.argsort(w)
+            if best in (order[0], order[-1]):
+                sign = -1.0 if best == order[0] else 1.0
+                peak = w[best] + sign * 2 * self.refine * dof
+            else:
+                above = np.any(near & (w > w[best]))
+                peak = w[best] + (-1.0 if above else 1.0) * self.refine * dof
         return Decision(wd=self._clip(peak))
 
+    def _refine(self, w: np.ndarray, s: np.ndarray) -> Decision:
+        h = self.refine * self.ctx.dof
+        for _ in range(4):
+            for x in (self.centre - h, self.centre + h):
+                x = self._clip(x)
+                if np.min(np.abs(w - x)) > 0.5 * h:
+                    return Decision(wd=x)
+            new = _local_vertex(w, s, self.centre, 2.5 * h)
+            if new is None:
+                # no downward curvature here: back to the best sample, with fresh probes
+                new = float(w[int(np.argmax(s))])
+            if abs(new - self.centre) <= self.tolerance * self.ctx.dof:
+                return Decision(result=float(new))
+            self.centre = float(new)
+        return Decision(wd=self._clip(self.centre))     # a sample at the estimate itself
 
-def _vertex(w, s) -> float | None:
-    """Vertex of the parabola through three (W, −1/s) points (a Lorentzian peak)."""
-    w = np.asarray(w, dtype=float)
-    s = np.asarray(s, dtype=float)
-    if np.any(s <= 0) or len(set(w.tolist())) < 3:
+
+def _local_vertex(w: np.ndarray, s: np.ndarray, centre: float, half: float) -> float | None:
+    """Vertex of the least-squares parabola in −1/s through the samples within ``half`` of
+    ``centre`` (None without three distinct WDs there or without a peak); kept within the
+    samples' span."""
+    sel = (np.abs(w - centre) <= half) & (s > 0)
+    ws, ss = w[sel], s[sel]
+    if len(np.unique(ws)) < 3:
         return None
-    x = w - w[1]
-    a, b, _ = np.polyfit(x, -1.0 / s, 2)
-    if a >= 0:
+    x = (ws - centre) / half
+    a, b, _ = np.polyfit(x, -1.0 / ss, 2)
+    if not a < 0:
         return None
-    return float(w[1] - b / (2 * a))
+    return float(np.clip(centre - b / (2 * a) * half, ws.min(), ws.max()))
 
 
 LAWS = {'servo': ServoLaw, 'adam': AdamLaw, 'search': SearchLaw, 'model': ModelLaw}

@@ -11,13 +11,23 @@ Publishes ``autofocus/depth`` (Range, the in-focus WD, stamped with its frame), 
 tracking ``autofocus/depth_fit`` (the same from a parabola through the last samples: less
 noisy, lagging),
 ``autofocus/depth_map`` (32FC1, metres) and ``autofocus/status`` every frame.
+
+Every job ends whatever the instrument does: a frame counts for a command once its state
+shows the commanded WD, or the instrument's own rounding of it on a frame scanned after the
+command (the laws work on the WD that ``sem/state`` reports); a command the instrument does
+not apply fails the job after ``command_patience`` frames; ``timeout`` (ROS time from the
+call) and ``max_frames`` (every frame that arrives) are checked on every frame and by a timer
+between frames. The status keeps a job's outcome (``converged``, ``failed: …``,
+``cancelled`` with its values) until the next job starts.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from collections import deque
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState, Range
@@ -25,7 +35,7 @@ from std_msgs.msg import Float64, Int32
 from std_srvs.srv import SetBool, Trigger
 
 from autofocus_node.depth import TopographySweep
-from autofocus_node.job import Command, FocusJob
+from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
@@ -35,7 +45,7 @@ from sem_ros.params import Parameters
 from sem_ros.runner import run_node
 from sem_ros.status import StatusPublisher
 
-WD_TOLERANCE = 1e-9        # m: a frame is valid for a command when its WD is this close
+FRAME_SILENCE = 2.0        # s of ROS time without frames after which tracking reports it
 
 
 class AutofocusNode(Node):
@@ -43,26 +53,45 @@ class AutofocusNode(Node):
         super().__init__('autofocus_node')
         self.frame_size: tuple[int, int] | None = None     # (w, h) of the last valid frame
         self.params = p = Parameters(self)
-        p.declare('method', 'servo', 'focus law of autofocus/run', choices=list(LAWS))
+        p.declare('method', 'model', 'focus law of autofocus/run (model: the one that works '
+                  'on every SEM measured; servo: the autofocus paper\'s law)',
+                  choices=list(LAWS))
         p.declare('sharpness', 'normalized_variance', 'focus measure of autofocus/run',
                   choices=list(MEASURES))
         p.declare('track_sharpness', 'brenner', 'focus measure of tracking (a high-pass '
                   'measure peaks more sharply near focus)', choices=list(MEASURES))
         p.declare('roi', [0, 0, 0, 0], 'region of interest [x, y, w, h] px (all 0: whole frame)',
                   validate=self._check_roi)
-        p.declare('wd_min', 3e-3, 'smallest working distance commanded [m]', lo=0.0, hi=0.1)
-        p.declare('wd_max', 50e-3, 'largest working distance commanded [m]', lo=0.0, hi=0.1)
+        p.declare('wd_min', 3e-3, 'smallest working distance commanded [m]', lo=0.0, hi=0.1,
+                  validate=self._check_wd_min)
+        p.declare('wd_max', 50e-3, 'largest working distance commanded [m]', lo=0.0, hi=0.1,
+                  validate=self._check_wd_max)
         p.declare('max_wd_step', 2e-3, 'largest working-distance change per frame [m]',
                   lo=1e-7, hi=0.05)
-        p.declare('timeout', 120.0, 'time-out of one run [s of ROS time]', lo=0.1, hi=3600.0)
+        p.declare('timeout', 120.0, 'time-out of one job [s of ROS time from the call]',
+                  lo=0.1, hi=3600.0)
+        p.declare('max_frames', 2500, 'frame budget of one run or sweep: every frame that '
+                  'arrives counts, used or not', lo=3, hi=100000)
+        p.declare('wd_tolerance', 1e-6, 'a frame scanned after a command whose state shows a '
+                  'WD this close to it counts as at the command (the instrument\'s rounding) '
+                  '[m]', lo=0.0, hi=1e-3)
+        p.declare('command_patience', 3, 'frames scanned after a command that show another '
+                  'WD before the job fails (the instrument did not apply it) …', lo=1, hi=100)
+        p.declare('command_patience_s', 0.5, '… and the command at least this old [s of ROS '
+                  'time]', lo=0.0, hi=60.0)
         p.declare('approach_margin', 20e-6, 'final approach from below by at least [m]',
                   lo=0.0, hi=1e-3)
         p.declare('prominence', 0.03, 'relative height of a peak over its sides', lo=0.0,
                   hi=1.0)
         p.declare('servo_alpha', 20.0, 'servo gain α [focus steps]', lo=0.1, hi=5000.0)
         p.declare('servo_threshold', -0.01, 'secondary-task stop threshold', lo=-10.0, hi=0.0)
+        p.declare('servo_reversal_gain', 0.5, 'servo: α is multiplied by this at every '
+                  'reversal of direction (1: the paper\'s law; below 1 it stops on columns '
+                  'whose sharpness rises less than the paper\'s ~17×)', lo=0.05, hi=1.0)
         p.declare('execution_gain', 5.0, 'gain factor of the execution phase', lo=0.1, hi=100.0)
-        p.declare('use_focus_steps', True, 'servo and search command focus steps')
+        p.declare('use_focus_steps', False, 'servo and search command focus steps on '
+                  'sem/focus_step_cmd (only where the instrument maps steps as the node\'s '
+                  'focus-step scale does); false: the working distance of each step')
         p.declare('adam_alpha', 1e-5, 'Adam learning rate [m]', lo=1e-9, hi=1e-2)
         p.declare('adam_beta1', 0.6, 'Adam first-moment decay', lo=0.0, hi=0.999)
         p.declare('adam_beta2', 0.6, 'Adam second-moment decay', lo=0.0, hi=0.999)
@@ -78,7 +107,8 @@ class AutofocusNode(Node):
         p.declare('track_fit_all_frames', False, 'tracking: the depth fit also takes the '
                   'frames the tracker skips (scanned before its last WD command applied, at '
                   'the WD their sem/state gives): twice the samples in the same time')
-        p.declare('search_steps', [100, 20, 1], 'coarse-to-fine step sizes [focus steps]')
+        p.declare('search_steps', [100, 20, 1], 'coarse-to-fine step sizes [focus steps]',
+                  validate=_positive_integers)
         p.declare('search_half_range', 500, 'coarse sweep half range [focus steps]', lo=1,
                   hi=4000)
         p.declare('model_probe', 8.0, 'first probes of the model law [DOF]', lo=0.1, hi=100.0)
@@ -113,18 +143,23 @@ class AutofocusNode(Node):
         self.wd: float | None = None                 # working distance of the last frame
         self.mode = 'idle'                           # idle, run, track, topography
         self.job: FocusJob | None = None
-        self.pending: list[FocusJob] = []            # execution phase after initialization
+        self.gate = CommandGate(p['wd_tolerance'], p['command_patience'],
+                                p['command_patience_s'])
+        self.limits: RunLimits | None = None         # time-out and frame budget of the job
+        self.start_wd: float | None = None           # where the job started (restored)
+        self.stamps: deque[float] = deque(maxlen=9)  # recent frame stamps (the period)
         self.tracker: AdamLaw | None = None
         self.sweep: TopographySweep | None = None
-        self.sweep_start: float | None = None
-        self.expected: float | None = None           # WD the next valid frame must have
         self.fit_samples: list[Sample] | None = None   # tracking: the depth fit's samples
         self.phase = ''
         self.init_law: ServoLaw | None = None        # the last initialization phase
         self.last_sharpness = math.nan
         self.frames = 0
-        self.status.publish('idle', method=p['method'], phase='', frames=0,
-                            sharpness=math.nan, working_distance=math.nan)
+        self.jobs = 0                                # jobs started (the status' `job`)
+        self.last_state: dict = {}
+        self.status.publish('idle', method=p['method'], phase='', frames=0, job=0,
+                            sharpness=math.nan, working_distance=math.nan, result=math.nan)
+        self.create_timer(0.2, self._tick)
 
     # -- parameters ----------------------------------------------------------------------
 
@@ -143,7 +178,19 @@ class AutofocusNode(Node):
             return f'roi {list(value)} is not a window'
         return None
 
+    def _check_wd_min(self, value) -> str | None:
+        hi = self.params.values.get('wd_max')
+        return None if hi is None or value < hi else f'wd_min must stay below wd_max = {hi} m'
+
+    def _check_wd_max(self, value) -> str | None:
+        lo = self.params.values.get('wd_min')
+        return None if lo is None or value > lo else f'wd_max must stay above wd_min = {lo} m'
+
     def _on_params(self, changed: dict) -> None:
+        if {'wd_tolerance', 'command_patience', 'command_patience_s'} & set(changed):
+            self.gate.tolerance = self.params['wd_tolerance']
+            self.gate.patience = self.params['command_patience']
+            self.gate.patience_s = self.params['command_patience_s']
         if 'roi' in changed and self.mode in ('track', 'run') and self.phase == 'execution':
             self.get_logger().info('ROI changed: the execution phase restarts')
             self._restart_execution()
@@ -153,47 +200,98 @@ class AutofocusNode(Node):
         roi = list(self.params['roi'])
         return roi if any(roi) else None
 
-    def _ctx(self, state: dict) -> FocusContext:
-        dof = depth_of_field_of_pixel(state['pixel_size'], state['working_distance'],
-                                      state['aperture'])
-        return FocusContext(dof, self.params['wd_min'], self.params['wd_max'], self.scale)
+    def _ctx(self, state: dict) -> FocusContext | None:
+        px, wd, ap = state['pixel_size'], state['working_distance'], state['aperture']
+        if not (px > 0 and wd > 0 and ap > 0):
+            return None
+        return FocusContext(depth_of_field_of_pixel(px, wd, ap), self.params['wd_min'],
+                            self.params['wd_max'], self.scale)
 
     # -- frames --------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _scan_start(self, t: float) -> float:
+        """When the frame stamped ``t`` (mid-scan) started: half a frame period earlier (the
+        median interval of recent stamps; the scan itself is no longer)."""
+        s = self.stamps
+        period = float(np.median(np.diff(np.array(s)))) if len(s) >= 3 else 0.0
+        return t - 0.5 * max(period, 0.0)
 
     def _frame(self, frame: Frame) -> None:
         img, state, arr = frame.msg, frame.state, frame.image
         self.frame_size = (img.width, img.height)
         self.wd = state['working_distance']
+        self.last_state = state
         self.frames += 1
         t = frame.t
+        if not self.stamps or t > self.stamps[-1]:
+            self.stamps.append(t)
+        elif t < self.stamps[-1] - 1.0:             # time started again (a new sim clock)
+            self.stamps.clear()
+            self.stamps.append(t)
         if self.mode == 'idle':            # the focus measure still shown, of every frame
             try:
                 self.last_sharpness = sharpness(arr, self.params['sharpness'], self.roi)
             except RoiError:
                 self.last_sharpness = math.nan
-            self._report('idle', state)
+            self._report(None, state)      # the last outcome stays the message
             return
-        if self.expected is not None and abs(self.wd - self.expected) > WD_TOLERANCE:
+        if self.limits is not None:
+            reason = self.limits.frame(self._now())
+            if reason is not None:
+                self._abort(f'failed: {reason}', state)
+                return
+        verdict = self.gate.admit(self.wd, state.get('focus_step'), self._scan_start(t),
+                                  self._now())
+        if verdict is Admit.REFUSED:
+            self._abort(f'failed: {self.gate.reason}', state)
+            return
+        if verdict is Admit.WAIT:
             if self.mode == 'track' and self.tracker is not None \
                     and self.params['track_fit_all_frames']:
                 self._fit_frame(arr, state, img)        # a sample at its own WD all the same
-            return                                      # the command is not applied yet
+            else:
+                self._report('running' if self.mode != 'track' else 'tracking', state)
+            return
+        ctx = self._ctx(state)
+        if ctx is None:
+            self._abort(f'failed: the state gives no depth of field (pixel_size '
+                        f'{state["pixel_size"]!r}, working_distance '
+                        f'{state["working_distance"]!r}, aperture {state["aperture"]!r} '
+                        'must be positive)', state)
+            return
         roi = None if (self.mode == 'run' and self.phase == 'initialization') else self.roi
         try:
             if self.mode == 'topography':
-                self._topography_frame(arr, state, img)
+                self._topography_frame(arr, state, img, ctx)
                 return
             measure = self.params['track_sharpness' if self.mode == 'track' else 'sharpness']
             s = sharpness(arr, measure, roi)
         except RoiError as exc:
-            self._stop(f'failed: {exc}', state)
+            self._abort(f'failed: {exc}', state)
             return
         self.last_sharpness = s
         sample = Sample(self.wd, s, state.get('focus_step'))
         if self.mode == 'track':
-            self._track_frame(sample, state, img)
+            self._track_frame(sample, state, img, ctx)
         else:
-            self._run_frame(sample, state, img, t)
+            self._run_frame(sample, state, img, ctx)
+
+    def _tick(self) -> None:
+        """Between frames: a job whose time is up ends even when no frame comes."""
+        if self.mode == 'idle':
+            return
+        now = self._now()
+        if self.limits is not None:
+            reason = self.limits.expired(now)
+            if reason is not None:
+                self._abort(f'failed: {reason}', self.last_state)
+                return
+        if self.mode == 'track' and self.stamps and now - self.stamps[-1] > FRAME_SILENCE:
+            self.status.publish('tracking', 'warn', frame_age=now - self.stamps[-1])
+            self._warn('silence', f'tracking: no frame for {now - self.stamps[-1]:.1f} s')
 
     # -- runs ----------------------------------------------------------------------------
 
@@ -201,7 +299,8 @@ class AutofocusNode(Node):
         p = self.params.values
         if name == 'servo':
             return ServoLaw(ctx, alpha=p['servo_alpha'], threshold=p['servo_threshold'],
-                            prominence=p['prominence'], **extra)
+                            prominence=p['prominence'],
+                            reversal_gain=p['servo_reversal_gain'], **extra)
         if name == 'adam':
             return AdamLaw(ctx, p['adam_alpha'], p['adam_beta1'], p['adam_beta2'],
                            p['adam_delta'], prominence=p['prominence'], **extra)
@@ -213,22 +312,27 @@ class AutofocusNode(Node):
 
     def _new_job(self, law, start_wd: float, t: float) -> FocusJob:
         p = self.params.values
-        return FocusJob(law, law.ctx, start_wd, t, p['timeout'], p['max_wd_step'],
+        # the run's own time-out and frame budget are RunLimits'; the job's are not reached
+        return FocusJob(law, law.ctx, start_wd, t, math.inf, p['max_wd_step'],
                         p['approach_margin'])
 
-    def _run_frame(self, sample: Sample, state: dict, img: Image, t: float) -> None:
+    def _run_frame(self, sample: Sample, state: dict, img: Image, ctx: FocusContext) -> None:
+        t = self._now()
         if self.job is None:                       # first valid frame of a new run
-            ctx = self._ctx(state)
+            if self.start_wd is None:
+                self.start_wd = sample.wd
             self.job = self._make_first_job(ctx, sample, t)
             cmd = self.job.begin(sample)
         else:
             cmd = self.job.on_sample(sample, t)
-        if cmd is not None:
+        job = self.job
+        if cmd is not None and job.phase != 'return':
             self._send(cmd)
             self._report('running', state)
             return
-        job = self.job
-        self.expected = None
+        if cmd is not None:                        # the law failed: back to the start
+            self._send(cmd)
+        self.gate.clear()
         if job.status == 'converged':
             if isinstance(job.law, ServoLaw) and self.phase == 'initialization':
                 self.init_law = job.law
@@ -241,11 +345,9 @@ class AutofocusNode(Node):
                 return
             self.get_logger().info(f'{job.law.name} converged at {job.result * 1e3:.4f} mm '
                                    f'in {job.frames} frames')
-        else:
-            self.get_logger().warning(f'{job.law.name} {job.status}; back at '
-                                      f'{job.start_wd * 1e3:.4f} mm')
-        self.job = None
-        self._stop(job.status, state, frames=job.frames, result=job.result)
+            self._finish('converged', state, frames=job.frames, result=job.result)
+            return
+        self._abort(job.status, state, restore=False)
 
     def _make_first_job(self, ctx: FocusContext, sample: Sample, t: float) -> FocusJob:
         method = self.params['method']
@@ -255,28 +357,32 @@ class AutofocusNode(Node):
             law = self._make_law('servo', ctx, start_step=start)
             law.alpha *= self.params['execution_gain']
             law.s0 = None if cost is None else sample.s * math.sqrt(cost)
-            return self._new_job(law, sample.wd, t)
-        return self._new_job(self._make_law(method, ctx), sample.wd, t)
+            return self._new_job(law, self.start_wd, t)
+        return self._new_job(self._make_law(method, ctx), self.start_wd, t)
 
     def _restart_execution(self) -> None:
         self.phase = 'execution'
         self.job = None
-        self.expected = None
+        self.gate.clear()
         self.mode = 'run'
 
     def _send(self, cmd: Command) -> None:
-        self.expected = cmd.wd
         if cmd.step is not None and self.params['use_focus_steps'] and self.job is not None \
                 and self.job.law.uses_steps:
             self.pub_step.publish(Int32(data=int(cmd.step)))
         else:
+            cmd = Command(cmd.wd)
             self.pub_wd.publish(Float64(data=float(cmd.wd)))
+        self.gate.sent(cmd, self._now())
+
+    def _send_wd(self, wd: float) -> None:
+        self._send(Command(float(wd)))
 
     # -- tracking ------------------------------------------------------------------------
 
-    def _track_frame(self, sample: Sample, state: dict, img: Image) -> None:
+    def _track_frame(self, sample: Sample, state: dict, img: Image,
+                     ctx: FocusContext) -> None:
         if self.tracker is None:
-            ctx = self._ctx(state)
             dither = self.params['track_dither'] * ctx.dof
             law = self._make_law('adam', ctx, converge=False, dither=dither)
             if dither > 0:
@@ -289,13 +395,12 @@ class AutofocusNode(Node):
         wd = min(max(d.wd, self.params['wd_min']), self.params['wd_max'])
         step = self.params['max_wd_step']
         wd = min(max(wd, sample.wd - step), sample.wd + step)
-        self.expected = wd
-        self.pub_wd.publish(Float64(data=wd))
+        self._send_wd(wd)
         self._publish_depth(self.tracker.estimate, img)
         fit = self._fit_sample(sample, img)
         if fit is not None and self.params['track_fit_pull'] > 0:
             self.tracker.recentre(fit, self.params['track_fit_pull'])
-        self._report('tracking', state)
+        self._report('tracking', state, level='ok', frame_age=0.0)
 
     def _fit_frame(self, arr, state: dict, img: Image) -> None:
         """A frame the tracker skips, as a sample of the depth fit only."""
@@ -320,10 +425,9 @@ class AutofocusNode(Node):
 
     # -- topography ----------------------------------------------------------------------
 
-    def _topography_frame(self, arr, state: dict, img: Image) -> None:
+    def _topography_frame(self, arr, state: dict, img: Image, ctx: FocusContext) -> None:
         sweep = self.sweep
         if sweep is None:
-            ctx = self._ctx(state)
             lo, hi = self.params['topography_range']
             if not hi > lo:
                 half = self.params['topography_half_range']
@@ -334,22 +438,23 @@ class AutofocusNode(Node):
             try:
                 sweep = self.sweep = TopographySweep(lo, hi, step, win)
             except ValueError as exc:
-                self._stop(f'failed: {exc}', state)
+                self._abort(f'failed: {exc}', state)
                 return
-            self.sweep_start = state['working_distance']
+            self.start_wd = state['working_distance']
             self.sweep_ctx = ctx
             # Start below the range, so every step of the sweep is approached from below.
-            self.expected = max(lo - self.params['approach_margin'], ctx.wd_min)
-            self.pub_wd.publish(Float64(data=self.expected))
+            self._send_wd(max(lo - self.params['approach_margin'], ctx.wd_min))
             self._report('running', state, frames=0, total=sweep.total)
             return
-        if len(sweep.wds) < sweep.total and self.wd == sweep.next_wd():
+        if self.gate.command is None and len(sweep.wds) < sweep.total and \
+                self._sweep_due(self.wd, sweep.next_wd()):
             sweep.add(self.wd, arr)
         nxt = sweep.next_wd()
         if nxt is not None:
-            self.expected = nxt
-            self.pub_wd.publish(Float64(data=nxt))
+            self._send_wd(nxt)
             self._report('running', state, frames=len(sweep.wds), total=sweep.total)
+            if len(sweep.wds) % 10 == 0 and len(sweep.wds):
+                self.get_logger().info(f'topography: {len(sweep.wds)}/{sweep.total} frames')
             return
         result = sweep.result(self.sweep_ctx.dof, state['pixel_size'])
         dmap = result.depth_map(img.width, img.height)
@@ -364,10 +469,16 @@ class AutofocusNode(Node):
             f'topography: {len(result.levels)} levels, step heights '
             f'{", ".join(f"{h * 1e6:.1f}" for h in heights) or "-"} µm, inclination '
             f'{math.degrees(result.plane.inclination) if result.plane else math.nan:.3f}°')
-        self.expected = None
-        self.pub_wd.publish(Float64(data=self.sweep_start))
+        self._send_wd(self.start_wd)
+        self.gate.clear()
         self.sweep = None
-        self._stop('converged', state, frames=sweep.total, **values)
+        self._finish('converged', state, frames=sweep.total, **values)
+
+    def _sweep_due(self, wd: float, planned: float | None) -> bool:
+        """A frame admitted after the sweep's command is at its planned WD (or the
+        instrument's rounding of it)."""
+        return planned is not None and abs(wd - planned) <= max(self.params['wd_tolerance'],
+                                                                1e-9)
 
     # -- services ------------------------------------------------------------------------
 
@@ -376,6 +487,21 @@ class AutofocusNode(Node):
         response.message = f'refused: a {self.mode} job is running (call autofocus/cancel first)'
         self.get_logger().error(response.message)
         return response
+
+    def _begin(self, mode: str, phase: str) -> None:
+        """A new job: the previous outcome's values are cleared, the limits start now."""
+        p = self.params
+        self.mode, self.phase, self.job, self.start_wd = mode, phase, None, None
+        self.gate.clear()
+        self.limits = None if mode == 'track' else RunLimits(self._now(), p['timeout'],
+                                                             p['max_frames'])
+        self.jobs += 1
+        for key in ('frame_age', 'frames_seen', 'levels', 'step_heights', 'windows',
+                    'inclination', 'azimuth', 'plane_rmse', 'total'):
+            self.status.values.pop(key, None)
+        self.status.publish('tracking' if mode == 'track' else 'running', 'ok',
+                            method=p['method'], phase=phase, frames=0, result=math.nan,
+                            job=self.jobs)
 
     def _on_run(self, request, response):
         if self.mode != 'idle':
@@ -386,24 +512,27 @@ class AutofocusNode(Node):
             except RoiError as exc:
                 response.success, response.message = False, f'refused: {exc}'
                 return response
-        self.mode, self.job, self.expected = 'run', None, None
         two_phase = self.params['method'] == 'servo' and self.roi is not None
-        self.phase = 'initialization' if (not self.roi or two_phase) else 'single'
+        phase = 'initialization' if (not self.roi or two_phase) else 'single'
         if two_phase and self.init_law is not None:
-            self.phase = 'execution'
-        response.success, response.message = True, f'{self.params["method"]} started'
+            phase = 'execution'
+        self._begin('run', phase)
+        response.success = True
+        response.message = f'{self.params["method"]} started (job {self.jobs})'
         return response
 
     def _on_track(self, request, response):
         if request.data:
             if self.mode not in ('idle', 'track'):
                 return self._busy(response)
-            self.mode, self.tracker, self.expected, self.phase = 'track', None, None, 'tracking'
-            response.success, response.message = True, 'tracking focus'
+            self._begin('track', 'tracking')
+            self.tracker = None
+            response.success, response.message = True, f'tracking focus (job {self.jobs})'
         else:
             if self.mode == 'track':
-                self.mode, self.tracker, self.expected, self.phase = 'idle', None, None, ''
-                self.status.publish('idle')
+                self.mode, self.tracker, self.phase = 'idle', None, ''
+                self.gate.clear()
+                self.status.publish('idle', 'ok')
             response.success, response.message = True, 'tracking off'
         return response
 
@@ -411,21 +540,22 @@ class AutofocusNode(Node):
         if self.mode == 'idle':
             response.success, response.message = True, 'nothing to cancel'
             return response
+        what, restored = self.mode, self.start_wd is not None
         if self.mode == 'run' and self.job is not None:
-            self._send(self.job.cancel())
-        elif self.mode == 'topography' and self.sweep_start is not None:
-            self.pub_wd.publish(Float64(data=self.sweep_start))
-        self.job = self.tracker = self.sweep = None
-        self.mode, self.expected = 'idle', None
-        self.status.publish('cancelled', frames=self.frames)
-        response.success, response.message = True, 'cancelled; working distance restored'
+            self.job.cancel()
+        self._abort('cancelled', self.last_state)
+        response.success = True
+        response.message = f'{what} cancelled' + ('; working distance restored' if restored
+                                                  else '')
         return response
 
     def _on_topography(self, request, response):
         if self.mode != 'idle':
             return self._busy(response)
-        self.mode, self.sweep, self.expected, self.phase = 'topography', None, None, 'sweep'
-        response.success, response.message = True, 'topography sweep started'
+        self._begin('topography', 'sweep')
+        self.sweep = None
+        response.success = True
+        response.message = f'topography sweep started (job {self.jobs})'
         return response
 
     # -- outputs -------------------------------------------------------------------------
@@ -438,17 +568,47 @@ class AutofocusNode(Node):
         msg.header.frame_id = 'sem_pole_piece'
         (pub or self.pub_depth).publish(msg)
 
-    def _report(self, message: str, state: dict, **values) -> None:
-        frames = self.job.frames if self.job is not None else values.pop('frames', 0)
-        self.status.publish(message, method=self.params['method'], phase=self.phase,
-                            frames=frames, sharpness=self.last_sharpness,
-                            working_distance=state['working_distance'], **values)
+    def _report(self, message: str | None, state: dict, level: str | None = None,
+                **values) -> None:
+        frames = self.job.frames if self.job is not None else values.pop('frames', None)
+        if frames is not None:
+            values['frames'] = frames
+        if self.limits is not None and self.mode != 'idle':
+            values['frames_seen'] = self.limits.frames
+        self.status.publish(message, level, method=self.params['method'], phase=self.phase,
+                            sharpness=self.last_sharpness,
+                            working_distance=state.get('working_distance', math.nan),
+                            **values)
 
-    def _stop(self, message: str, state: dict, **values) -> None:
-        self.mode, self.job, self.tracker, self.expected = 'idle', None, None, None
-        self._report(message, state, **values)
-        if not message.startswith('converged'):
+    def _finish(self, message: str, state: dict, **values) -> None:
+        """The job ended: its outcome stays the status' message until the next job."""
+        self.mode, self.job, self.tracker, self.sweep, self.limits = 'idle', None, None, \
+            None, None
+        self.gate.clear()
+        level = 'ok' if message in ('converged', 'cancelled') else 'error'
+        self._report(message, state, level, **values)
+        if message != 'converged':
             self.phase = ''
+
+    def _abort(self, message: str, state: dict, restore: bool = True) -> None:
+        """Failed, timed out or cancelled: the working distance goes back to where the job
+        started (``restore``), the status says why."""
+        frames = self.job.frames if self.job is not None else 0
+        if restore and self.start_wd is not None:
+            self.pub_wd.publish(Float64(data=float(self.start_wd)))
+        where = f'; back at {self.start_wd * 1e3:.4f} mm' if self.start_wd is not None else ''
+        if message.startswith('failed'):
+            self.get_logger().error(f'{self.mode} {message}{where}')
+        else:
+            self.get_logger().info(f'{self.mode} {message}{where}')
+        self.job = None
+        self._finish(message, state, frames=frames, result=math.nan)
+
+
+def _positive_integers(value) -> str | None:
+    if not value or not all(isinstance(v, int) and v > 0 for v in value):
+        return 'needs one or more positive integers'
+    return None
 
 
 def _cost_at(law: ServoLaw, step: int | None) -> float | None:

@@ -16,9 +16,9 @@ from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import named
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['autofocus_finished', 'autofocus_run', 'call', 'number', 'ramp_joints', 'servo_ready',
-           'set_params', 'start_recorder', 'stop_recorder', 'truth_at_wd', 'values',
-           'wait_state']
+__all__ = ['autofocus_finished', 'autofocus_job', 'autofocus_run', 'call', 'job_number', 'number',
+           'ramp_joints', 'servo_ready', 'set_params', 'start_recorder', 'stop_recorder',
+           'truth_at_wd', 'values', 'wait_state']
 
 
 def values(msg: DiagnosticStatus) -> dict[str, str]:
@@ -83,11 +83,30 @@ def autofocus_finished(msg: DiagnosticStatus) -> bool:
     return msg.message in ('converged', 'cancelled') or msg.message.startswith('failed')
 
 
+def job_number(msg: DiagnosticStatus | None) -> int:
+    """The ``job`` value of an autofocus status: how many jobs the node had started."""
+    return int(number(msg, 'job')) if msg is not None and math.isfinite(number(msg, 'job')) \
+        else 0
+
+
+def autofocus_job(graph: Graph, af: Inbox, what: str, service: str = '/autofocus/run',
+                  timeout: float = 300.0, progress=None) -> DiagnosticStatus:
+    """Call ``service`` (``/autofocus/run`` or ``/autofocus/topography``) and return the
+    status that ends the job it started: the node keeps a job's outcome as its message until
+    the next job, so a status sent before the call was served still shows the previous
+    outcome; the outcome wanted is the first one of a later job (the status' ``job``).
+    ``af`` is a latched subscription that has its first message."""
+    af.wait(timeout=30, what=f'{what}: an autofocus status')
+    before = job_number(af.last)
+    n0 = len(af)
+    call(graph, service)
+    return wait_state(af, lambda m: job_number(m) > before and autofocus_finished(m), timeout,
+                      what, n0, progress)
+
+
 def autofocus_run(graph: Graph, af: Inbox, what: str, timeout: float = 300.0) -> DiagnosticStatus:
     """``/autofocus/run`` with the node's current parameters; the status that ends it."""
-    n0 = len(af)
-    call(graph, '/autofocus/run')
-    return wait_state(af, autofocus_finished, timeout, what, n0)
+    return autofocus_job(graph, af, what, timeout=timeout)
 
 
 def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: int = 3,

@@ -26,12 +26,11 @@ from sem_core.image import image_to_array
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import run_plot_sections
 from sem_ros.experiments.steps import (
-    autofocus_finished,
-    call,
+    autofocus_job,
+    number,
     start_recorder,
     stop_recorder,
     values,
-    wait_state,
 )
 from sem_ros.graph import Graph, WaitTimeout
 
@@ -63,14 +62,14 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
                          '-p', f'height:={SIZE}', '-p', f'dwell_time:={DWELL}', *camera)
         graph.start_node('autofocus_node', *sim, *autofocus)
         try:
-            af.wait(lambda m: m.message == 'idle', timeout=60, what='autofocus frames')
+            af.wait(lambda m: math.isfinite(number(m, 'working_distance')), timeout=60,
+                    what='autofocus frames')
         except WaitTimeout as exc:
             raise ExperimentFailed(f'{name}: the graph did not start: {exc}') from None
         rec = start_recorder(graph, out / f'bag_{name}', [
             '/sem/image', '/sem/state', '/sim/sem_truth', '/autofocus/status',
             '/autofocus/depth_map'], name=f'recorder_{name}')
-        n0 = len(af)
-        say(f'{name}: {call(graph, "/autofocus/topography")}')
+        say(f'{name}: topography sweep')
         shown = {'t': 0.0}
 
         def progress(m):
@@ -78,7 +77,8 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
                 shown['t'] = time.monotonic()
                 v = values(m)
                 say(f'{name}: {v.get("frames", "?")}/{v.get("total", "?")} frames')
-        msg = wait_state(af, autofocus_finished, 900, f'{name} topography', n0, progress)
+        msg = autofocus_job(graph, af, f'{name} topography', '/autofocus/topography', 900,
+                            progress)
         if msg.message != 'converged':
             raise ExperimentFailed(f'{name} topography: {msg.message}')
         try:
