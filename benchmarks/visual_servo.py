@@ -445,7 +445,12 @@ def section_centring(quick, calibrated: Path | None = None):
             img, tr, t, px = grab(cam, 256, 256)
             res = tracker.update(img)
             if not res.ok:
-                lost = f'; lost at {math.degrees(rig.q()[5]):+.1f}°: {res.reason}'
+                dz = tr['object_depth'] - tr['lens_wd']
+                dof = 4 * px * tr['lens_wd'] / cam.s.aperture
+                lost = (f'; lost at {math.degrees(rig.q()[5]):+.1f}°: {res.reason}, the sphere '
+                        f'then {dz * 1e6:+.1f} µm ({dz / dof:+.1f} DOF) from focus and '
+                        f'{np.hypot(tr["object_u"] - ref[0], tr["object_v"] - ref[1]):.1f} px '
+                        'from the reference (no depth axis here)')
                 break
             qm, qd = rig.robot.read()
             cmd = law.command(res.centre, (127.5, 127.5), px, qm, None, qd)

@@ -5,7 +5,7 @@
   ros__parameters:
     use_sim_time: false
     mode: center_homography
-    gain: 1.0
+    gain: 2.0
     max_step: 0.5
     depth_gain: 1.0
     use_depth: true
@@ -21,8 +21,10 @@
     rls_p0: 1.0e12
     # the stages' play (the robot's datasheet; here the simulated robot's default backlash)
     backlash: [2.0e-6, 2.0e-6, 2.0e-6, 0.0, 0.0, 0.0]
+    play_crossing: 1.5            # the play taken up in 1.5 s when a stage's motion reverses
     object_centre: [-1.0, -1.0]
     feature_radius: 100.0
+    object_segmentation: true
     max_features: 100
     min_inliers: 12
     ransac_px: 1.5

@@ -220,3 +220,57 @@ def test_centring_moves_the_tcp_against_the_camera_frame_error_including_depth()
     still = law.command((127.5, 127.5), (127.5, 127.5), 1e-7, q, 0.0, qd)
     J = model.jacobian(q)[:3]
     np.testing.assert_allclose(J @ (still.qdot + qd), 0.0, atol=1e-15)
+
+
+def _play_rig(crossing_s=0.3, lag=0.0):
+    """One stage behind a 2 µm play, driven by velocity in 10 ms steps; joint readings of the
+    drive ``lag`` s old. Returns a stepper: step(v_wanted) -> (drive, stage)."""
+    from sem_core.transmission import follow_play
+    from visual_servo_node.control import PlayCrossing
+
+    play = np.array([2e-6])
+    pc = PlayCrossing(play, crossing=crossing_s, persist=3)
+    state = {'t': 0.0, 'drive': np.zeros(1), 'stage': np.zeros(1), 'log': []}
+    pc.joints(state['drive'], 0.0)
+
+    def step(v_wanted, frames=1, dt=0.01, per_frame=10):
+        for _ in range(frames):
+            pc.wanted(v_wanted)
+            for _ in range(per_frame):
+                v = pc.command(np.asarray(v_wanted, dtype=float), state['t'])
+                pc.sent(state['t'], v)
+                state['drive'] = state['drive'] + v * dt
+                state['stage'] = follow_play(state['stage'], state['drive'], play)
+                state['t'] += dt
+                state['log'].append((state['t'], state['drive'].copy()))
+                old = [d for t, d in state['log'] if t <= state['t'] - lag + 1e-12]
+                if old:
+                    pc.joints(old[-1], state['t'] - lag)
+        return state['drive'][0], state['stage'][0]
+    return step
+
+
+@pytest.mark.parametrize('lag', [0.0, 0.2])
+def test_play_crossing_takes_up_a_reversal_without_pushing_the_stage(lag):
+    step = _play_rig(lag=lag)
+    drive, stage = step([1e-6], frames=30)               # +1 µm/s for 3 s: engaged on +
+    assert drive - stage == pytest.approx(1e-6, abs=1e-9)
+    stage_before = stage
+    drive, stage = step([-1e-9], frames=3)                # a tiny reversal: 3 frames to count
+    drive, stage = step([-1e-9], frames=6)                # then the drive crosses the play
+    # the drive is at the other side of the play, the stage was not pushed beyond the
+    # servo's own 1 nm/s (0.9 s: < 1 nm) — with 0.2 s old readings too
+    assert drive - stage == pytest.approx(-1e-6, abs=0.05e-6)
+    assert abs(stage - stage_before) < 5e-9
+    step([-1e-6], frames=10)
+    _, stage2 = step([-1e-6], frames=10)
+    assert stage2 < stage - 0.5e-6                        # and then it moves the stage
+
+
+def test_play_crossing_ignores_alternating_noise():
+    step = _play_rig()
+    step([1e-6], frames=30)
+    start = step([0.0], frames=1)
+    for k in range(40):                                   # a sign that flips every frame
+        drive, _ = step([(-1) ** k * 2e-9], frames=1)
+    assert abs(drive - start[0]) < 0.2e-6                 # never crossed the 2 µm play

@@ -118,6 +118,47 @@ def test_center_homography_recentres_from_30_px(graph):
     status.wait(lambda m: m.message == 'converged', since=len(status) - 1, timeout=20)
 
 
+
+def test_centring_puts_the_true_object_where_it_is_sent(graph):
+    """The shipped graph (sphere at ×8300, 512²; autofocus and servo as configured): targets
+    away from the reference, relative to the servo's own tracked point, must move the sphere
+    itself (simulator truth) by as much; the node's own error is not the judge. A tracker
+    whose features also lay on the static background, or drifted through chained
+    re-detections, stopped 8.6 and 14.8 px from where (+30, −20) px sent it."""
+    from sem_ros.conversions import stamp_ns
+
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    obj = graph.probe.subscribe('/visual_servo/object', PointStamped)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    graph.probe.publisher('/visual_servo/target', PointStamped)
+    graph.start_node('robot_driver_node')
+    graph.start_node('sem_camera_node')
+    graph.start_node('autofocus_node')
+    graph.start_node('visual_servo_node', *LOADED)
+    wait_frames(tr, status)
+    wait_tcp_poses(graph)
+    said = call(graph, '/visual_servo/set_reference')
+    assert 'segmented' in said, said
+    obj.wait_count(len(obj) + 5, timeout=20)
+    by = {stamp_ns(m.header.stamp): uv(m) for m in tr.messages[-40:]}
+    pairs = [(by[stamp_ns(o.header.stamp)], np.array([o.point.x, o.point.y]))
+             for o in obj.messages[-5:] if stamp_ns(o.header.stamp) in by]
+    assert pairs, 'no tracked frame matched by stamp'
+    offset = np.mean([t - o for t, o in pairs], axis=0)      # truth − tracked
+    ref = pairs[-1][1]
+    call(graph, '/visual_servo/enable', SetBool, True)
+    for rel in ((30.0, -20.0), (-45.0, 25.0)):
+        target = ref + rel
+        msg = PointStamped()
+        msg.point.x, msg.point.y = (float(v) for v in target)
+        msg.header.stamp = graph.probe.node.get_clock().now().to_msg()
+        graph.probe.publish('/visual_servo/target', msg)
+        settle(tr, target + offset, status, timeout=30, tol=0.5)
+        err = np.hypot(*(uv(tr.last) - target - offset))
+        print(f'target {rel} px from the reference: the sphere {err:.3f} px from it (truth); '
+              f'the node says {values(status.last)["error_px"]} px')
+        assert err <= 0.5
+
 GRID_ARGS = 'scene_args:=pitch=300e-6;diameter=150e-6;extent=3e-3;resolution=5e-6;' \
             'texture=2e-3;z=0.05;floor=0.055'
 PX_1X = 9.9e-6 / 1.59                                 # optical pixel size at the paper's 1×

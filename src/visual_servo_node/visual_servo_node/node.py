@@ -38,7 +38,7 @@ from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 from visual_servo_node.calibration_jobs import AffineCalibrationJob, StereoCalibrationJob
 from visual_servo_node.camera_calibration import AffineCamera
-from visual_servo_node.control import RlsJacobian, StereoCalibration, clamp
+from visual_servo_node.control import PlayCrossing, RlsJacobian, StereoCalibration, clamp
 from visual_servo_node.servo import (
     Command,
     HomographyCentering,
@@ -89,13 +89,20 @@ class VisualServoNode(Node):
                   lo=0.5, hi=1.0)
         p.declare('rls_p0', 1e12, 'ibvs_uncalibrated: initial RLS covariance [1/m²]',
                   lo=1.0, hi=1e20)
-        p.declare('backlash', [0.0] * 6, 'ibvs_uncalibrated: play between each drive (its '
-                  'encoder) and its axis [m, rad]; the Jacobian estimate follows the axes '
-                  'behind it', validate=numbers(6, 'non-negative'))
+        p.declare('backlash', [0.0] * 6, 'play between each drive (its encoder) and its axis '
+                  '[m, rad]: every mode takes it up when its motion reverses (play_crossing), '
+                  'and the Jacobian estimate of ibvs_uncalibrated follows the axes behind it',
+                  validate=numbers(6, 'non-negative'))
+        p.declare('play_crossing', 1.5, 'the play is crossed within this time (at least three '
+                  'command periods of `rate`) once the wanted motion of an axis has reversed for '
+                  '8 frames [s] (0: not compensated)', lo=0.0, hi=10.0, read_only=True)
         p.declare('object_centre', [-1.0, -1.0], 'object centre in the reference frame [px] '
                   '(negative: the image centre)')
         p.declare('feature_radius', 100.0, 'features are taken within this radius of the '
                   'object centre [px]', lo=5.0, hi=5000.0)
+        p.declare('object_segmentation', True, 'features only on the object\'s region, '
+                  'segmented from the reference frame (false: the whole disc of '
+                  'feature_radius, static background included)')
         p.declare('max_features', 100, 'KLT features', lo=8, hi=2000)
         p.declare('min_inliers', 12, 'homography inliers below which the object is lost',
                   lo=4, hi=1000)
@@ -191,6 +198,12 @@ class VisualServoNode(Node):
         self.job = None
         self.job_cmd = np.zeros(6)
         self.fitting = Background('fit')               # the fit of a finished walk
+        # A velocity is held until the next one is sent: crossing slower than three sends, a
+        # late one cannot carry the drive past the play and push the stage (at 10 Hz sends on
+        # simulated time, a crossing of one send period made 7 of 18 configurations of the
+        # calibration test oscillate and time out).
+        crossing = p['play_crossing'] and max(p['play_crossing'], 3.0 / p['rate'])
+        self.play = PlayCrossing(p['backlash'], crossing)
         self.job_sent = -math.inf
         self.frames = 0
         self.create_timer(1.0 / p['rate'], self._tick)
@@ -217,6 +230,7 @@ class VisualServoNode(Node):
         q = np.array(msg.position, dtype=float)
         qd = np.array(msg.velocity, dtype=float) if len(msg.velocity) == 6 else np.zeros(6)
         self.joint_history.append((t, q, qd))
+        self.play.joints(q, t)
         while self.joint_history and self.joint_history[0][0] < t - JOINT_HISTORY_S:
             self.joint_history.popleft()
         if self.job is not None:
@@ -374,9 +388,9 @@ class VisualServoNode(Node):
         if not np.all(np.isfinite(cmd.qdot)):
             self._fail('the control law gave a non-finite velocity')
             return
-        qdot = clamp(cmd.qdot, np.array(self.params['max_velocity']))
-        self._send(qdot)
-        self.last_cmd = (qdot, frame.t, 0)
+        self.play.wanted(cmd.qdot if cmd.qdot_image is None else cmd.qdot_image)
+        self._send_servo(cmd.qdot)
+        self.last_cmd = (cmd.qdot, frame.t, 0)
         err = Vector3Stamped()
         err.header.stamp = frame.msg.header.stamp
         err.header.frame_id = frame.msg.header.frame_id
@@ -448,7 +462,8 @@ class VisualServoNode(Node):
         response.success = True
         response.message = (f'reference at ({self.reference["centre"][0]:.1f}, '
                             f'{self.reference["centre"][1]:.1f}) px with '
-                            f'{[len(t.ref_pts) for t in self.trackers]} features')
+                            f'{[len(t.ref_pts) for t in self.trackers]} features on the '
+                            f'object ({", ".join(t.segmentation for t in self.trackers)})')
         self.get_logger().info(response.message)
         return response
 
@@ -475,7 +490,8 @@ class VisualServoNode(Node):
             centre = ((w - 1) / 2, (h - 1) / 2) if min(oc) < 0 else (oc[0], oc[1])
             trackers.append(HomographyTracker(f.image, centre, p['feature_radius'],
                                               p['max_features'], p['min_inliers'],
-                                              ransac_px=p['ransac_px']))
+                                              ransac_px=p['ransac_px'],
+                                              segment=p['object_segmentation']))
         f0 = self.last[0]
         h, w = f0.image.shape
         ref = {'centre': trackers[0].centre, 'target': np.array([(w - 1) / 2, (h - 1) / 2, 0.0])}
@@ -545,7 +561,8 @@ class VisualServoNode(Node):
             self.enabled = False
             self._send(np.zeros(6))
             self.last_cmd = None
-            self.state = 'idle' if self.job is None else self.state
+            if self.job is None and self.state == 'servoing':
+                self.state = 'idle'          # an outcome (converged, lost, failed) stays
             response.success, response.message = True, 'disabled' if was else 'already disabled'
             return response
         if self.job is not None or self.fitting.busy:
@@ -574,7 +591,7 @@ class VisualServoNode(Node):
         self.enabled = False
         self._send(np.zeros(6))
         self.last_cmd = None
-        self.state = 'idle'
+        self.state = 'cancelled'
         response.success, response.message = True, f'{what} cancelled'
         self.get_logger().info(response.message)
         return response
@@ -699,6 +716,13 @@ class VisualServoNode(Node):
 
     def _send(self, qdot: np.ndarray) -> None:
         self.pub_vel.publish(Float64MultiArray(data=[float(v) for v in qdot]))
+        self.play.sent(self._now(), qdot)
+
+    def _send_servo(self, qdot: np.ndarray) -> None:
+        """A servo law's velocity, with the play crossing of the newest joints, scaled into
+        ``max_velocity``."""
+        self._send(clamp(self.play.command(qdot, self._now()),
+                         np.array(self.params['max_velocity'])))
 
     def _zero_once(self) -> None:
         if self.last_cmd is not None:
@@ -739,7 +763,7 @@ class VisualServoNode(Node):
                 self._send(np.zeros(6))
                 self.last_cmd = None
             else:
-                self._send(qdot)                     # keep the watchdog fed between frames
+                self._send_servo(qdot)               # keep the watchdog fed between frames
         if self.job is not None:
             self._drive_job()
         done = self.fitting.poll()

@@ -47,6 +47,9 @@ class Command:
     qdot: np.ndarray            # 6 joint velocities
     error: np.ndarray           # error in the camera (1) frame [m], 3 values
     error_px: float             # image error norm [px]
+    # the part of qdot that does not come from the depth error (None: all of it): what the
+    # play crossing follows, the depth from focus being noise frame to frame
+    qdot_image: np.ndarray | None = None
 
 
 def _six(prismatic_velocity: np.ndarray, idx=PRISMATIC) -> np.ndarray:
@@ -77,11 +80,12 @@ class HomographyCentering:
         # loaded machine, a high real-time factor) the gain is capped at max_step per frame.
         gain = self.gain if not period else min(self.gain, self.max_step / period)
         v = centering_velocity(e * [1.0, 1.0, self.depth_gain], gain, self.R, A)
+        v_depth = centering_velocity(e * [0.0, 0.0, self.depth_gain], gain, self.R, A)
         if qdot is not None:
             rev = [i for i in range(6) if i not in PRISMATIC]
             v_rev = self.model.jacobian(q)[:3, rev] @ np.asarray(qdot, dtype=float)[rev]
             v = v - np.linalg.solve(A, v_rev)
-        return Command(_six(v), e, float(np.hypot(*e_px)))
+        return Command(_six(v), e, float(np.hypot(*e_px)), _six(v - v_depth))
 
 
 class OptimalIbvs:

@@ -1,12 +1,31 @@
 """Object tracking in the image (ROS-free): KLT features and a RANSAC homography.
 
-The calibration paper's centring: features are detected in an in-focus reference frame
-around the object, tracked frame to frame by pyramidal Lucas–Kanade (KLT), and the
-homography from the reference to the current frame is estimated by RANSAC on the tracked
-correspondences; the object centre, not a feature itself, is the reference centre mapped
-through it. When too few features survive, new ones are detected around the current centre
-and mapped back into the reference frame through the inverse homography, so the
-correspondences stay consistent and the centre is not lost.
+The calibration paper's centring: features are detected in an in-focus reference frame on
+the object, tracked by pyramidal Lucas–Kanade (KLT), and the homography from the reference to
+the current frame is estimated by RANSAC on the correspondences; the object centre, not a
+feature itself, is the reference centre mapped through it. The SEM projects in parallel, and
+between two parallel (or weak-perspective) views of a plane the homography is affine: its
+last row is (0, 0, 1). So the affine homography is estimated (``cv2.estimateAffine2D``):
+the two perspective terms of a general one are not in the physics, and on a small object
+(20 features on a 34-px sphere) RANSAC fitted them to noise, the homography degenerated
+within a few frames and the object was lost.
+
+What keeps the tracked point on the object:
+
+- **Features only on the object** (``object_mask``): the object's region is segmented from
+  the reference frame (the side of an Otsu threshold that the window's rim is not on, holes
+  filled, the connected part around the centre, grown by a few pixels so that its edges are
+  in), and features are taken inside it and within ``radius`` of the centre. A disc alone
+  also covers the static background, whose features pull the homography toward no motion.
+- **No drift from chaining**: features are tracked from a keyframe, not from the previous
+  frame, each frame starting from where they were last. The keyframe is the reference itself
+  for as long as 60 % of its features hold, so under translation the point never drifts
+  (each frame is registered against the reference). When fewer hold (the object turns and
+  looks different), the current frame becomes the keyframe with new features on the object's
+  warped region; their reference positions come from registering them back onto the
+  reference frame (KLT from the current frame to the reference, checked forward and back and
+  against the homography), and where that fails (a turned object) from the inverse
+  homography.
 """
 
 from __future__ import annotations
@@ -16,7 +35,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ['HomographyTracker', 'TrackResult']
+__all__ = ['HomographyTracker', 'TrackResult', 'object_mask']
+
+KLT_WINDOW = (21, 21)
 
 
 @dataclass(frozen=True)
@@ -36,50 +57,117 @@ def _to_u8(img: np.ndarray) -> np.ndarray:
     return np.clip((f - lo) * (255.0 / max(hi - lo, 1e-6)), 0, 255).astype(np.uint8)
 
 
+def _disc(shape: tuple[int, int], centre, radius: float) -> np.ndarray:
+    h, w = shape
+    yy, xx = np.ogrid[0:h, 0:w]
+    return (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2
+
+
+def object_mask(img: np.ndarray, centre, radius: float, grow: int = 3) -> tuple[np.ndarray, str]:
+    """The object's region within ``radius`` of ``centre`` in a frame, and how it was found.
+
+    In a window of 1.5 ``radius`` the smoothed frame is split by Otsu's threshold; the
+    background is the side most of the window's rim is on. The object is the connected
+    region (holes filled: a bright rim around a plain face is the whole face) that holds the
+    centre, grown by ``grow`` pixels. When that fails (no region at the centre, or one of
+    less than 2 % of the disc) the disc itself is returned, and also when the object fills
+    more than 95 % of it. The second value says which: ``segmented``, ``fills the disc`` or
+    ``not segmented: …``.
+    """
+    u8 = _to_u8(img)
+    h, w = u8.shape
+    disc = _disc(u8.shape, centre, radius)
+    yy, xx = np.ogrid[0:h, 0:w]
+    d2 = (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2
+    outer = 1.5 * radius
+    window = d2 <= outer ** 2
+    rim = window & (d2 > (outer - 2.0) ** 2)
+    g = cv2.GaussianBlur(u8, (0, 0), 2.0)
+    if not rim.any() or window.sum() < 16:
+        return disc, 'not segmented: the window is too small'
+    t, _ = cv2.threshold(g[window].reshape(-1, 1), 0, 255,
+                         cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    bright = g > t
+    fg = (~bright if np.mean(bright[rim]) > 0.5 else bright) & window
+    # holes: background parts that do not reach the rim or the outside of the window
+    _, lab = cv2.connectedComponents((~fg).astype(np.uint8), connectivity=4)
+    open_labels = np.unique(lab[(rim & ~fg) | ~window])
+    filled = fg | ((~fg) & ~np.isin(lab, open_labels))
+    _, comp = cv2.connectedComponents(filled.astype(np.uint8), connectivity=8)
+    cy, cx = int(round(centre[1])), int(round(centre[0]))
+    if not (0 <= cy < h and 0 <= cx < w) or comp[cy, cx] == 0:
+        return disc, 'not segmented: no object region at the centre'
+    obj = (comp == comp[cy, cx]).astype(np.uint8)
+    if grow > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1))
+        obj = cv2.dilate(obj, k)
+    mask = (obj > 0) & disc
+    frac = mask.sum() / max(int(disc.sum()), 1)
+    if frac > 0.95:
+        return disc, 'fills the disc'
+    if frac < 0.02:
+        return disc, f'not segmented: the region at the centre is {frac:.1%} of the disc'
+    return mask, 'segmented'
+
+
 class HomographyTracker:
     """Tracks the object centre of a reference frame in later frames."""
 
     def __init__(self, reference: np.ndarray, centre: tuple[float, float], radius: float,
                  max_features: int = 100, min_inliers: int = 12, quality: float = 0.01,
-                 min_distance: float = 5.0, ransac_px: float = 1.5):
+                 min_distance: float = 5.0, ransac_px: float = 1.5, segment: bool = True):
         self.max_features, self.min_inliers = max_features, min_inliers
         self.quality, self.min_distance, self.ransac_px = quality, min_distance, ransac_px
         self.radius = float(radius)
         self.centre_ref = np.array(centre, dtype=np.float64)
         ref = _to_u8(reference)
-        pts = self._detect(ref, self.centre_ref)
+        if segment:
+            self.mask, self.segmentation = object_mask(ref, self.centre_ref, self.radius)
+        else:
+            self.mask = _disc(ref.shape, self.centre_ref, self.radius)
+            self.segmentation = 'disc'
+        pts = self._detect(ref, self.mask)
         if pts is None or len(pts) < min_inliers:
             n = 0 if pts is None else len(pts)
-            raise ValueError(f'only {n} features around the object (need {min_inliers}): '
+            raise ValueError(f'only {n} features on the object (need {min_inliers}): '
                              f'too little texture or out of focus')
-        self.ref_pts = pts                   # (n, 2) in the reference frame
-        self.cur_pts = pts.copy()            # the same features in the last frame
-        self.prev = ref
+        self.reference = ref
+        self.key = ref                       # the keyframe features are tracked from
+        self.key_pts = pts                   # (n, 2) their positions in the keyframe
+        self.ref_pts = pts.copy()            # … and in the reference frame
+        self.cur_pts = pts.copy()            # … and in the last frame
         self.H = np.eye(3)
         self.centre = tuple(self.centre_ref)
-        self.redetections = 0
+        self.key_count = len(pts)            # features the keyframe started with
+        self.redetections = 0                # keyframes after the reference
+        self.registered = 0                  # of their features, placed on the reference
 
-    def _detect(self, img: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
-        mask = np.zeros(img.shape, np.uint8)
-        cv2.circle(mask, (int(round(centre[0])), int(round(centre[1]))), int(self.radius), 255,
-                   -1)
+    def _detect(self, img: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         pts = cv2.goodFeaturesToTrack(img, self.max_features, self.quality, self.min_distance,
-                                      mask=mask, blockSize=7)
+                                      mask=mask.astype(np.uint8) * 255, blockSize=7)
         return None if pts is None else pts.reshape(-1, 2).astype(np.float32)
 
     def update(self, frame: np.ndarray) -> TrackResult:
         img = _to_u8(frame)
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(self.prev, img, self.cur_pts.reshape(-1, 1, 2),
-                                              None, winSize=(21, 21), maxLevel=3)
-        good = st.reshape(-1).astype(bool)
-        ref, cur = self.ref_pts[good], nxt.reshape(-1, 2)[good]
-        if len(ref) < 4:
-            return TrackResult(False, self.centre, len(ref), None, 'features lost')
-        H, inl = cv2.findHomography(ref, cur, cv2.RANSAC, self.ransac_px)
-        if H is None:
+        if img.shape != self.key.shape:
+            return TrackResult(False, self.centre, 0, None,
+                               f'the frame size changed from {self.key.shape[1]}×'
+                               f'{self.key.shape[0]} to {img.shape[1]}×{img.shape[0]}')
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(
+            self.key, img, self.key_pts.reshape(-1, 1, 2), self.cur_pts.reshape(-1, 1, 2).copy(),
+            winSize=KLT_WINDOW, maxLevel=3, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        nxt = nxt.reshape(-1, 2)
+        good = st.reshape(-1).astype(bool) & np.all(np.isfinite(nxt), axis=1)
+        if good.sum() < 4:
+            return TrackResult(False, self.centre, int(good.sum()), None, 'features lost')
+        A, inl = cv2.estimateAffine2D(self.ref_pts[good], nxt[good], method=cv2.RANSAC,
+                                      ransacReprojThreshold=self.ransac_px)
+        if A is None or not np.all(np.isfinite(A)):
             return TrackResult(False, self.centre, 0, None, 'no homography')
-        inl = inl.reshape(-1).astype(bool)
-        n_in = int(inl.sum())
+        H = np.vstack([A, [0.0, 0.0, 1.0]])
+        keep = np.zeros(len(nxt), bool)
+        keep[np.flatnonzero(good)[inl.reshape(-1).astype(bool)]] = True
+        n_in = int(keep.sum())
         c = H @ np.array([*self.centre_ref, 1.0])
         centre = (float(c[0] / c[2]), float(c[1] / c[2]))
         h, w = img.shape
@@ -87,30 +175,47 @@ class HomographyTracker:
             return TrackResult(False, centre, n_in, H, f'{n_in} inliers (< {self.min_inliers})')
         if not (0 <= centre[0] < w and 0 <= centre[1] < h):
             return TrackResult(False, centre, n_in, H, 'object left the frame')
-        self.H, self.centre, self.prev = H, centre, img
-        self.ref_pts, self.cur_pts = ref[inl], cur[inl]
-        if n_in < max(self.min_inliers * 2, self.max_features // 2):
-            self._redetect(img, H)
+        self.H, self.centre = H, centre
+        self.key_pts, self.ref_pts, self.cur_pts = (self.key_pts[keep], self.ref_pts[keep],
+                                                    nxt[keep])
+        if n_in < max(1.5 * self.min_inliers, 0.6 * self.key_count):
+            self._new_keyframe(img, H)
         return TrackResult(True, centre, n_in, H)
 
-    def _redetect(self, img: np.ndarray, H: np.ndarray) -> None:
-        """New features around the current centre, mapped back into the reference frame."""
-        new = self._detect(img, np.array(self.centre))
+    def _new_keyframe(self, img: np.ndarray, H: np.ndarray) -> None:
+        """The current frame becomes the keyframe: new features on the object's region as it
+        is now (the reference mask through H), placed on the reference frame by KLT where
+        that holds (forward and back within 0.5 px), else through the inverse homography."""
+        h, w = img.shape
+        region = cv2.warpPerspective(self.mask.astype(np.uint8), H, (w, h),
+                                     flags=cv2.INTER_NEAREST) > 0
+        for p in self.cur_pts:                          # not on top of the features kept
+            cv2.circle(region.view(np.uint8), (int(p[0]), int(p[1])),
+                       int(self.min_distance), 0, -1)
+        new = self._detect(img, region)
         if new is None:
             return
-        back = cv2.perspectiveTransform(new.reshape(-1, 1, 2), np.linalg.inv(H)).reshape(-1, 2)
-        self.ref_pts = np.vstack([self.ref_pts, back.astype(np.float32)])
-        self.cur_pts = np.vstack([self.cur_pts, new])
-        keep = _unique(self.cur_pts, self.min_distance / 2)
-        self.ref_pts, self.cur_pts = self.ref_pts[keep][:self.max_features * 2], \
-            self.cur_pts[keep][:self.max_features * 2]
+        guess = cv2.perspectiveTransform(new.reshape(-1, 1, 2).astype(np.float64),
+                                         np.linalg.inv(H)).reshape(-1, 2).astype(np.float32)
+        back, st, _ = cv2.calcOpticalFlowPyrLK(
+            img, self.reference, new.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
+            winSize=KLT_WINDOW, maxLevel=1, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        again, st2, _ = cv2.calcOpticalFlowPyrLK(
+            self.reference, img, back, new.reshape(-1, 1, 2).copy(), winSize=KLT_WINDOW,
+            maxLevel=1, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        back, again = back.reshape(-1, 2), again.reshape(-1, 2)
+        # Registered where KLT holds both ways and agrees with the homography (within the
+        # RANSAC threshold): under translation that only removes H's error; an object that
+        # turned looks different on the reference, where KLT may land elsewhere, and a
+        # position that no longer fits H would leave the features without a consensus.
+        ok = (st.reshape(-1).astype(bool) & st2.reshape(-1).astype(bool)
+              & (np.hypot(*(again - new).T) < 0.5)
+              & (np.hypot(*(back - guess).T) < self.ransac_px))
+        ref_new = np.where(ok[:, None], back, guess).astype(np.float32)
+        self.registered += int(ok.sum())
+        self.key = img
+        self.key_pts = np.vstack([self.cur_pts, new]).astype(np.float32)
+        self.ref_pts = np.vstack([self.ref_pts, ref_new]).astype(np.float32)
+        self.cur_pts = self.key_pts.copy()
+        self.key_count = len(self.key_pts)
         self.redetections += 1
-
-
-def _unique(pts: np.ndarray, tol: float) -> np.ndarray:
-    """Indices of points with no earlier point within ``tol`` pixels."""
-    keep = []
-    for i, p in enumerate(pts):
-        if all(np.hypot(*(p - pts[j])) > tol for j in keep[-200:]):
-            keep.append(i)
-    return np.array(keep, dtype=int)

@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.ibvs import ok, stamp, uv
+from sem_ros.experiments.ibvs import ok, uv
+from sem_ros.experiments.run_report import header_seconds
 from sem_ros.experiments.steps import (
     ramp_joints,
     servo_ready,
@@ -96,7 +97,7 @@ def run(args, out: Path, say) -> dict:
                 if len(e) < 10 or max(e[-10:]) > 1.0:
                     ok_both = False
                     break
-                t_in.append(stamp(msgs[-10]) - stamp(msgs[0]))
+                t_in.append(header_seconds(msgs[-10]) - header_seconds(msgs[0]))
             if ok_both:
                 settled = max(t_in)
             time.sleep(0.2)
