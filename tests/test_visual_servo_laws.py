@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import cv2
@@ -274,3 +275,46 @@ def test_play_crossing_ignores_alternating_noise():
     for k in range(40):                                   # a sign that flips every frame
         drive, _ = step([(-1) ** k * 2e-9], frames=1)
     assert abs(drive - start[0]) < 0.2e-6                 # never crossed the 2 µm play
+
+
+def _object_over_background(shift, size=256, radius=40):
+    """A bright textured disc (the object) shifted by ``shift`` px over a darker textured
+    static background, both sharp: what a disc of features also covers."""
+    rng = np.random.default_rng(4)
+    bg = np.full((size, size), 70.0)
+    for _ in range(400):                        # static squares: strong corners
+        x, y = rng.integers(0, size - 6, 2)
+        bg[y:y + 5, x:x + 5] += rng.uniform(-40, 40)
+    tex = np.full((size, size), 185.0)
+    for _ in range(60):
+        x, y = rng.integers(size // 2 - radius, size // 2 + radius - 6, 2)
+        tex[y:y + 5, x:x + 5] += rng.uniform(-50, 50)
+    M = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+    tex = cv2.warpAffine(tex, M, (size, size), flags=cv2.INTER_LINEAR)
+    disc = np.zeros((size, size), np.float32)
+    cv2.circle(disc, (size // 2, size // 2), radius, 1.0, -1)
+    disc = cv2.warpAffine(cv2.GaussianBlur(disc, (0, 0), 0.7), M, (size, size))
+    img = bg * (1 - disc) + tex * disc + rng.normal(0, 2.0, (size, size))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize('segment', [True, False])
+def test_features_only_on_the_object_follow_it_over_a_static_background(segment):
+    """The object moves 24 px over a sharp static background inside the feature disc: with
+    features from the object's segmented region the tracked point follows it; with the whole
+    disc, background features pull the homography toward no motion (or lose the object)."""
+    c = (127.5, 127.5)
+    trk = HomographyTracker(_object_over_background((0, 0)), c, 90.0, segment=segment)
+    print(f'{trk.segmentation}: {len(trk.ref_pts)} features')
+    res = None
+    for k in range(1, 13):
+        res = trk.update(_object_over_background((2.0 * k, -1.0 * k)))
+        if not res.ok:
+            break
+    err = math.inf if not res.ok else float(np.hypot(res.centre[0] - c[0] - 24.0,
+                                                     res.centre[1] - c[1] + 12.0))
+    print(f'segment={segment}: {"lost: " + res.reason if not res.ok else f"{err:.2f} px off"}')
+    if segment:
+        assert trk.segmentation.startswith('segmented') and err < 0.3
+    else:
+        assert err > 3.0

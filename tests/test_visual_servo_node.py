@@ -138,7 +138,7 @@ def test_centring_puts_the_true_object_where_it_is_sent(graph):
     wait_frames(tr, status)
     wait_tcp_poses(graph)
     said = call(graph, '/visual_servo/set_reference')
-    assert 'segmented' in said, said
+    assert 'segmented (' in said, said
     obj.wait_count(len(obj) + 5, timeout=20)
     by = {stamp_ns(m.header.stamp): uv(m) for m in tr.messages[-40:]}
     pairs = [(by[stamp_ns(o.header.stamp)], np.array([o.point.x, o.point.y]))

@@ -66,13 +66,19 @@ def _disc(shape: tuple[int, int], centre, radius: float) -> np.ndarray:
 def object_mask(img: np.ndarray, centre, radius: float, grow: int = 3) -> tuple[np.ndarray, str]:
     """The object's region within ``radius`` of ``centre`` in a frame, and how it was found.
 
-    In a window of 1.5 ``radius`` the smoothed frame is split by Otsu's threshold; the
-    background is the side most of the window's rim is on. The object is the connected
-    region (holes filled: a bright rim around a plain face is the whole face) that holds the
-    centre, grown by ``grow`` pixels. When that fails (no region at the centre, or one of
-    less than 2 % of the disc) the disc itself is returned, and also when the object fills
-    more than 95 % of it. The second value says which: ``segmented``, ``fills the disc`` or
-    ``not segmented: …``.
+    Two cues, each split by Otsu's threshold in a window of 1.5 ``radius``: the smoothed
+    intensity (an object brighter or darker than its background: the gold sphere on the far
+    stage floor, a part on a sharp textured floor) and the local contrast, the standard
+    deviation in 9-px squares (an object in focus over a background out of focus, whatever
+    their mean brightness: the micro-cube's speckled face averages the floor's grey). For
+    each, the background is the side most of the window's rim is on, holes are filled (a
+    bright rim around a plain face is the whole face) and the region is the connected part
+    covering at least half of a disc of ``radius``/4 at the centre, grown by ``grow`` pixels
+    (a patch beside the centre is not the object). Of the
+    two, the larger one between 2 % and 95 % of the disc is the object. Where neither is, the
+    disc itself is returned (``fills the disc`` when a region covers more than 95 % of it).
+    The second value says which: ``segmented (intensity)``, ``segmented (contrast)``,
+    ``fills the disc`` or ``not segmented: …``.
     """
     u8 = _to_u8(img)
     h, w = u8.shape
@@ -82,32 +88,60 @@ def object_mask(img: np.ndarray, centre, radius: float, grow: int = 3) -> tuple[
     outer = 1.5 * radius
     window = d2 <= outer ** 2
     rim = window & (d2 > (outer - 2.0) ** 2)
-    g = cv2.GaussianBlur(u8, (0, 0), 2.0)
     if not rim.any() or window.sum() < 16:
         return disc, 'not segmented: the window is too small'
-    t, _ = cv2.threshold(g[window].reshape(-1, 1), 0, 255,
+    g = cv2.GaussianBlur(u8.astype(np.float32), (0, 0), 2.0)
+    f = cv2.GaussianBlur(u8.astype(np.float32), (0, 0), 1.0)
+    mean = cv2.blur(f, (9, 9))
+    contrast = np.sqrt(np.maximum(cv2.blur(f * f, (9, 9)) - mean * mean, 0.0))
+    core = _disc(u8.shape, centre, max(2.0, radius / 4))
+    n_disc = max(int(disc.sum()), 1)
+    found, fills = [], False
+    for cue, values in (('intensity', g), ('contrast', contrast)):
+        region = _region(values, window, rim, core, grow)
+        if region is None:
+            continue
+        frac = (region & disc).sum() / n_disc
+        if frac > 0.95:
+            fills = True
+        elif frac >= 0.02:
+            found.append((frac, cue, region & disc))
+    if found:
+        _, cue, mask = max(found, key=lambda x: x[0])
+        return mask, f'segmented ({cue})'
+    if fills:
+        return disc, 'fills the disc'
+    return disc, 'not segmented: no object region at the centre'
+
+
+def _region(values: np.ndarray, window, rim, core, grow: int) -> np.ndarray | None:
+    """One cue of ``object_mask``: the region at the centre on the side of Otsu's threshold
+    that the rim is not on, holes filled, grown; None when there is none."""
+    v = values[window]
+    lo, hi = float(v.min()), float(v.max())
+    if hi - lo < 1e-6:
+        return None
+    scaled = np.clip((values - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+    t, _ = cv2.threshold(scaled[window].reshape(-1, 1), 0, 255,
                          cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    bright = g > t
-    fg = (~bright if np.mean(bright[rim]) > 0.5 else bright) & window
+    above = scaled > t
+    fg = (~above if np.mean(above[rim]) > 0.5 else above) & window
     # holes: background parts that do not reach the rim or the outside of the window
     _, lab = cv2.connectedComponents((~fg).astype(np.uint8), connectivity=4)
     open_labels = np.unique(lab[(rim & ~fg) | ~window])
     filled = fg | ((~fg) & ~np.isin(lab, open_labels))
     _, comp = cv2.connectedComponents(filled.astype(np.uint8), connectivity=8)
-    cy, cx = int(round(centre[1])), int(round(centre[0]))
-    if not (0 <= cy < h and 0 <= cx < w) or comp[cy, cx] == 0:
-        return disc, 'not segmented: no object region at the centre'
-    obj = (comp == comp[cy, cx]).astype(np.uint8)
+    at_centre = comp[core & (comp > 0)]
+    if at_centre.size == 0:
+        return None
+    label = np.bincount(at_centre).argmax()
+    if np.count_nonzero(at_centre == label) < 0.5 * np.count_nonzero(core):
+        return None           # the centre is not on it: a patch beside the object
+    obj = (comp == label).astype(np.uint8)
     if grow > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1))
         obj = cv2.dilate(obj, k)
-    mask = (obj > 0) & disc
-    frac = mask.sum() / max(int(disc.sum()), 1)
-    if frac > 0.95:
-        return disc, 'fills the disc'
-    if frac < 0.02:
-        return disc, f'not segmented: the region at the centre is {frac:.1%} of the disc'
-    return mask, 'segmented'
+    return obj > 0
 
 
 class HomographyTracker:
