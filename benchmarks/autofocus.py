@@ -19,7 +19,11 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 6. (with 5) that fit for the sphere held at one point in 12 orientations of the robot: the
    bias that changes with the orientation, for two ROI sizes;
 7. (with 5) the noise-free sharpness curve of the centred sphere in the experiment's 36-px
-   ROI: where it peaks and its largest steps between neighbouring working distances.
+   ROI: where it peaks and its largest steps between neighbouring working distances;
+8. (``--only other_sem``) every law on another column written apart from the simulator
+   (tests/helpers/other_sem.py: its own sample, blur law, noise, lens play and WD rounding),
+   20 seeds from ±5 DOF, the laws working on the WD the column reports; beside them the
+   paper's servo (α never halved) and search (its best step), the baselines.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -38,9 +42,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 import cv2
 import numpy as np
 from helpers.focus_sim import column, run_law, sweep, track_still
+from helpers.other_sem import OtherColumn
 
 from autofocus_node.depth_control import approach_in_passes
-from autofocus_node.laws import AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
+from autofocus_node.job import FocusJob
+from autofocus_node.laws import LAWS, AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
 from sem_core.image import array_to_fields, image_to_array
 from sem_core.optics import depth_of_field_of_pixel
@@ -134,7 +140,8 @@ PAPER_T3 = {'C1': {4000: (0.0045, 0.0517, 0.0081, 0.0704), 9000: (0.0049, 0.0431
 def tables23(quick: bool) -> dict:
     print('\n### 2. Accuracy against best focus (paper Tables II and III)\n')
     print('S = standard deviation, R = RMSE of the lens focal plane against best focus, '
-          'µm; frames and scan seconds per run (mean of 4 runs from ±0.3 and ±0.5 mm).\n')
+          'µm; frames and scan seconds per run (mean of 4 runs from ±0.3 and ±0.5 mm); '
+          'search as the papers ran it, its best step (the node\'s refines it).\n')
     print('| case | mag | DOF µm | servo S / R | frames, s | search S / R | frames, s | '
           'ours S / R | frames, s | paper servo S / R | paper search S / R |')
     print('|---|---|---|---|---|---|---|---|---|---|---|')
@@ -149,7 +156,9 @@ def tables23(quick: bool) -> dict:
                 for k, off in enumerate((-0.5e-3, -0.3e-3, 0.3e-3, 0.5e-3)):
                     sem = particles(float(mag), seed=10 * k + 1, **settings)
                     best = sem.acquire(SIZE, SIZE, dwell).truth['best_focus_wd']
-                    run = run_law(sem, law, best + off, dwell=dwell)
+                    # the search as the papers ran it (the best step), their baseline
+                    extra = {'refine': False} if law == 'search' else {}
+                    run = run_law(sem, law, best + off, dwell=dwell, **extra)
                     errs.append(run.error if run.status == 'converged' else math.nan)
                     frames.append(run.frames)
                     secs.append(run.seconds)
@@ -411,13 +420,71 @@ def focus_curve_steps(quick: bool) -> None:
               f'{change[i] * 100:+.1f} % |')
 
 
+def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
+    """One run of ``law`` on OtherColumn from ``offset_dof`` DOF off its best focus:
+    (status, frames, lens − best focus [m], DOF [m])."""
+    col = OtherColumn(seed=seed)
+    dof = depth_of_field_of_pixel(col.pixel_size, col.best_focus, col.aperture)
+    col.set_wd(col.best_focus + offset_dof * dof)
+    col.focus = col.wd                       # the lens starts settled, no play pending
+    ctx = FocusContext(dof, 3e-3, 50e-3)
+    job = FocusJob(LAWS[law](ctx, **law_args), ctx, col.wd, 0.0, 1e9)
+    cmd = job.begin(Sample(col.wd, sharpness(col.render(), 'normalized_variance')))
+    while cmd is not None and job.frames < 2000:
+        col.set_wd(cmd.wd)                   # the law gets the WD the column reports
+        cmd = job.on_sample(Sample(col.wd, sharpness(col.render(), 'normalized_variance')),
+                            0.0)
+    return job.status, job.frames, col.focus - col.best_focus, dof
+
+
+def other_sem(quick: bool) -> None:
+    seeds = range(30, 34) if quick else range(30, 50)
+    print('\n### 8. The laws on another column (tests/helpers/other_sem.py), '
+          f'{len(seeds)} seeds from ±5 DOF\n')
+    dof = None
+    rows = {}
+    for label, law, kw in (('model (default)', 'model', {}), ('servo', 'servo', {}),
+                           ('servo, paper (α never halved)', 'servo',
+                            {'reversal_gain': 1.0}),
+                           ('search', 'search', {}),
+                           ('search, paper (best step)', 'search', {'refine': False}),
+                           ('adam', 'adam', {})):
+        errs, frames, failed = [], [], 0
+        for seed in seeds:
+            status, n, err, dof = other_column_run(law, 5.0 if seed % 2 else -5.0, seed, **kw)
+            frames.append(n)
+            if status == 'converged':
+                errs.append(err)
+            else:
+                failed += 1
+        e = np.array(errs) if errs else np.array([math.nan])
+        rows[label] = (failed, float(np.sqrt(np.mean(e ** 2))), float(np.max(np.abs(e))),
+                       float(np.median(frames)), int(max(frames)))
+    print(f'DOF {dof * 1e6:.1f} µm (DOF/4 {dof / 4 * 1e6:.1f} µm); errors of the converged '
+          'runs, the lens against best focus\n')
+    print('| law | failed | RMSE µm | max µm | frames median | max | frames / paper search |')
+    print('|---|---|---|---|---|---|---|')
+    base = rows['search, paper (best step)'][3]
+    for label, (failed, rmse, worst, med, most) in rows.items():
+        print(f'| {label} | {failed} | {rmse * 1e6:.1f} | {worst * 1e6:.1f} | {med:.0f} | '
+              f'{most} | {med / base:.2f} |')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
-    parser.add_argument('--only', choices=['depth_fit'], help='run only this part')
+    parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem'],
+                        help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
+    if args.only in ('accuracy', 'other_sem'):
+        if args.only == 'accuracy':
+            verdict(tables23(args.quick))
+        else:
+            other_sem(args.quick)
+        print(f'\n(benchmark took {time.time() - t0:.0f} s)')
+        return
     if args.only is None:
         compute()
         table1(args.quick)
@@ -427,6 +494,8 @@ def main() -> None:
     depth_fit(args.quick)
     depth_fit_orientation(args.quick)
     focus_curve_steps(args.quick)
+    if args.only is None:
+        other_sem(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

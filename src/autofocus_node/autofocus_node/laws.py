@@ -333,14 +333,16 @@ class AdamLaw(FocusLaw):
 class SearchLaw(FocusLaw):
     """Sweeps of ``steps`` focus steps (coarse to fine) around the best of the previous one,
     each in increasing working distance; the best of the last sweep, refined by the vertex of
-    the parabola through it and its neighbours, is the result."""
+    the parabola through it and its neighbours, is the result (``refine``; without it, the
+    best step itself: the papers' baseline, at most half a step off by its grid alone)."""
 
     name = 'search'
     uses_steps = True
 
     def __init__(self, ctx: FocusContext, steps: tuple[int, ...] = (100, 20, 1),
-                 half_range: int = 500, prominence: float = 0.03):
+                 half_range: int = 500, prominence: float = 0.03, refine: bool = True):
         super().__init__(ctx)
+        self.refine = refine             # False: the paper's search, the best step itself
         self.sizes = list(steps)
         self.half_range = half_range
         self.prominence = prominence
@@ -379,7 +381,7 @@ class SearchLaw(FocusLaw):
                 return Decision(failure='no sharpness peak (flat image?)')
             # the best step, refined by the parabola through it and its neighbours: one step
             # is 10 µm at 9.6 mm but 35 µm at 12 mm on this scale, a third of a DOF there
-            k = bracketed(self.stage_samples, 0.0)
+            k = bracketed(self.stage_samples, 0.0) if self.refine else None
             return Decision(result=best.wd if k is None else
                             parabola_peak(self.stage_samples, k))
         centre = self.ctx.scale.step(best.wd)
