@@ -17,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_ros.conversions import image_msg
-from sem_ros.experiments.steps import autofocus_job, truth_at_wd
+from sem_ros.experiments.steps import autofocus_job, job_number, truth_at_wd
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -237,14 +237,15 @@ def test_hostile_frames_change_nothing(graph):
     assert graph.probe.call('/autofocus/run', Trigger).success
     clock = graph.probe.node.get_clock()
 
-    def send(arr, encoding='mono8', state=True, width=None, height=None):
+    def send(arr, encoding='mono8', state=True, width=None, height=None, aperture=1e-4):
         stamp = clock.now().to_msg()
         img = image_msg(arr, 'mono8', stamp, 'sem_image')
         img.encoding = encoding
         st = JointState(name=['working_distance', 'magnification', 'pixel_size', 'dwell_time',
                               'focus_step', 'beam_current', 'aperture', 'width', 'height'],
-                        position=[9.6e-3, 9000.0, 1.26e-7, 1.8e-7, 1263.0, 1e-10, 1e-4,
-                                  float(width or arr.shape[1]), float(height or arr.shape[0])])
+                        position=[9.6e-3, 9000.0, 1.26e-7, 1.8e-7, 1263.0, 1e-10, aperture,
+                                  float(arr.shape[1] if width is None else width),
+                                  float(arr.shape[0] if height is None else height)])
         st.header.stamp = stamp
         if state:
             graph.probe.publish('/sem/state', st)
@@ -273,5 +274,24 @@ def test_hostile_frames_change_nothing(graph):
     refused = graph.probe.set_parameters('/autofocus_node', roi=[40, 40, 50, 50])
     assert not refused[0].successful and 'does not fit' in refused[0].reason
     assert graph.probe.set_parameters('/autofocus_node', roi=[8, 8, 40, 40])[0].successful
+    # a state whose size is not finite (int() of it used to kill the node)
+    n = len(rosout)
+    send(frame, width=math.nan)
+    send(frame, height=math.inf)
+    time.sleep(0.5)
+    said = [m.msg for m in rosout.messages[n:] if m.name == 'autofocus_node']
+    assert any('not finite' in s for s in said), said
+    assert proc.running()
+    # a zero aperture on the first frame of a run (a division by zero used to kill it)
+    before = job_number(status.last)
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    send(frame, aperture=0.0)
+    done = status.wait(lambda m: job_number(m) > before and m.message.startswith('failed'),
+                       since=len(status) - 1, timeout=10, what='the run on a zero aperture')
+    assert 'aperture 0.0' in done.message, done.message
+    assert proc.running()
+    # a search step of 0 (a division by zero at the run) is refused, at run time too
+    refused = graph.probe.set_parameters('/autofocus_node', search_steps=[0])
+    assert not refused[0].successful
     assert proc.running()
     assert math.isfinite(float(values(status.last).get('frames', 'nan')))

@@ -19,9 +19,10 @@ import time
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import Log
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, Int32
 from std_srvs.srv import SetBool, Trigger
@@ -130,6 +131,9 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
               '/position_controller/commands', '/velocity_controller/commands',
               '/joint_trajectory_controller/joint_trajectory', '/visual_servo/target'):
         h.probe.wait_for_subscriber(t, timeout=30)
+    robot_status = h.probe.publisher('/robot/status', DiagnosticStatus, qos=QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))    # as the calibration subscribes
     time.sleep(1.0)
     now = h.probe.node.get_clock().now().to_msg()
 
@@ -140,6 +144,9 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
     h.topic('state matching no frame', 'autofocus_node', lambda: h.frame(with_image=False),
             must_say=False)
     h.topic('frame 60 s old', 'visual_servo_node', lambda: h.frame(age=60.0), must_say=False)
+    h.topic('state width NaN', 'autofocus_node', lambda: h.frame(state_size=(math.nan, 128)))
+    h.topic('state height inf', 'visual_servo_node',
+            lambda: h.frame(state_size=(128, math.inf)))
     # the column
     for v in (math.nan, math.inf, 0.2, -1e-3):
         h.topic(f'WD {v!r} m', 'sem_camera_node',
@@ -168,6 +175,10 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
         '/visual_servo/target', _point(math.nan)))
     h.topic('servo target outside the frame', 'visual_servo_node', lambda: h.probe.publish(
         '/visual_servo/target', _point(1e4)))
+    # the robot's status as the calibration reads it: a refused count that is no count
+    h.topic('robot status refused inf, -inf, 1e400', 'calibration_node', lambda: [
+        robot_status.publish(DiagnosticStatus(message='idle', values=[
+            KeyValue(key='refused', value=v)])) for v in ('inf', '-inf', '1e400')])
     # services in the wrong state
     # (enabled without a reference the servo waits for one: harmless, the robot stays still)
     h.service('servo enable without a reference', 'visual_servo_node', '/visual_servo/enable',
@@ -176,6 +187,7 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
     h.service('servo disable', 'visual_servo_node', '/visual_servo/enable', SetBool,
               SetBool.Request(data=False), refuse=False)
     h.service('solve without a data set', 'calibration_node', '/calibration/solve')
+    h.service('validate without a solved model', 'calibration_node', '/calibration/validate')
     h.service('cancel with nothing running', 'calibration_node', '/calibration/cancel',
               refuse=False)
     assert h.probe.call('/autofocus/run', Trigger).success

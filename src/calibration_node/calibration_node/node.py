@@ -25,7 +25,6 @@ served; progress on ``/calibration/status``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import signal
 import sys
@@ -259,8 +258,16 @@ class CalibrationNode(Node):
     def _robot_status(self, msg: DiagnosticStatus) -> None:
         for kv in msg.values:
             if kv.key == 'refused':
-                with contextlib.suppress(ValueError):
-                    self.robot_refused = int(float(kv.value))
+                try:
+                    count = float(kv.value)
+                except ValueError:
+                    count = math.nan
+                if math.isfinite(count) and count >= 0:
+                    self.robot_refused = int(count)
+                else:
+                    self.get_logger().warning(
+                        f'ignoring a /robot/status whose refused count is {kv.value!r}',
+                        throttle_duration_sec=5.0)
 
     def _servo_status(self, msg: DiagnosticStatus) -> None:
         self.servo_state = msg.message
@@ -376,16 +383,15 @@ class CalibrationNode(Node):
             return response
         try:
             # the calibrated model first: the nominal one loses the object in open loop
-            models = [('nominal', self._nominal())] if self.params['validate_nominal'] else []
+            # no calibrated model, no validation: the nominal model alone would swing the
+            # object a millimetre off in open loop (0.83 mm in 20 s) for nothing to compare
             path = repo_path(self.params['model_file'])
-            if path.exists():
-                models.insert(0, ('calibrated', KinematicModel.load(path)))
-            elif models:
-                self.get_logger().warning(f'no calibrated model {path}: validating the '
-                                          'nominal model only')
-            else:
-                return self._refuse(response, 'validate', f'no calibrated model {path} and '
-                                    'validate_nominal is false: nothing to validate')
+            if not path.exists():
+                return self._refuse(response, 'validate', f'no calibrated model {path}: '
+                                    'run /calibration/solve first (or set model_file)')
+            models = [('calibrated', KinematicModel.load(path))]
+            if self.params['validate_nominal']:
+                models.append(('nominal', self._nominal()))
         except ModelError as exc:
             return self._refuse(response, 'validate', str(exc))
         return self._launch(response, 'validating', self._validate_job(models),

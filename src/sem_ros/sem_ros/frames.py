@@ -104,11 +104,16 @@ class FrameSync:
         if bad:
             self.warn('finite', f'skipping frames: state {", ".join(bad)} not finite')
             return None
-        if 'width' in state and (int(state['width']), int(state.get('height', 0))) != \
-                (img.width, img.height):
-            self.warn('size', f'skipping a {img.width}×{img.height} frame whose state says '
-                              f'{int(state["width"])}×{int(state["height"])}')
-            return None
+        if 'width' in state:
+            size = (state['width'], state.get('height', 0.0))
+            if not all(math.isfinite(v) for v in size):
+                self.warn('size-finite', f'skipping frames: state width × height {size[0]} × '
+                                  f'{size[1]} not finite')
+                return None
+            if (int(size[0]), int(size[1])) != (img.width, img.height):
+                self.warn('size', f'skipping a {img.width}×{img.height} frame whose state '
+                                  f'says {int(size[0])}×{int(size[1])}')
+                return None
         try:
             arr = image_to_array(img, self.encodings)
         except ImageError as exc:

@@ -9,13 +9,22 @@ rebuilds its wait set in Python for every callback, which at real-time factor 10
 the recorder's and the calibration node's CPU (py-spy); a subscriber of 3 topics at 600
 messages/s and a 20 Hz timer of simulated time took 3.51 s of CPU in 10 s with it and 0.56 s
 with the EventsExecutor (``benchmarks/executor_overhead.py``).
+
+That executor re-raises an exception from a callback out of ``spin_once``. A node's
+callbacks refuse bad input themselves; one that raises anyway (a case nobody foresaw) must
+not take the node down with it, skipping its shutdown: the exception is logged as an error
+with its traceback, and the node spins on (the executor stays usable, and the message that
+caused it changes nothing more than the callback had done when it raised).
 """
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
+import time
+import traceback
 from collections.abc import Callable
 
 import rclpy
@@ -61,11 +70,14 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
             return 2
         executor = EventsExecutor()
         executor.add_node(node)
-        try:
-            while not stop.is_set() and rclpy.ok():
+        failures: dict[str, list] = {}     # where it raised -> [count, last logged]
+        while not stop.is_set() and rclpy.ok():
+            try:
                 executor.spin_once(timeout_sec=0.05)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+            except (KeyboardInterrupt, ExternalShutdownException):
+                break
+            except Exception as exc:        # a callback raised: log it, keep the node up
+                _log_failure(node, exc, failures)
         shutdown = getattr(node, 'shutdown', None)
         if shutdown is not None:
             shutdown()
@@ -75,3 +87,15 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _log_failure(node, exc: Exception, seen: dict[str, list]) -> None:
+    """An error with the traceback's last frames; the same place at most once a second."""
+    where = ''.join(traceback.format_exception(exc)[-3:]).rstrip()
+    entry = seen.setdefault(where, [0, -math.inf])
+    entry[0] += 1
+    now = time.monotonic()
+    if now - entry[1] >= 1.0:
+        entry[1] = now
+        node.get_logger().error(f'a callback raised {type(exc).__name__}: {exc} ({entry[0]} '
+                                f'time(s) here; the node keeps running)\n{where}')
