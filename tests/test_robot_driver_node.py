@@ -77,6 +77,29 @@ def test_velocity_then_silence_stops_within_timeout(robot):
     assert proc.running()
 
 
+def test_a_refused_velocity_command_stops_the_motion_at_once(robot):
+    """Moving under velocity commands, then one the driver refuses (NaN): the robot must
+    hold still from that command on, not run on the previous one until the watchdog."""
+    graph, proc, joints, true, *_ = robot
+    pub = graph.probe.publisher(VEL, Float64MultiArray)
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        pub.publish(Float64MultiArray(data=[0.8e-3, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        time.sleep(0.02)
+    joints.wait(lambda m: m.velocity[0] > 0.5e-3, timeout=5)
+    pub.publish(Float64MultiArray(data=[0.8e-3, math.nan, 0.0, 0.0, 0.0, 0.0]))
+    t_refused = now_s(graph)
+    time.sleep(0.5)
+    still = next(t_of(m) for m in joints.messages
+                 if t_of(m) > t_refused - 0.05 and abs(m.velocity[0]) < 1e-9)
+    after = [m.position[0] for m in true.messages if t_of(m) >= still]
+    print(f'still {1e3 * (still - t_refused):.1f} ms after the refused command; then moved '
+          f'{(max(after) - min(after)) * 1e9:.1f} nm')
+    assert still - t_refused <= 0.05         # the watchdog alone took 0.19 s
+    assert max(after) - min(after) < 1e-9
+    assert proc.running()
+
+
 def test_position_move_and_true_tcp(robot):
     graph, _, joints, true, tcp, _ = robot
     target = [0.4e-3, -0.3e-3, 0.2e-3, math.radians(3), math.radians(-2), 0.5]

@@ -6,6 +6,7 @@ The node sees only images, their state and the joints; the tests read the simula
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
@@ -117,6 +118,42 @@ def test_center_homography_recentres_from_30_px(graph):
     print(f'center_homography: {np.hypot(*off):.1f} px -> {final:.2f} px')
     status.wait(lambda m: m.message == 'converged', since=len(status) - 1, timeout=20)
 
+
+
+def test_a_lost_depth_input_is_said_while_centring_goes_on(graph):
+    """Centring with its depth axis driven by the autofocus tracking; then the autofocus
+    node is killed. The servo must say that its depth input is gone (status value
+    `depth_input`, level warn, no depth error shown as 0) while it keeps centring in the
+    image plane."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    depth = graph.probe.subscribe('/autofocus/depth', Range)
+    graph.start_node('robot_driver_node')
+    graph.start_node('sem_camera_node', '-p', 'scene:=sphere', '-p', 'width:=256',
+                     '-p', 'height:=256', '-p', 'magnification:=4000.0')
+    autofocus = graph.start_node('autofocus_node')
+    servo = graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                             '-p', 'feature_radius:=60.0', *LOADED)
+    wait_frames(tr, status)
+    wait_tcp_poses(graph)
+    call(graph, '/autofocus/track', SetBool, True)
+    depth.wait_count(3, timeout=60)
+    call(graph, '/visual_servo/set_reference')
+    call(graph, '/visual_servo/enable', SetBool, True)
+    driven = status.wait(lambda m: values(m).get('depth_input') == 'driven', timeout=30,
+                         since=len(status) - 1, what='the depth axis driven')
+    assert values(driven)['error_z'] != 'nan'
+    autofocus.signal(signal.SIGKILL)
+    t0 = time.monotonic()
+    lost = status.wait(lambda m: values(m).get('depth_input', '').startswith('lost'),
+                       since=len(status) - 1, timeout=10, what='the depth input said lost')
+    print(f'{time.monotonic() - t0:.2f} s after the kill: {values(lost)["depth_input"]}')
+    assert lost.level == DiagnosticStatus.WARN
+    assert values(lost)['error_z'] == 'nan'
+    time.sleep(1.0)
+    assert values(status.last)['depth_input'].startswith('lost')     # said on every frame
+    assert servo.running()
+    assert status.last.message in ('servoing', 'converged'), status.last.message
 
 
 def test_centring_puts_the_true_object_where_it_is_sent(graph):

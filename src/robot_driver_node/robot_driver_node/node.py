@@ -89,8 +89,8 @@ class RobotDriverNode(Node):
                           'encoder noise r.m.s. [m, rad]', read_only=True, validate=_six(True))
         initial = p.declare('initial_positions', [0.0] * 6, 'joint positions at start',
                             read_only=True, validate=_six())
-        self.timeout = p.declare('command_timeout', 0.2, 'velocity watchdog [s]', lo=0.01,
-                                 hi=10.0)
+        self.timeout = p.declare('command_timeout', 0.2, 'velocity watchdog [s], fixed at '
+                                 'start', lo=0.01, hi=1.0, read_only=True)
         rate = p.declare('publish_rate', 200.0, 'joint_states rate [Hz of ROS time]',
                          lo=1.0, hi=2000.0, read_only=True)
         control_rate = p.declare('control_rate', 200.0, 'rate at which commands and '
@@ -164,7 +164,12 @@ class RobotDriverNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _refuse(self, text: str) -> None:
+        """A refused motion command stops the robot at once: whoever sent it no longer
+        commands what the robot was doing (a velocity would otherwise run on until the
+        watchdog, a trajectory to its end)."""
         self.refused += 1
+        self.backend.stop()
+        self.mode, self.traj = 'stopped: refused', None
         self.get_logger().error(f'refused: {text}; the robot holds still')
         self.status.publish(refused=self.refused)
 

@@ -155,10 +155,12 @@ class SemCameraNode(Node):
                   read_only=True)
         wd0 = p.declare('working_distance', 9.6e-3, 'working distance at start [m]',
                         lo=1e-4, hi=0.1, read_only=True)
+        # the lens-safety limits are fixed at start: a floor lowered at run time (to 0) let
+        # a WD of 1 µm through, and one raised did not stop a command already queued
         p.declare('wd_min', 3e-3, 'lens-safety floor of the working distance [m]',
-                  lo=0.0, hi=0.1, validate=self._check_wd_min)
+                  lo=0.0, hi=0.1, validate=self._check_wd_min, read_only=True)
         p.declare('wd_max', 50e-3, 'largest working distance [m]', lo=0.0, hi=0.1,
-                  validate=self._check_wd_max)
+                  validate=self._check_wd_max, read_only=True)
         p.declare('screen_width', SCREEN_WIDTH, 'screen width defining the magnification [m]',
                   lo=1e-3, hi=10.0, read_only=True)
         p.declare('probe_diameter', 8e-9, 'in-focus probe diameter [m]', lo=0.0, hi=1e-6,
@@ -337,15 +339,6 @@ class SemCameraNode(Node):
     def _on_params(self, changed: dict) -> None:
         with self._lock:
             self._pending_params.update({k: v for k, v in changed.items() if k in LIVE})
-        if 'wd_min' in changed or 'wd_max' in changed:
-            lo, hi = self._wd_limits()
-            wd = self.backend.working_distance()
-            if not lo <= wd <= hi:
-                clamped = min(max(wd, lo), hi)
-                self.get_logger().warning(f'working distance {wd} m outside the new limits; '
-                                          f'moving to {clamped} m')
-                with self._lock:
-                    self._pending_wd = clamped
 
     @staticmethod
     def _apply_live(settings: SimSettings, values: dict) -> None:

@@ -114,7 +114,7 @@ class VisualServoNode(Node):
                   lo=0.0, hi=1000.0)
         p.declare('converge_frames', 5, 'for this many frames', lo=1, hi=1000)
         p.declare('stale_periods', 2.0, 'a frame older than this many frame periods is never '
-                  'used', lo=1.0, hi=100.0)
+                  'used', lo=1.0, hi=20.0)
         p.declare('model_file', 'config/robot_nominal.yaml', 'kinematic model (nominal)',
                   read_only=True)
         p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera (1) '
@@ -397,7 +397,8 @@ class VisualServoNode(Node):
         err.vector.x, err.vector.y, err.vector.z = (float(v) for v in cmd.error)
         self.pub_err.publish(err)
         self.detail['error_px'] = cmd.error_px
-        self.detail['error_z'] = float(cmd.error[2])
+        self.detail['error_z'] = float(cmd.error[2]) if self.detail.get('depth_input') \
+            in (None, 'driven') else math.nan      # not measured: no depth error to show
         if cmd.error_px <= self.params['converge_px']:
             self.converged_frames += 1
         else:
@@ -424,13 +425,18 @@ class VisualServoNode(Node):
         if self.mode == 'center_homography':
             depth_error = None
             ref_depth = self.reference.get('depth')
+            self.detail['depth_input'] = 'off'
             if self.params['use_depth'] and ref_depth is not None:
                 if self.depth is not None and \
                         abs(self.depth[1] - frame.t) <= self.params['depth_timeout']:
                     depth_error = self.depth[0] - ref_depth
+                    self.detail['depth_input'] = 'driven'
                 else:
-                    self._warn('depth', 'autofocus/depth is missing or stale: the depth axis '
-                                        'is held')
+                    gone = 'missing' if self.depth is None else \
+                        f'stale ({frame.t - self.depth[1]:.1f} s old)'
+                    self.detail['depth_input'] = f'lost: autofocus/depth {gone}'
+                    self._warn('depth', f'autofocus/depth is {gone}: the depth axis is held '
+                                        'until it comes back')
             qd = self._velocities_at(frame.t) if self.params['feed_forward'] else None
             return self.law.command(centre, tgt[:2], px, q, depth_error, qd, period=T)
         if self.mode.startswith('ibvs'):
@@ -773,9 +779,11 @@ class VisualServoNode(Node):
 
     def _report(self) -> None:
         d = self.detail
-        level = 'warn' if self.state == 'lost' else (
+        depth_input = d.get('depth_input', 'off')
+        level = 'warn' if self.state == 'lost' or depth_input.startswith('lost') else (
             'error' if self.state.startswith('failed') else 'ok')
         self.status.publish(self.state, level, mode=self.mode, enabled=self.enabled,
+                            depth_input=depth_input,
                             inliers=d.get('inliers', 0), error_px=d.get('error_px', math.nan),
                             error_z=d.get('error_z', math.nan), frames=self.frames,
                             calibration=d.get('calibration', ''),
