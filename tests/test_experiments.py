@@ -46,3 +46,38 @@ def test_an_unknown_experiment_and_a_used_output_are_refused(tmp_path):
     used = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), 'autofocus', '--out',
                            str(tmp_path / 'used')], capture_output=True, text=True, timeout=60)
     assert used.returncode == 2 and 'not empty' in used.stderr
+
+
+# Every experiment that `scripts/experiment.sh --list` shows, in a short variant, so that no
+# change breaks one unseen (a stale import once stopped `stereo` at once from a fresh clone
+# while the README listed it as working). The autofocus one has its own test above.
+SHORT = {
+    'calibration': ('--stop-after', 'focus'),     # the acquisition: test_calibration_node
+    'depth': ('--runs', '1', '--heights', '60e-6'),
+    'ibvs': ('--period', '6'),
+    'stereo': (),
+    'topography': (),
+    'recordings': ('--only', 'focus_sweep'),
+    'graph': ('--duration', '2'),
+}
+
+
+def test_every_listed_experiment_has_a_test():
+    listed = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), '--list'],
+                            capture_output=True, text=True, timeout=60)
+    assert listed.returncode == 0, listed.stderr
+    names = {line.split()[0] for line in listed.stdout.splitlines() if line.strip()}
+    assert names == set(SHORT) | {'autofocus'}, names
+
+
+@pytest.mark.parametrize('name', list(SHORT))
+def test_the_experiment_runs_to_its_summary(tmp_path, name):
+    out = tmp_path / 'run'
+    proc = subprocess.run([str(ROOT / 'scripts' / 'experiment.sh'), name, *SHORT[name],
+                           '--out', str(out)], capture_output=True, text=True, timeout=400)
+    print(proc.stdout[-1500:])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['ok'] is True and summary['experiment'] == name
+    if name != 'calibration':                 # it records from the acquisition on
+        assert list(out.rglob('metadata.yaml')), 'no bag written'
