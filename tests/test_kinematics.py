@@ -113,8 +113,13 @@ def test_yaml_round_trip_and_errors(tmp_path):
     np.testing.assert_array_equal(again.parameter_vector(), TRUE.parameter_vector())
     assert out.read_text().startswith('# round trip')
     bad = tmp_path / 'bad.yaml'
-    bad.write_text('joints:\n  - {name: j1, type: spherical}\ntool: [0, 0, 0]\n')
+    bad.write_text('joints:\n  - {name: j1, type: spherical, beta: 0, alpha: 0, d: 0, '
+                   'theta: 0, r: 0}\ntool: [0, 0, 0]\n')
     with pytest.raises(ModelError, match='prismatic or revolute'):
+        KinematicModel.load(bad)
+    bad.write_text('joints:\n  - {name: j1, type: prismatic, beta: 0, alpha: 0, d: 0}\n'
+                   'tool: [0, 0, 0]\n')
+    with pytest.raises(ModelError, match='joint j1: missing theta, r'):   # not taken as 0
         KinematicModel.load(bad)
     with pytest.raises(ModelError, match='expected 6 joint values'):
         TRUE.tcp_position([0.0] * 5)

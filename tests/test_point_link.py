@@ -193,6 +193,45 @@ def test_cli_bad_inputs_exit_2_with_one_line(tmp_path, content, words):
     assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
+def test_cli_refuses_what_it_cannot_do_before_writing_anything(tmp_path):
+    """Each case used to end in a traceback (exit 1), a half-written output, or exit 0 with a
+    model of 2 or 3 identifiable parameters or a held-out error of nan."""
+    q, _ = synthetic(30, seed=4)
+    save_dataset(tmp_path / 'd.csv', q)
+    (tmp_path / 'header.csv').write_text('j1,j2,j3,j4,j5,j6\n')
+    save_dataset(tmp_path / 'same.csv', np.tile([1e-4, 0, 0, 0.1, 0.05, 0.2], (30, 1)))
+    save_dataset(tmp_path / 'zero.csv', np.zeros((30, 6)))
+    (tmp_path / 'a_file').write_text('')
+    (tmp_path / 'a_dir').mkdir()
+    nominal = (ROOT / 'config' / 'robot_nominal.yaml').read_text()
+    (tmp_path / 'no_r.yaml').write_text(nominal.replace(', r: -0.041600000000000005}', '}'))
+    nom = str(ROOT / 'config' / 'robot_nominal.yaml')
+    out = str(tmp_path / 'm.yaml')
+    cases = [
+        (['--dataset', str(tmp_path / 'header.csv'), '--nominal', nom, '--out', out],
+         'no configurations'),
+        (['--dataset', str(tmp_path / 'same.csv'), '--nominal', nom, '--out', out],
+         'identifiable'),
+        (['--dataset', str(tmp_path / 'zero.csv'), '--nominal', nom, '--out', out],
+         'identifiable'),
+        (['--dataset', str(tmp_path / 'd.csv'), '--nominal', nom, '--out',
+          str(tmp_path / 'missing' / 'm.yaml')], 'does not exist'),
+        (['--dataset', str(tmp_path / 'd.csv'), '--nominal', nom, '--out',
+          str(tmp_path / 'a_dir')], 'is a directory'),
+        (['--dataset', str(tmp_path / 'd.csv'), '--nominal', nom, '--out', out, '--report',
+          str(tmp_path / 'a_file')], 'is a file'),
+        (['--dataset', str(tmp_path / 'd.csv'), '--nominal', str(tmp_path / 'no_r.yaml'),
+          '--out', out], 'missing r'),
+        (['--dataset', str(tmp_path / 'd.csv'), '--nominal', nom, '--out', out,
+          '--folds', '-3'], '--folds -3'),
+    ]
+    for args, words in cases:
+        r = _cli('solve', *args)
+        assert r.returncode == 2, (args, r.returncode, r.stderr[-500:])
+        assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert not (tmp_path / 'm.yaml').exists(), args
+
+
 def test_cli_frees_the_stage_gains_only_with_a_known_length(tmp_path):
     true = TRUE.with_gains(GAINS)
     save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 60, seed=4))

@@ -4,8 +4,11 @@
                       [--report DIR] [--folds K] [--weighting W]
                       [--free-gains --known-length NAME=VALUE]
 
-Exit 0 on success; exit 2 with one line on stderr for a missing file, missing columns, a
-non-finite value or too few configurations.
+Exit 0 on success; exit 2 with one line on stderr, nothing written, for a missing file,
+missing columns, a non-finite value, no or too few configurations, fewer than
+``MIN_IDENTIFIABLE`` (6) identifiable parameters, a model file lacking a joint parameter, an
+``--out`` that is a directory or in a missing one, a ``--report`` that is a file, negative
+``--folds``. The report is written before the model: a model file means everything worked.
 """
 
 from __future__ import annotations
@@ -96,6 +99,17 @@ def noise_lines(res) -> list[str]:
             'is along the beam when depth comes from focus.', '']
 
 
+def _bad_outputs(out: Path, report: Path | None) -> str | None:
+    """Why the outputs cannot be written, before anything is solved or written."""
+    if out.is_dir():
+        return f'--out {out} is a directory: name the model file to write'
+    if not out.parent.is_dir():
+        return f'--out {out}: the directory {out.parent} does not exist'
+    if report is not None and report.exists() and not report.is_dir():
+        return f'--report {report} is a file: name a directory for the report'
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog='sem-calibrate', description=__doc__.split('\n')[0])
     sub = ap.add_subparsers(dest='command', required=True)
@@ -114,6 +128,12 @@ def main(argv: list[str] | None = None) -> int:
                    help='a length parameter of the model known from elsewhere, in metres '
                         '(e.g. tool.y=-6.3e-3): kept at that value, it fixes the scale')
     a = ap.parse_args(argv)
+    bad = _bad_outputs(Path(a.out), Path(a.report) if a.report else None)
+    if a.folds < 0:
+        bad = bad or f'--folds {a.folds}: must be 0 (none) or a number of folds'
+    if bad:
+        print(f'sem-calibrate: {bad}', file=sys.stderr)
+        return 2
     try:
         q = load_dataset(a.dataset)
         nominal = KinematicModel.load(a.nominal)
@@ -126,10 +146,15 @@ def main(argv: list[str] | None = None) -> int:
     for w in res.warnings:
         print(f'sem-calibrate: warning: {w}')
     model = calibrated_model(res)
-    model.save(a.out, f'Calibrated by point-link from {a.dataset} ({int(res.used.sum())} '
-                      f'configurations); base frame and p as in the nominal model.')
-    if a.report:
-        write_report(res, Path(a.report), a.dataset)
+    try:                               # the report first: the model only when it is written
+        if a.report:
+            write_report(res, Path(a.report), a.dataset)
+        model.save(a.out, f'Calibrated by point-link from {a.dataset} ({int(res.used.sum())} '
+                          f'configurations); base frame and p as in the nominal model.')
+    except OSError as exc:
+        print(f'sem-calibrate: cannot write {exc.filename or a.out}: '
+              f'{exc.strerror or exc}', file=sys.stderr)
+        return 2
     print(f'{int(res.identifiable.sum())} of {len(res.names)} parameters identifiable; TCP '
           f'spread {res.nominal_spread * 1e6:.2f} µm nominal -> {res.spread * 1e6:.3f} µm '
           f'calibrated, held-out {res.holdout * 1e6:.3f} µm; {res.seconds:.2f} s -> {a.out}')

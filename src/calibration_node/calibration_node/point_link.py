@@ -54,6 +54,10 @@ SIM_BEAM = (1.0, 0.0, 0.0)
 PAPER_RANGES = np.radians([6.0, 7.5, 75.0])
 
 JOINT_COLUMNS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+# fewer identifiable parameters than this and the data set does not describe the robot: 30
+# identical rows leave 3, all-zero rows 2 (a rotation seen at one angle only); a data set over
+# the paper's ranges has 15
+MIN_IDENTIFIABLE = 6
 
 # The elementary motions of a joint placement, in the order of β, α, d, θ, r: each one's
 # twist (linear, angular) per unit amplitude.
@@ -369,8 +373,14 @@ class PointLinkSolver:
         t0 = time.perf_counter()
         q = np.asarray(q, dtype=float)
         warnings = []
+        if len(q) == 0:
+            raise ValueError('no configurations in the data set')
         mask, cond = self.identifiable(q)
         n_free = int(mask.sum())
+        if n_free < MIN_IDENTIFIABLE:
+            raise ValueError(f'only {n_free} of {len(mask)} parameters identifiable from '
+                             f'{len(q)} configurations (at least {MIN_IDENTIFIABLE}): they do '
+                             'not span the joints\' ranges (identical or all-zero rows?)')
         if len(q) < n_free or 3 * (len(q) - 1) <= n_free:
             raise ValueError(f'{len(q)} configurations for {n_free} identifiable parameters '
                              f'(+3 for the fixed point): need more configurations than '

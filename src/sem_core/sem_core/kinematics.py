@@ -210,8 +210,12 @@ class KinematicModel:
             unknown = set(jd) - {'name', 'type', 'gain', *PARAMS}
             if unknown:
                 raise ModelError(f'joint {k}: unknown keys {sorted(unknown)}')
+            missing = [p for p in PARAMS if p not in jd]
+            if missing:                 # a parameter left out is not 0: say so
+                raise ModelError(f'joint {jd.get("name", k)}: missing {", ".join(missing)} '
+                                 f'(each joint needs {", ".join(PARAMS)})')
             joints.append(JointParams(str(jd['name']), str(jd['type']),
-                                      **{p: float(jd.get(p, 0.0)) for p in PARAMS},
+                                      **{p: float(jd[p]) for p in PARAMS},
                                       gain=float(jd.get('gain', 1.0))))
         extra = {k: v for k, v in doc.items() if k not in ('joints', 'tool')}
         return KinematicModel(joints, np.array(doc['tool'], dtype=float), extra)
