@@ -144,9 +144,10 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
     h.topic('state matching no frame', 'autofocus_node', lambda: h.frame(with_image=False),
             must_say=False)
     h.topic('frame 60 s old', 'visual_servo_node', lambda: h.frame(age=60.0), must_say=False)
-    h.topic('state width NaN', 'autofocus_node', lambda: h.frame(state_size=(math.nan, 128)))
-    h.topic('state height inf', 'visual_servo_node',
-            lambda: h.frame(state_size=(128, math.inf)))
+    n = len(h.rosout)                  # both image nodes read it (and rate-limit the warning)
+    h.topic('state width NaN, height inf', 'autofocus_node',
+            lambda: h.frame(state_size=(math.nan, math.inf)))
+    assert h.said('visual_servo_node', n) is not None, 'the servo said nothing of it'
     # the column
     for v in (math.nan, math.inf, 0.2, -1e-3):
         h.topic(f'WD {v!r} m', 'sem_camera_node',

@@ -100,6 +100,35 @@ def test_a_refused_velocity_command_stops_the_motion_at_once(robot):
     assert proc.running()
 
 
+def test_a_flood_of_bad_commands_is_logged_once_a_second_and_a_huge_trajectory_refused(robot):
+    """A thousand NaN velocity commands logged 1 000 lines; a trajectory of 100 000 points
+    blocked the executor (and /joint_states) for 1.7 s."""
+    graph, proc, joints, _, _, rosout = robot
+    pub = graph.probe.publisher(VEL, Float64MultiArray)
+    n = len(rosout)
+    bad = Float64MultiArray(data=[math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
+    t0 = time.monotonic()
+    for _ in range(1000):
+        pub.publish(bad)
+    time.sleep(max(0.0, 1.5 - (time.monotonic() - t0)))
+    lines = [m.msg for m in rosout.messages[n:] if m.name == 'robot_driver_node']
+    print(f'{len(lines)} lines for 1000 refused commands in {time.monotonic() - t0:.2f} s')
+    assert 1 <= len(lines) <= 3, lines
+    n_js = len(joints)
+    big = make_trajectory(now_s(graph) + 1.0, [(1.0 + k * 1e-3, [0.0] * 6)
+                                               for k in range(100_000)])
+    n = len(rosout)
+    graph.probe.publish(TRAJ, big)
+    line = rosout.wait(lambda m: 'trajectory of 100000 points' in m.msg, since=n, timeout=20)
+    assert line.level == Log.ERROR
+    time.sleep(0.5)
+    t = [t_of(m) for m in joints.messages[n_js:]]
+    gap = max(np.diff(t))
+    print(f'largest /joint_states gap meanwhile {gap * 1e3:.0f} ms')
+    assert gap < 0.5
+    assert proc.running()
+
+
 def test_position_move_and_true_tcp(robot):
     graph, _, joints, true, tcp, _ = robot
     target = [0.4e-3, -0.3e-3, 0.2e-3, math.radians(3), math.radians(-2), 0.5]

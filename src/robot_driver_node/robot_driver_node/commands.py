@@ -17,6 +17,11 @@ from robot_driver_node.backends.base import JointLimits, RobotBackend
 __all__ = ['CommandError', 'Trajectory', 'check_positions', 'check_velocities', 'play_step']
 
 
+# a longer trajectory is refused before it is read: 100 000 points blocked the driver's
+# executor (its watchdog and /robot/stop with it) for 1.7 s
+MAX_TRAJECTORY_POINTS = 10_000
+
+
 class CommandError(ValueError):
     """A refused command; the message is one line for the log."""
 

@@ -11,7 +11,9 @@ simulator, the true joint positions (``sim/joint_states``) and the true TCP pose
 from __future__ import annotations
 
 import math
+import re
 import sys
+import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -24,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from robot_driver_node.backends import JointLimits, RobotError, backend_names, create_backend
 from robot_driver_node.backends.sim import SimRobotConfig
 from robot_driver_node.commands import (
+    MAX_TRAJECTORY_POINTS,
     CommandError,
     Trajectory,
     check_positions,
@@ -37,6 +40,8 @@ from sem_ros.graph import find_root
 from sem_ros.params import Parameters
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+
+_NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kind: its text
 
 NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 # ROS seconds between two ticks beyond which the clock jumped (the first /clock after start-up
@@ -149,6 +154,7 @@ class RobotDriverNode(Node):
         self.t_next: float | None = None
         self.t_publish = 0.0
         self.refused = 0
+        self._refusal_log: dict[str, tuple[float, int]] = {}   # kind -> (logged at, since)
         self.watchdog_stops = 0
         self._told_disabled = False
         self._ticks = 0
@@ -170,7 +176,17 @@ class RobotDriverNode(Node):
         self.refused += 1
         self.backend.stop()
         self.mode, self.traj = 'stopped: refused', None
-        self.get_logger().error(f'refused: {text}; the robot holds still')
+        # one line per kind of refusal a second (a flood of NaN commands at 1 kHz logged
+        # 1 000 lines/s); the count of those not logged goes with the next line
+        kind = _NUMBER.sub('#', text)
+        last, quiet = self._refusal_log.get(kind, (-math.inf, 0))
+        now = time.monotonic()
+        if now - last >= 1.0:
+            more = f' ({quiet} more like it not logged)' if quiet else ''
+            self.get_logger().error(f'refused: {text}; the robot holds still{more}')
+            self._refusal_log[kind] = (now, 0)
+        else:
+            self._refusal_log[kind] = (last, quiet + 1)
         self.status.publish(refused=self.refused)
 
     def _accepting(self) -> bool:
@@ -206,6 +222,10 @@ class RobotDriverNode(Node):
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         if not self._accepting():
+            return
+        if len(msg.points) > MAX_TRAJECTORY_POINTS:
+            self._refuse(f'trajectory of {len(msg.points)} points: at most '
+                         f'{MAX_TRAJECTORY_POINTS}')
             return
         now = self._now()
         start = stamp_ns(msg.header.stamp) * 1e-9 or now
