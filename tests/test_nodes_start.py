@@ -38,6 +38,18 @@ def test_run_node_rejects_unknown_package(graph):
     assert 'no executable' in proc.log_text()
 
 
+def test_a_command_line_value_of_the_wrong_type_stops_the_start(graph):
+    """rcl drops a ``-p`` of the wrong type without a word when the node's parameter file
+    also sets it (``-p magnification:=abc`` started the camera at ×8300): refused, exit 2."""
+    proc = graph.start_node('sem_camera_node', '-p', 'magnification:=abc')
+    assert proc.wait(20) == 2
+    assert '-p magnification:=abc is not a number' in proc.log_text(), proc.log_text()
+    ok = graph.start_node('robot_driver_node', '-p', 'command_timeout:=5e-2', name='robot')
+    status = graph.probe.subscribe('/robot/status', DiagnosticStatus, latched=True)
+    status.wait(timeout=30, what='the robot with a -p in 5e-2 notation')   # YAML 1.1: str
+    assert ok.running()
+
+
 def test_parameter_files_then_the_callers_overrides(graph):
     """run_node.sh: the node's defaults file, then the caller's files, then the caller's
     ``-p`` assignments, each winning over the one before — every parameter file in config/

@@ -163,6 +163,7 @@ def test_position_move_and_true_tcp(robot):
     (VEL, [0.0, 0.0, 0.0, 0.0, 0.0, math.inf], ['index 5', 'inf']),
     (VEL, [2e-3, 0.0, 0.0, 0.0, 0.0, 0.0], ['index 0', '0.002', 'limit ±0.001']),
     (VEL, [0.0] * 7, ['7 values']),
+    (POS, [0.0, 0.0, 0.0, 0.0, 0.0, 1e6], ['index 5', '1000000.0', 'continuous']),
 ])
 def test_refused_commands_cause_no_motion(robot, topic, data, words):
     graph, proc, _, _, tcp, rosout = robot

@@ -59,6 +59,15 @@ def test_tracker_reports_lost_when_the_texture_goes():
     assert not res.ok and res.reason
 
 
+def test_a_frame_of_another_size_is_lost_with_the_reason_not_a_crash():
+    """The camera's width changed after set_reference: KLT raised a cv2 assertion that
+    killed the node (issue 20, item 2)."""
+    tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
+    res = tr.update(texture()[:, :200].copy())
+    assert not res.ok and 'frame size changed from 256×256 to 200×256' in res.reason
+    assert tr.update(texture((1.0, 0.0))).ok            # the right size again: tracked
+
+
 def test_tracker_refuses_a_flat_reference():
     with pytest.raises(ValueError, match='features'):
         HomographyTracker(np.full((128, 128), 50, np.uint8), (64, 64), 40.0)

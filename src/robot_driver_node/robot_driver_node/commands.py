@@ -20,6 +20,9 @@ __all__ = ['CommandError', 'Trajectory', 'check_positions', 'check_velocities', 
 # a longer trajectory is refused before it is read: 100 000 points blocked the driver's
 # executor (its watchdog and /robot/stop with it) for 1.7 s
 MAX_TRAJECTORY_POINTS = 10_000
+# a continuous joint (the rotation stage) has no stroke, but a target of 10⁶ rad would turn it
+# for days: its targets stay within eight turns either way of zero
+CONTINUOUS_BOUND = 8 * 2 * math.pi
 
 
 class CommandError(ValueError):
@@ -42,6 +45,10 @@ def check_positions(values, names, lim: JointLimits, what='position command') ->
     lo, hi = lim.lower.tolist(), lim.upper.tolist()
     for i, v in enumerate(q.tolist()):
         if lim.continuous[i]:
+            if abs(v) > CONTINUOUS_BOUND:
+                raise CommandError(f'{what}: index {i} ({names[i]}) value {v!r} is beyond '
+                                   f'±{CONTINUOUS_BOUND:.6g} rad (eight turns; the joint is '
+                                   'continuous)')
             continue
         if v < lo[i] or v > hi[i]:
             bound = lo[i] if v < lo[i] else hi[i]

@@ -7,10 +7,13 @@ out-of-range update is rejected through the callback's result and changes nothin
 
 from __future__ import annotations
 
+import contextlib
 import math
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -62,6 +65,9 @@ class Parameters:
             self._validators.setdefault(name, []).append(_choice_validator(name, choices))
         if validate is not None:
             self._validators.setdefault(name, []).append(validate)
+        wrong = _wrong_type_on_the_command_line(name, default, self._node.get_name())
+        if wrong is not None:
+            raise StartupError(f'parameter {name}: {wrong}')
         self._declaring = True
         try:
             value = self._node.declare_parameter(name, default, desc).value
@@ -134,3 +140,50 @@ def numbers(n: int | None, kind: str = 'finite'):
             return f'needs {n if n is not None else "one or more"} {what} values'
         return None
     return check
+
+
+def _command_line_values(argv: Sequence[str], node: str) -> dict[str, str]:
+    """``-p name:=value`` (and ``-p node:name:=value`` for this node) after ``--ros-args``."""
+    found: dict[str, str] = {}
+    ros = False
+    for k, tok in enumerate(argv):
+        if tok == '--ros-args':
+            ros = True
+        elif tok == '--':
+            ros = False
+        elif ros and tok in ('-p', '--param') and k + 1 < len(argv) and ':=' in argv[k + 1]:
+            key, raw = argv[k + 1].split(':=', 1)
+            target, _, pname = key.rpartition(':')
+            if not target or target == node:
+                found[pname] = raw
+    return found
+
+
+def _wrong_type_on_the_command_line(name: str, default: Any, node: str) -> str | None:
+    """Why a ``-p`` value of ``name`` cannot be its type, or None. rcl drops a command-line
+    value of the wrong type silently when a parameter file also sets the parameter
+    (``-p magnification:=abc`` then left ×8300 without a word); rclpy alone would refuse it."""
+    raw = _command_line_values(sys.argv, node).get(name)
+    if raw is None:
+        return None
+    try:
+        given = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        given = raw
+    if isinstance(given, str):
+        with contextlib.suppress(ValueError):
+            given = float(given)         # 60e-6: a number to rcl, a string to YAML 1.1
+    number = (int, float)
+    if isinstance(default, bool):
+        ok = isinstance(given, bool)
+    elif isinstance(default, number):
+        ok = isinstance(given, number) and not isinstance(given, bool)
+    elif isinstance(default, (list, tuple)):
+        ok = isinstance(given, list)
+    else:
+        return None
+    if ok:
+        return None
+    want = ('true or false' if isinstance(default, bool) else
+            'a number' if isinstance(default, number) else 'a list')
+    return f'-p {name}:={raw} is not {want}'
