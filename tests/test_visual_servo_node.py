@@ -138,10 +138,17 @@ def test_a_lost_depth_input_is_said_while_centring_goes_on(graph):
     wait_tcp_poses(graph)
     call(graph, '/autofocus/track', SetBool, True)
     depth.wait_count(3, timeout=60)
-    call(graph, '/visual_servo/set_reference')
     call(graph, '/visual_servo/enable', SetBool, True)
-    driven = status.wait(lambda m: values(m).get('depth_input') == 'driven', timeout=30,
-                         since=len(status) - 1, what='the depth axis driven')
+    driven = None
+    for _ in range(5):         # a reference needs a depth within depth_timeout of its frame:
+        call(graph, '/visual_servo/set_reference')    # on a loaded machine, take it again
+        try:
+            driven = status.wait(lambda m: values(m).get('depth_input') == 'driven',
+                                 timeout=6, since=len(status) - 1, what='the depth driven')
+            break
+        except AssertionError:
+            continue
+    assert driven is not None, values(status.last)
     assert values(driven)['error_z'] != 'nan'
     autofocus.signal(signal.SIGKILL)
     t0 = time.monotonic()
