@@ -161,6 +161,14 @@ class HomographyTracker:
             self.mask = _disc(ref.shape, self.centre_ref, self.radius)
             self.segmentation = 'disc'
         pts = self._detect(ref, self.mask)
+        n_seg = 0 if pts is None else len(pts)
+        if n_seg < 2 * min_inliers and self.min_distance > 3.0:
+            # a region too small for features to spare (the sphere alone at ×4000, 256²: 13
+            # for 12 inliers, and lost now and then in a leg's blur): closer features, 25 there
+            self.min_distance = 3.0
+            denser = self._detect(ref, self.mask)
+            if denser is not None and len(denser) > n_seg:
+                pts = denser
         if pts is None or len(pts) < min_inliers:
             n = 0 if pts is None else len(pts)
             raise ValueError(f'only {n} features on the object (need {min_inliers}): '
