@@ -36,16 +36,13 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from sem_ros.conversions import stamp_ns
+from sem_ros.experiments.ibvs import uv
+from sem_ros.experiments.run_report import header_seconds
 from sem_ros.experiments.steps import call, servo_ready, values
 from sem_ros.graph import Graph
 
 ROOT = Path(__file__).resolve().parents[1]
 PX = 0.29 / (8300 * 512)                 # pixel size [m]
-
-
-def uv(msg: JointState) -> np.ndarray:
-    t = dict(zip(msg.name, msg.position, strict=True))
-    return np.array([t['object_u'], t['object_v']])
 
 
 class Run:
@@ -88,7 +85,7 @@ class Run:
         msg.header.stamp = self.g.probe.node.get_clock().now().to_msg()
         msg.point.x, msg.point.y = float(tgt[0]), float(tgt[1])
         self.g.probe.publish('/visual_servo/target', msg)
-        self.steps.append((stamp_ns(msg.header.stamp) * 1e-9, tgt))
+        self.steps.append((header_seconds(msg), tgt))
 
     def errors(self, t0: float, t1: float):
         """(stamp s, true error px, vector) of the frames stamped in [t0, t1) against the
@@ -96,7 +93,7 @@ class Run:
         tgt = next(t for s, t in reversed(self.steps) if s <= t0 + 1e-9)
         out = []
         for m in self.truth.messages:
-            t = stamp_ns(m.header.stamp) * 1e-9
+            t = header_seconds(m)
             if t0 <= t < t1:
                 e = uv(m) - (tgt + self.offset)
                 out.append((t, float(np.hypot(*e)), e))
@@ -104,7 +101,7 @@ class Run:
 
     def node_error_px(self, t0: float, t1: float) -> float:
         e = [math.hypot(m.vector.x, m.vector.y) / PX for m in self.err.messages
-             if t0 <= stamp_ns(m.header.stamp) * 1e-9 < t1]
+             if t0 <= header_seconds(m) < t1]
         return float(np.mean(e)) if e else math.nan
 
 

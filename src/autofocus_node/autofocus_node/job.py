@@ -52,12 +52,11 @@ class CommandGate:
     command the camera did apply a moment later.
     """
 
-    def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5,
-                 latency: float = 0.0):
+    def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5):
         if not (tolerance >= 0 and patience >= 1 and patience_s >= 0):
             raise ValueError('the command gate needs tolerance >= 0, patience >= 1 and '
                              'patience_s >= 0')
-        self.tolerance, self.patience, self.latency = tolerance, patience, latency
+        self.tolerance, self.patience = tolerance, patience
         self.patience_s = patience_s
         self.command: Command | None = None
         self.t_sent = -math.inf
@@ -81,7 +80,7 @@ class CommandGate:
         if exact and (cmd.step is None or abs(wd - cmd.wd) <= self.tolerance):
             self.clear()
             return Admit.SAMPLE
-        if start < self.t_sent + self.latency:
+        if start < self.t_sent:
             return Admit.WAIT                            # scanning when the command was sent
         if abs(wd - cmd.wd) <= self.tolerance:
             self.clear()

@@ -40,7 +40,8 @@ from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, t
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
 from sem_ros.conversions import image_msg
-from sem_ros.frames import Frame, FrameSync, RateLimitedLog
+from sem_ros.frames import Frame, FrameSync
+from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import run_node
 from sem_ros.status import StatusPublisher
@@ -63,9 +64,9 @@ class AutofocusNode(Node):
         p.declare('roi', [0, 0, 0, 0], 'region of interest [x, y, w, h] px (all 0: whole frame)',
                   validate=self._check_roi)
         p.declare('wd_min', 3e-3, 'smallest working distance commanded [m]', lo=0.0, hi=0.1,
-                  validate=self._check_wd_min)
+                  validate=p.below('wd_max'))
         p.declare('wd_max', 50e-3, 'largest working distance commanded [m]', lo=0.0, hi=0.1,
-                  validate=self._check_wd_max)
+                  validate=p.above('wd_min'))
         p.declare('max_wd_step', 2e-3, 'largest working-distance change per frame [m]',
                   lo=1e-7, hi=0.05)
         p.declare('timeout', 120.0, 'time-out of one job [s of ROS time from the call]',
@@ -177,14 +178,6 @@ class AutofocusNode(Node):
         elif value[2] < 3 or value[3] < 3 or value[0] < 0 or value[1] < 0:
             return f'roi {list(value)} is not a window'
         return None
-
-    def _check_wd_min(self, value) -> str | None:
-        hi = self.params.values.get('wd_max')
-        return None if hi is None or value < hi else f'wd_min must stay below wd_max = {hi} m'
-
-    def _check_wd_max(self, value) -> str | None:
-        lo = self.params.values.get('wd_min')
-        return None if lo is None or value > lo else f'wd_max must stay above wd_min = {lo} m'
 
     def _on_params(self, changed: dict) -> None:
         if {'wd_tolerance', 'command_patience', 'command_patience_s'} & set(changed):

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import re
 import sys
-import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -37,6 +36,7 @@ from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.transforms import quat_from_matrix
 from sem_ros.conversions import stamp_ns, to_stamp
 from sem_ros.graph import find_root
+from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
@@ -154,7 +154,7 @@ class RobotDriverNode(Node):
         self.t_next: float | None = None
         self.t_publish = 0.0
         self.refused = 0
-        self._refusal_log: dict[str, tuple[float, int]] = {}   # kind -> (logged at, since)
+        self._refusal_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
         self.watchdog_stops = 0
         self._told_disabled = False
         self._ticks = 0
@@ -178,15 +178,7 @@ class RobotDriverNode(Node):
         self.mode, self.traj = 'stopped: refused', None
         # one line per kind of refusal a second (a flood of NaN commands at 1 kHz logged
         # 1 000 lines/s); the count of those not logged goes with the next line
-        kind = _NUMBER.sub('#', text)
-        last, quiet = self._refusal_log.get(kind, (-math.inf, 0))
-        now = time.monotonic()
-        if now - last >= 1.0:
-            more = f' ({quiet} more like it not logged)' if quiet else ''
-            self.get_logger().error(f'refused: {text}; the robot holds still{more}')
-            self._refusal_log[kind] = (now, 0)
-        else:
-            self._refusal_log[kind] = (last, quiet + 1)
+        self._refusal_log(_NUMBER.sub('#', text), f'refused: {text}; the robot holds still')
         self.status.publish(refused=self.refused)
 
     def _accepting(self) -> bool:

@@ -158,9 +158,9 @@ class SemCameraNode(Node):
         # the lens-safety limits are fixed at start: a floor lowered at run time (to 0) let
         # a WD of 1 µm through, and one raised did not stop a command already queued
         p.declare('wd_min', 3e-3, 'lens-safety floor of the working distance [m]',
-                  lo=0.0, hi=0.1, validate=self._check_wd_min, read_only=True)
+                  lo=0.0, hi=0.1, validate=p.below('wd_max'), read_only=True)
         p.declare('wd_max', 50e-3, 'largest working distance [m]', lo=0.0, hi=0.1,
-                  validate=self._check_wd_max, read_only=True)
+                  validate=p.above('wd_min'), read_only=True)
         p.declare('screen_width', SCREEN_WIDTH, 'screen width defining the magnification [m]',
                   lo=1e-3, hi=10.0, read_only=True)
         p.declare('probe_diameter', 8e-9, 'in-focus probe diameter [m]', lo=0.0, hi=1e-6,
@@ -266,18 +266,6 @@ class SemCameraNode(Node):
         self._thread.start()
 
     # -- validation ----------------------------------------------------------------------
-
-    def _check_wd_min(self, value) -> str | None:
-        hi = self.params.values.get('wd_max')
-        if hi is not None and value >= hi:
-            return f'wd_min must stay below wd_max = {hi} m'
-        return None
-
-    def _check_wd_max(self, value) -> str | None:
-        lo = self.params.values.get('wd_min')
-        if lo is not None and value <= lo:
-            return f'wd_max must stay above wd_min = {lo} m'
-        return None
 
     def _refuse(self, what: str) -> None:
         self.refused += 1

@@ -11,7 +11,6 @@ images. Used by every node that reads images (autofocus, visual servo, calibrati
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ from sensor_msgs.msg import Image, JointState
 from sem_core.image import ImageError
 from sem_ros.conversions import image_to_array, stamp_ns
 
-__all__ = ['ENCODINGS', 'Frame', 'FrameSync', 'RateLimitedLog']
+__all__ = ['ENCODINGS', 'Frame', 'FrameSync']
 
 ENCODINGS = ('mono8', 'mono16')
 
@@ -37,22 +36,6 @@ class Frame:
     @property
     def t(self) -> float:
         return self.stamp_ns * 1e-9
-
-
-class RateLimitedLog:
-    """At most one message per kind every ``period`` seconds of wall time."""
-
-    def __init__(self, log: Callable[[str], None], period: float = 10.0):
-        self.log, self.period = log, period
-        self._last: dict[str, float] = {}
-
-    def __call__(self, kind: str, text: str) -> bool:
-        now = time.monotonic()
-        if now - self._last.get(kind, -math.inf) < self.period:
-            return False
-        self._last[kind] = now
-        self.log(text)
-        return True
 
 
 class FrameSync:

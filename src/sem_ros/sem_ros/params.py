@@ -82,6 +82,20 @@ class Parameters:
         self.values[name] = value
         return value
 
+    def below(self, other: str) -> Validator:
+        """Validator: the value stays below parameter ``other`` (once that is declared)."""
+        def check(value) -> str | None:
+            hi = self.values.get(other)
+            return None if hi is None or value < hi else f'must stay below {other} = {hi}'
+        return check
+
+    def above(self, other: str) -> Validator:
+        """Validator: the value stays above parameter ``other`` (once that is declared)."""
+        def check(value) -> str | None:
+            lo = self.values.get(other)
+            return None if lo is None or value > lo else f'must stay above {other} = {lo}'
+        return check
+
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
 

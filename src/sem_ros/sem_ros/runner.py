@@ -19,11 +19,9 @@ caused it changes nothing more than the callback had done when it raised).
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
 import threading
-import time
 import traceback
 from collections.abc import Callable
 
@@ -31,6 +29,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+
+from sem_ros.log import RateLimitedLog
 
 __all__ = ['StartupError', 'install_stop_handlers', 'run_node']
 
@@ -70,14 +70,14 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
             return 2
         executor = EventsExecutor()
         executor.add_node(node)
-        failures: dict[str, list] = {}     # where it raised -> [count, last logged]
+        failures = RateLimitedLog(node.get_logger().error, 1.0, count_quiet=True)
         while not stop.is_set() and rclpy.ok():
             try:
                 executor.spin_once(timeout_sec=0.05)
             except (KeyboardInterrupt, ExternalShutdownException):
                 break
             except Exception as exc:        # a callback raised: log it, keep the node up
-                _log_failure(node, exc, failures)
+                _log_failure(failures, exc)
         shutdown = getattr(node, 'shutdown', None)
         if shutdown is not None:
             shutdown()
@@ -89,13 +89,8 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
         rclpy.try_shutdown()
 
 
-def _log_failure(node, exc: Exception, seen: dict[str, list]) -> None:
+def _log_failure(log: RateLimitedLog, exc: Exception) -> None:
     """An error with the traceback's last frames; the same place at most once a second."""
     where = ''.join(traceback.format_exception(exc)[-3:]).rstrip()
-    entry = seen.setdefault(where, [0, -math.inf])
-    entry[0] += 1
-    now = time.monotonic()
-    if now - entry[1] >= 1.0:
-        entry[1] = now
-        node.get_logger().error(f'a callback raised {type(exc).__name__}: {exc} ({entry[0]} '
-                                f'time(s) here; the node keeps running)\n{where}')
+    log(where, f'a callback raised {type(exc).__name__}: {exc} (the node keeps running)\n'
+               f'{where}')

@@ -32,7 +32,8 @@ from std_srvs.srv import SetBool, Trigger
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_ros.background import Background, repo_path
 from sem_ros.conversions import stamp_ns
-from sem_ros.frames import Frame, FrameSync, RateLimitedLog
+from sem_ros.frames import Frame, FrameSync
+from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher

@@ -13,10 +13,11 @@ within a few frames and the object was lost.
 What keeps the tracked point on the object:
 
 - **Features only on the object** (``object_mask``): the object's region is segmented from
-  the reference frame (the side of an Otsu threshold that the window's rim is not on, holes
-  filled, the connected part around the centre, grown by a few pixels so that its edges are
-  in), and features are taken inside it and within ``radius`` of the centre. A disc alone
-  also covers the static background, whose features pull the homography toward no motion.
+  the reference frame (by intensity or by local contrast: the side of an Otsu threshold that
+  the window's rim is not on, holes filled, the connected part covering the centre, grown by
+  a few pixels so that its edges are in), and features are taken inside it and within
+  ``radius`` of the centre. A disc alone also covers the static background, whose features
+  pull the homography toward no motion.
 - **No drift from chaining**: features are tracked from a keyframe, not from the previous
   frame, each frame starting from where they were last. The keyframe is the reference itself
   for as long as 60 % of its features hold, so under translation the point never drifts
@@ -82,9 +83,9 @@ def object_mask(img: np.ndarray, centre, radius: float, grow: int = 3) -> tuple[
     """
     u8 = _to_u8(img)
     h, w = u8.shape
-    disc = _disc(u8.shape, centre, radius)
     yy, xx = np.ogrid[0:h, 0:w]
     d2 = (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2
+    disc = d2 <= radius ** 2
     outer = 1.5 * radius
     window = d2 <= outer ** 2
     rim = window & (d2 > (outer - 2.0) ** 2)

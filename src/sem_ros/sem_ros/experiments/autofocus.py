@@ -27,7 +27,7 @@ from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import named, run_plot_sections
 from sem_ros.experiments.steps import (
-    autofocus_run,
+    autofocus_job,
     number,
     set_params,
     start_recorder,
@@ -113,7 +113,7 @@ def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict
     except WaitTimeout as exc:
         raise ExperimentFailed(str(exc)) from None
     n1 = len(state)
-    msg = autofocus_run(graph, af, f'{law} autofocus')
+    msg = autofocus_job(graph, af, f'{law} autofocus')
     frames = int(number(msg, 'frames'))
     at = number(msg, 'result') if msg.message == 'converged' else start
     try:

@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from sem_core.bag import BagError
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import run_plot_sections
-from sem_ros.experiments.steps import autofocus_run, call, number, set_params, values, wait_state
+from sem_ros.experiments.steps import autofocus_job, call, number, set_params, values, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 STAGES = ('focus', 'acquire', 'solve', 'validate')
@@ -133,7 +133,7 @@ def sphere_roi(width: int, height: int) -> list[int]:
 
 def global_focus(graph, st, say) -> dict:
     say('global autofocus on the sphere')
-    msg = autofocus_run(graph, st['autofocus_node'], 'global autofocus')
+    msg = autofocus_job(graph, st['autofocus_node'], 'global autofocus')
     if msg.message != 'converged':
         raise ExperimentFailed(f'global autofocus: {msg.message}')
     frames = int(number(msg, 'frames'))

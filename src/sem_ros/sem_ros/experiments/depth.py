@@ -44,7 +44,7 @@ from sem_core.optics import depth_of_field_of_pixel
 from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import named, run_plot_sections
 from sem_ros.experiments.steps import (
-    autofocus_run,
+    autofocus_job,
     number,
     ramp_joints,
     set_params,
@@ -145,7 +145,7 @@ def run(args, out: Path, say) -> dict:
 
 def focus(graph: Graph, af, roi, what: str) -> DiagnosticStatus:
     set_params(graph, '/autofocus_node', roi=roi)
-    msg = autofocus_run(graph, af, what)
+    msg = autofocus_job(graph, af, what)
     if msg.message != 'converged':
         raise ExperimentFailed(f'{what}: {msg.message}')
     return msg

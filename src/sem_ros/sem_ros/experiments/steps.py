@@ -16,7 +16,7 @@ from sem_ros.experiments import ExperimentFailed
 from sem_ros.experiments.run_report import named
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['autofocus_finished', 'autofocus_job', 'autofocus_run', 'call', 'job_number', 'number',
+__all__ = ['autofocus_finished', 'autofocus_job', 'call', 'job_number', 'number',
            'ramp_joints', 'servo_ready', 'set_params', 'start_recorder', 'stop_recorder',
            'truth_at_wd', 'values', 'wait_state']
 
@@ -102,11 +102,6 @@ def autofocus_job(graph: Graph, af: Inbox, what: str, service: str = '/autofocus
     call(graph, service)
     return wait_state(af, lambda m: job_number(m) > before and autofocus_finished(m), timeout,
                       what, n0, progress)
-
-
-def autofocus_run(graph: Graph, af: Inbox, what: str, timeout: float = 300.0) -> DiagnosticStatus:
-    """``/autofocus/run`` with the node's current parameters; the status that ends it."""
-    return autofocus_job(graph, af, what, timeout=timeout)
 
 
 def truth_at_wd(state: Inbox, truth: Inbox, wd: float, since: int = 0, frames: int = 3,
