@@ -176,3 +176,50 @@ def test_record_stopped_as_soon_as_its_bag_exists(graph, tmp_path):
         counts = {t.name: t.count for t in reader.topics()}
         assert set(counts) <= {'/rosout', '/parameter_events'}, counts
         assert sum(1 for _ in reader.messages()) == sum(counts.values())
+
+
+def test_recorder_killed_keeps_what_it_wrote(graph, tmp_path, venv_python):
+    """SIGKILL: one recorder in the middle of the stream, one 1.5 s after its end. The bag of
+    the first holds a gap-free prefix of the stream up to about the last 0.5 s; the second
+    everything; both are read as they are and made whole by `scripts/bag.sh recover`."""
+    import subprocess
+    early, late = tmp_path / 'early', tmp_path / 'late'
+    manifest = tmp_path / 'sent.json'
+    rec_early = graph.start_script('record.sh', str(early), *bc.TOPICS, name='rec_early')
+    rec_late = graph.start_script('record.sh', str(late), *bc.TOPICS, name='rec_late')
+    values = graph.probe.subscribe(bc.VALUE, Float64)
+    publisher = graph.processes.start(
+        'publisher', [venv_python, str(ROOT / 'tests/helpers/bag_publisher.py'),
+                      str(COUNT), str(manifest)])
+    values.wait(lambda m: index_of(bc.VALUE, m) >= COUNT // 2, timeout=90, what='value')
+    rec_early.signal(signal.SIGKILL)
+    seen_at_kill = index_of(bc.VALUE, values.last) + 1
+    wait_file(manifest, publisher, timeout=90)
+    time.sleep(1.5)
+    rec_late.signal(signal.SIGKILL)
+    assert rec_early.wait(5) == -signal.SIGKILL and rec_late.wait(5) == -signal.SIGKILL
+    period = 2 * sum(bc.gap_s(k) for k in range(3)) / 2     # s between two values
+    for bag_dir in (early, late):
+        assert not (bag_dir / 'metadata.yaml').exists()
+        with BagReader(bag_dir) as reader:
+            assert reader.recovered and 'was not closed' in reader.recovered
+            got = {t: [index_of(t, deserialize_message(m.data, TYPES[t]))
+                       for m in reader.messages([t])] for t in bc.TOPICS}
+        for topic, idx in got.items():
+            assert idx == list(range(len(idx))), f'{bag_dir.name} {topic}: not a prefix'
+        if bag_dir == late:
+            assert all(len(idx) == COUNT for idx in got.values()), \
+                {t: len(i) for t, i in got.items()}
+        else:
+            lost = seen_at_kill - len(got[bc.VALUE])
+            print(f'recorder SIGKILLed mid-stream: {len(got[bc.VALUE])} of the {seen_at_kill} '
+                  f'values published before the kill are in its bag: {lost} lost '
+                  f'({lost * period:.2f} s of the stream)')
+            assert len(got[bc.VALUE]) > 0 and lost * period < 1.5
+        result = subprocess.run([str(ROOT / 'scripts/bag.sh'), 'recover', str(bag_dir)],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stderr
+        check = subprocess.run([str(ROOT / 'scripts/bag.sh'), 'check', str(bag_dir)],
+                               capture_output=True, text=True, timeout=60)
+        assert check.returncode == 0, check.stdout
+    publisher.stop()

@@ -71,11 +71,22 @@ def test_replay_garbage_metadata(small_bag):
     assert_refused(run('replay.sh', str(small_bag)), 'cannot read bag')
 
 
-def test_replay_truncated_storage(small_bag):
+def test_replay_storage_cut_after_its_chunk_plays_it_and_says_so(small_bag):
+    """What a killed recorder leaves (no footer): the whole chunks play, with a warning."""
     mcap = next(small_bag.glob('*.mcap'))
     data = mcap.read_bytes()
     mcap.write_bytes(data[: len(data) // 2])
-    assert_refused(run('replay.sh', str(small_bag)), str(small_bag))
+    result = run('replay.sh', str(small_bag), '--start-delay', '0', '--end-delay', '0.1')
+    assert result.returncode == 0, result.stderr
+    assert 'was not closed' in result.stderr and 'bag.sh recover' in result.stderr
+    assert 'replayed 5 messages' in result.stderr
+
+
+def test_replay_storage_cut_inside_its_only_chunk(small_bag):
+    mcap = next(small_bag.glob('*.mcap'))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: data.index(b'/x') + 400])
+    assert_refused(run('replay.sh', str(small_bag)), str(small_bag), 'no whole chunk')
 
 
 def test_replay_garbage_storage(small_bag):

@@ -16,5 +16,5 @@ setup(
     maintainer_email='dev@sem-robotics.invalid',
     description='ROS-free shared library: kinematics, SEM optics, image and bag I/O.',
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': ['sem_bag = sem_core.bag_tool:main']},
 )

@@ -14,11 +14,15 @@ import sys
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
+
+from sem_core.mcap import CHUNK_SECONDS, MAGIC, McapScan, McapStorage
 
 __all__ = [
     'BagError',
@@ -129,11 +133,20 @@ def message_class(msgtype: str):
     return _store().types[msgtype]
 
 
+class _Rosbag2Writer(Writer):
+    """rosbags' rosbag2 writer (metadata.yaml, connections) over the crash-safe MCAP storage."""
+
+    STORAGE_PLUGINS: ClassVar = {StoragePlugin.MCAP: McapStorage}
+
+
 class BagWriter:
     """Write a rosbag2 bag (MCAP storage, metadata.yaml) topic by topic.
 
     The output directory must not exist yet and its parent must be writable; both are checked
-    when the writer is created, so a recorder fails before it subscribes to anything.
+    when the writer is created, so a recorder fails before it subscribes to anything. The MCAP
+    file is written by ``sem_core.mcap.McapStorage``: what a killed writer leaves is readable up
+    to its last closed chunk (``close_older_than`` bounds how old that is), and every chunk
+    carries a CRC.
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -147,8 +160,8 @@ class BagWriter:
         if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
             raise BagError(f'output {self.path} is not writable '
                            f'({probe} is not a writable directory)')
-        self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
-                              storage_plugin=StoragePlugin.MCAP)
+        self._writer = _Rosbag2Writer(self.path, version=Writer.VERSION_LATEST,
+                                      storage_plugin=StoragePlugin.MCAP)
         self._connections: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
@@ -184,6 +197,11 @@ class BagWriter:
         self._writer.write(self._connections[topic], int(stamp_ns), data)
         self.counts[topic] += 1
 
+    def close_older_than(self, seconds: float = CHUNK_SECONDS) -> None:
+        """Write out the open chunk when its first message is ``seconds`` old."""
+        if self._open:
+            self._writer.storage.close_older_than(seconds)
+
     def close(self) -> None:
         """Finalise the MCAP file and write metadata.yaml."""
         if self._open:
@@ -199,43 +217,105 @@ class BagWriter:
 
 
 class BagReader:
-    """Read a rosbag2 bag directory; every failure becomes a one-line BagError."""
+    """Read a rosbag2 bag directory; every failure becomes a one-line BagError.
 
-    def __init__(self, path: str | os.PathLike):
+    A bag whose MCAP file did not end (its writer was killed: no footer, often no metadata.yaml)
+    is read record by record instead (``sem_core.mcap.McapScan``): every whole chunk with a good
+    CRC is kept, and ``recovered`` says what was read and what was lost. A closed bag is read by
+    rosbags, which checks each chunk's CRC as it reads it; ``scan=True`` reads a closed bag
+    record by record too, leaving out damaged chunks (what ``sem_bag recover`` does).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, scan: bool = False):
         self.path = Path(path)
+        self.recovered: str | None = None     # what was read of a bag that was not closed
+        self.scan: McapScan | None = None      # the record-by-record read, when there was one
         if not self.path.exists():
             raise BagError(f'no bag at {self.path}')
-        if not (self.path / 'metadata.yaml').is_file():
+        mcaps = sorted(self.path.glob('*.mcap')) if self.path.is_dir() else []
+        has_metadata = (self.path / 'metadata.yaml').is_file()
+        if not has_metadata and not mcaps:
             raise BagError(f'{self.path} is not a rosbag2 bag (no metadata.yaml)')
+        if has_metadata and all(_ended(p) for p in mcaps) and not scan:
+            try:
+                self._reader = Reader(self.path)
+                self._reader.open()
+            except Exception as exc:
+                raise BagError(f'cannot read bag {self.path}: {_one_line(exc)}') from None
+            return
+        if len(mcaps) != 1:
+            raise BagError(f'cannot read bag {self.path}: it did not end and holds '
+                           f'{len(mcaps)} MCAP files')
         try:
-            self._reader = Reader(self.path)
-            self._reader.open()
-        except Exception as exc:
+            found = McapScan.read(mcaps[0])
+        except (OSError, ValueError) as exc:
             raise BagError(f'cannot read bag {self.path}: {_one_line(exc)}') from None
+        scan = found
+        lost = '; '.join(scan.problems) or 'nothing lost'
+        if not scan.message_count() and scan.problems:
+            raise BagError(f'bag {self.path} is damaged and holds no whole chunk: {lost}')
+        self.scan = scan
+        if has_metadata and scan.ended:
+            return
+        missing = 'no metadata.yaml, no MCAP footer' if not has_metadata else 'no MCAP footer'
+        self.recovered = (f'bag {self.path} was not closed ({missing}): read '
+                          f'{scan.message_count()} messages from {len(scan.chunks)} whole '
+                          f'chunks; {lost}')
 
     @property
     def start_ns(self) -> int:
+        if self.scan is not None:
+            return min((c.start_ns for c in self.scan.chunks), default=0)
         return self._reader.start_time
 
     @property
     def end_ns(self) -> int:
+        if self.scan is not None:
+            return max((c.end_ns + 1 for c in self.scan.chunks), default=0)
         return self._reader.end_time
 
     def topics(self) -> list[TopicSummary]:
+        if self.scan is not None:
+            counts = self.scan.counts()
+            by_topic: dict[str, TopicSummary] = {}
+            for ch in self.scan.channels.values():
+                old = by_topic.get(ch.topic)
+                n = counts.get(ch.id, 0) + (old.count if old else 0)
+                by_topic[ch.topic] = TopicSummary(ch.topic, ch.msgtype, n)
+            return [by_topic[k] for k in sorted(by_topic)]
         return [TopicSummary(name, info.msgtype or '', info.msgcount)
                 for name, info in sorted(self._reader.topics.items())]
 
     def digests(self) -> dict[str, str]:
+        if self.scan is not None:
+            return {ch.topic: ch.metadata.get('type_description_hash')
+                    or (type_hash(ch.msgtype) if known_type(ch.msgtype) else '')
+                    for ch in self.scan.channels.values()}
         return {c.topic: c.digest for c in self._reader.connections}
 
     def offered_qos(self) -> dict[str, list[Qos]]:
+        if self.scan is not None:
+            out = {}
+            for ch in self.scan.channels.values():
+                try:
+                    out[ch.topic] = parse_qos(ch.metadata.get('offered_qos_profiles', ''))
+                except Exception:
+                    out[ch.topic] = []
+            return out
         return {c.topic: list(c.ext.offered_qos_profiles) for c in self._reader.connections}
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
         """Messages in time order, optionally only on ``topics``."""
         wanted = set(topics) if topics is not None else None
-        conns = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
         try:
+            if self.scan is not None:
+                chans = {cid: ch for cid, ch in self.scan.channels.items()
+                         if wanted is None or ch.topic in wanted}
+                for cid, stamp, data in self.scan.messages(chans):
+                    if cid in chans:
+                        yield BagMessage(chans[cid].topic, chans[cid].msgtype, stamp, data)
+                return
+            conns = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
             for conn, stamp, data in self._reader.messages(connections=conns):
                 yield BagMessage(conn.topic, conn.msgtype, stamp, bytes(data))
         except BagError:
@@ -244,13 +324,26 @@ class BagReader:
             raise BagError(f'bag {self.path} is damaged: {_one_line(exc)}') from None
 
     def close(self) -> None:
-        self._reader.close()
+        if self.scan is None:
+            self._reader.close()
 
     def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _ended(path: Path) -> bool:
+    """True when an MCAP file ends with its footer's magic (its writer closed it)."""
+    try:
+        with path.open('rb') as f:
+            if f.seek(0, 2) < 2 * len(MAGIC):
+                return False
+            f.seek(-len(MAGIC), 2)
+            return f.read() == MAGIC
+    except OSError:
+        return False
 
 
 def _one_line(exc: BaseException) -> str:

@@ -106,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         if not (args.rate > 0) or not (args.clock_rate > 0):
             raise ArgumentError('--rate and --clock-rate must be positive')
         reader = BagReader(args.bag)
+        if reader.recovered:
+            print(f'sem_replay: warning: {reader.recovered}; `scripts/bag.sh recover '
+                  f'{args.bag}` rewrites it whole', file=sys.stderr)
         topics = {t.name: t for t in reader.topics()}
         selected = list(topics) if args.topics is None else args.topics
         missing = [t for t in selected if t not in topics]

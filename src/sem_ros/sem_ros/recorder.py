@@ -7,7 +7,10 @@ the first ``/clock`` is written with its time), under the type name
 and RIHS01 type-description hash their publishers announce. SIGINT or SIGTERM: the recorder
 takes what is already queued, finalises the bag (metadata.yaml included) and exits 0; it does
 so from the moment the bag's directory exists (a signal before, while Python still imports,
-ends it without a bag). A bad output directory is one error line and exit code 2.
+ends it without a bag). SIGKILL (or a crash): the MCAP file holds every chunk closed so far, a
+chunk being closed at 1 MiB or when its first message is 0.5 s old (``sem_core.mcap``), so
+at most the last ~0.75 s are lost; ``sem_bag recover`` rewrites such a bag whole, and the
+reader and the player read it as it is. A bad output directory is one error line and exit code 2.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from rosbags.interfaces import (
 )
 
 from sem_core.bag import BagError, BagWriter, known_type
+from sem_core.mcap import CHUNK_SECONDS
 from sem_ros.conversions import message_type
 from sem_ros.runner import install_stop_handlers
 
@@ -76,6 +80,8 @@ class Recorder(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD, self.discover, clock=wall)
         self.create_timer(PROGRESS_PERIOD, self.progress, clock=wall)
+        self.create_timer(CHUNK_SECONDS / 2, lambda: writer.close_older_than(CHUNK_SECONDS),
+                          clock=wall)
         self.discover()
 
     def discover(self) -> None:
