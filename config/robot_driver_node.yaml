@@ -14,6 +14,6 @@
     encoder_resolution: [1.0e-9, 1.0e-9, 1.0e-9, 1.0e-6, 1.0e-6, 1.0e-6]
     encoder_noise: [1.0e-9, 1.0e-9, 1.0e-9, 1.0e-6, 1.0e-6, 1.0e-6]
     initial_positions: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    command_timeout: 0.2
+    command_timeout: 0.1           # velocity watchdog [s]: the servo sends at 20 Hz
     publish_rate: 200.0           # joint_states [Hz of ROS time]
     control_rate: 200.0           # commands and trajectories sampled into the axes [Hz]

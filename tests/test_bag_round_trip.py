@@ -180,7 +180,7 @@ def test_record_stopped_as_soon_as_its_bag_exists(graph, tmp_path):
 
 def test_recorder_killed_keeps_what_it_wrote(graph, tmp_path, venv_python):
     """SIGKILL: one recorder in the middle of the stream, one 1.5 s after its end. The bag of
-    the first holds a gap-free prefix of the stream up to about the last 0.5 s; the second
+    the first holds a gap-free prefix of the stream up to about the last 0.4 s; the second
     everything; both are read as they are and made whole by `scripts/bag.sh recover`."""
     import subprocess
     early, late = tmp_path / 'early', tmp_path / 'late'

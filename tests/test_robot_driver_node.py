@@ -73,7 +73,7 @@ def test_velocity_then_silence_stops_within_timeout(robot):
     still = next(t_of(m) for m in joints.messages
                  if t_of(m) > t_last and abs(m.velocity[0]) < 1e-9 and abs(m.velocity[5]) < 1e-9)
     print(f'still {1e3 * (still - t_last):.1f} ms after the last velocity command')
-    assert still - t_last <= 0.2 + 0.05
+    assert still - t_last <= 0.2             # command_timeout 0.1 s; 0.2 s it was 0.25 s
     assert proc.running()
 
 
@@ -119,7 +119,7 @@ def test_a_flood_of_bad_commands_is_logged_once_a_second_and_a_huge_trajectory_r
                                                for k in range(100_000)])
     n = len(rosout)
     graph.probe.publish(TRAJ, big)
-    line = rosout.wait(lambda m: 'trajectory of 100000 points' in m.msg, since=n, timeout=20)
+    line = rosout.wait(lambda m: 'more than 10000 points' in m.msg, since=n, timeout=20)
     assert line.level == Log.ERROR
     time.sleep(0.5)
     t = [t_of(m) for m in joints.messages[n_js:]]
@@ -250,6 +250,55 @@ def test_stop_service_halts(robot):
     late = [m for m in joints.messages if t_of(m) > t_stop + 0.05]
     assert all(abs(m.velocity[0]) < 1e-9 for m in late)
     assert late[-1].position[0] < 2e-3
+
+
+def long_trajectory(graph, target: float) -> JointTrajectory:
+    """The largest trajectory the driver takes (10 000 points, j1 to ``target`` in 5 s):
+    converting and checking it takes the driver ~0.2 s."""
+    n = 10_000
+    return make_trajectory(now_s(graph) + 0.3, [(5.0 * (k + 1) / n, [target * (k + 1) / n, 0, 0,
+                                                                     0, 0, 0])
+                                                for k in range(n)])
+
+
+def test_a_stop_while_a_large_trajectory_is_checked_wins(robot):
+    """The stop came after the trajectory was received but before its check ended: the
+    trajectory is dropped, not started after the stop."""
+    graph, proc, _, true, _, rosout = robot
+    msg = long_trajectory(graph, 1e-3)
+    n = len(rosout)
+    before = true.last.position[0]
+    graph.probe.publish(TRAJ, msg)
+    time.sleep(0.05)
+    assert graph.probe.call('/robot/stop', Trigger).success
+    rosout.wait(lambda m: 'dropped' in m.msg and 'trajectory' in m.msg, since=n, timeout=10)
+    k = len(true)
+    true.wait_count(k + 200, timeout=10)
+    moved = max(abs(m.position[0] - before) for m in true.messages[k:])
+    assert moved < 1e-9, f'moved {moved * 1e6:.3f} µm after the stop'
+    assert proc.running()
+
+
+def test_large_trajectories_stall_neither_joint_states_nor_the_stop(robot):
+    """Trajectories of 10 000 points back to back (each ~0.2 s of conversion and check in
+    the driver's main executor): /joint_states (reception stamps of the middleware) and
+    /robot/stop keep their pace. With one executor for everything the largest gap was 337 ms
+    and a stop took up to 397 ms (benchmarks/robot_faults.py)."""
+    graph, proc, joints, *_ = robot
+    n0 = len(joints)
+    waits = []
+    for k in range(6):
+        graph.probe.publish(TRAJ, long_trajectory(graph, 1e-4 * (k % 2)))
+        time.sleep(0.08)
+        t0 = time.monotonic()
+        assert graph.probe.call('/robot/stop', Trigger).success
+        waits.append(time.monotonic() - t0)
+        time.sleep(0.1)
+    gap = max(np.diff(joints.received_ns[n0:])) * 1e-9
+    print(f'largest /joint_states gap {gap * 1e3:.0f} ms; /robot/stop answered in '
+          f'{max(waits) * 1e3:.0f} ms at most')
+    assert gap < 0.3 and max(waits) < 0.3
+    assert proc.running()
 
 
 def test_ramp_joints_sends_a_lost_command_again(robot, capsys):

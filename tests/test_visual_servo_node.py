@@ -520,3 +520,22 @@ def test_target_trajectory_publishes_the_shape(graph):
     np.testing.assert_allclose(r, 30.0, atol=1e-6)
     angles = np.unwrap(np.arctan2(pts[:, 1] - 80.0, pts[:, 0] - 100.0))
     assert np.ptp(angles) > np.pi                   # more than half a lap in > 1 s
+
+
+def test_max_velocity_is_held_within_the_robots_own(graph):
+    """The servo asks the driver for its max_velocity: one of ours above it is said at start
+    (and commands are scaled into the robot's), and refused when set at run time."""
+    from rcl_interfaces.msg import Log
+    rosout = graph.probe.subscribe('/rosout', Log, latched=True)
+    graph.start_node('robot_driver_node')
+    graph.start_node('visual_servo_node', '-p', 'mode:=center_homography', '-p',
+                     'max_velocity:=[2.0e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0]')
+    line = rosout.wait(lambda m: m.name == 'visual_servo_node' and 'robot' in m.msg
+                       and 'max_velocity' in m.msg, timeout=30)
+    assert "above the robot's own" in line.msg and 'j1 0.002 > 0.001' in line.msg, line.msg
+    res = graph.probe.set_parameters('/visual_servo_node',
+                                     max_velocity=[1.5e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0])
+    assert not res[0].successful and "above the robot's own limit" in res[0].reason
+    res = graph.probe.set_parameters('/visual_servo_node',
+                                     max_velocity=[0.8e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0])
+    assert res[0].successful, res[0].reason

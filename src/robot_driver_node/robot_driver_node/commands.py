@@ -20,6 +20,9 @@ __all__ = ['CommandError', 'Trajectory', 'check_positions', 'check_velocities', 
 # a longer trajectory is refused before it is read: 100 000 points blocked the driver's
 # executor (its watchdog and /robot/stop with it) for 1.7 s
 MAX_TRAJECTORY_POINTS = 10_000
+# ... and one whose bytes could not hold fewer is refused before it is converted: a point of
+# six joints with positions, velocities, accelerations and efforts is at most 232 CDR bytes
+MAX_TRAJECTORY_BYTES = MAX_TRAJECTORY_POINTS * 232 + 65_536
 # a continuous joint (the rotation stage) has no stroke, but a target of 10⁶ rad would turn it
 # for days: its targets stay within eight turns either way of zero
 CONTINUOUS_BOUND = 8 * 2 * math.pi

@@ -6,6 +6,13 @@ ros2_control-style commands (velocity, position, timed trajectory), ``robot/stop
 simulator, the true joint positions (``sim/joint_states``) and the true TCP pose
 (``sim/tcp_pose``). The last command kind received wins; a velocity command older than
 ``command_timeout`` stops the robot. Bad commands are refused as a whole with one error line.
+
+The control loop (watchdog, trajectory sampling, the backend's update, ``joint_states``) and
+``robot/stop`` run in a thread of their own (``sem_ros.runner.SideExecutor``, node
+``<name>_control``): commands are checked in the main executor, off the control path, and
+taken under a lock only once they are whole, so no input can stall the loop or the stop. A
+command that arrived before the last stop (or enable/disable) but was still being converted or
+checked when it came is dropped.
 """
 
 from __future__ import annotations
@@ -13,10 +20,14 @@ from __future__ import annotations
 import math
 import re
 import sys
+import threading
+import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -25,6 +36,7 @@ from trajectory_msgs.msg import JointTrajectory
 from robot_driver_node.backends import JointLimits, RobotError, backend_names, create_backend
 from robot_driver_node.backends.sim import SimRobotConfig
 from robot_driver_node.commands import (
+    MAX_TRAJECTORY_BYTES,
     MAX_TRAJECTORY_POINTS,
     CommandError,
     Trajectory,
@@ -38,7 +50,7 @@ from sem_ros.conversions import stamp_ns, to_stamp
 from sem_ros.graph import find_root
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
-from sem_ros.runner import StartupError, run_node
+from sem_ros.runner import SideExecutor, StartupError, run_node
 from sem_ros.status import StatusPublisher
 
 _NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kind: its text
@@ -94,7 +106,7 @@ class RobotDriverNode(Node):
                           'encoder noise r.m.s. [m, rad]', read_only=True, validate=_six(True))
         initial = p.declare('initial_positions', [0.0] * 6, 'joint positions at start',
                             read_only=True, validate=_six())
-        self.timeout = p.declare('command_timeout', 0.2, 'velocity watchdog [s], fixed at '
+        self.timeout = p.declare('command_timeout', 0.1, 'velocity watchdog [s], fixed at '
                                  'start', lo=0.01, hi=1.0, read_only=True)
         rate = p.declare('publish_rate', 200.0, 'joint_states rate [Hz of ROS time]',
                          lo=1.0, hi=2000.0, read_only=True)
@@ -139,8 +151,7 @@ class RobotDriverNode(Node):
         self.create_subscription(Float64MultiArray, 'position_controller/commands',
                                  self._on_position, 10)
         self.create_subscription(JointTrajectory, 'joint_trajectory_controller/joint_trajectory',
-                                 self._on_trajectory, 10)
-        self.create_service(Trigger, 'robot/stop', self._on_stop)
+                                 self._on_trajectory, 10, raw=True)
         self.create_service(SetBool, 'robot/enable', self._on_enable)
 
         self.period = 1.0 / rate
@@ -158,8 +169,19 @@ class RobotDriverNode(Node):
         self.watchdog_stops = 0
         self._told_disabled = False
         self._ticks = 0
-        self.create_timer(self.period, self._tick)
+        # commands change the backend and the mode under this lock; a command received (by the
+        # middleware, system time) before the last stop or enable is dropped, not applied
+        # after it (a large trajectory takes ~0.2 s to convert and check)
+        self._lock = threading.Lock()
+        self._halted_ns = 0
         self.status.publish('idle', backend=self.caps.name, enabled=True)
+        control = Node(f'{self.get_name()}_control', namespace=self.get_namespace(),
+                       context=self.context, start_parameter_services=False)
+        control.create_service(Trigger, 'robot/stop', self._on_stop)
+        # woken on the steady clock; each wake catches up on ROS time (simulated time too)
+        control.create_timer(max(self.control_period, 1e-3), self._tick,
+                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._control_loop = SideExecutor(control, 'robot-control')
         self.get_logger().info(f'{self.caps.name} robot: joints {", ".join(self.caps.joints)}, '
                                f'joint_states at {rate:g} Hz, control at '
                                f'{1.0 / self.control_period:g} Hz')
@@ -190,61 +212,96 @@ class RobotDriverNode(Node):
             self._told_disabled = True
         return False
 
+    def _apply(self, received: int, check, apply, what: str) -> None:
+        """Run ``check()`` off the lock, then ``apply(result)`` under it, unless a stop or
+        an enable came after the command was received; a failed check is a refusal."""
+        try:
+            result = check()
+        except CommandError as exc:
+            with self._lock:
+                if received >= self._halted_ns:
+                    self._refuse(str(exc))
+            return
+        with self._lock:
+            if received < self._halted_ns:
+                self.get_logger().warning(f'{what} dropped: robot/stop or robot/enable came '
+                                          'after it was received')
+                return
+            apply(result)
+
     def _on_velocity(self, msg: Float64MultiArray) -> None:
+        received = time.time_ns()
         if not self._accepting():
             return
-        try:
-            v = check_velocities(msg.data, NAMES, self.limits)
-        except CommandError as exc:
-            self._refuse(str(exc))
-            return
-        self.backend.set_velocity(v)
-        self.mode, self.traj, self.t_velocity = 'velocity', None, self._now()
+
+        def apply(v):
+            self.backend.set_velocity(v)
+            self.mode, self.traj, self.t_velocity = 'velocity', None, self._now()
+        self._apply(received, lambda: check_velocities(msg.data, NAMES, self.limits), apply,
+                    'a velocity command')
 
     def _on_position(self, msg: Float64MultiArray) -> None:
+        received = time.time_ns()
         if not self._accepting():
             return
-        try:
-            q = check_positions(msg.data, NAMES, self.limits)
-        except CommandError as exc:
-            self._refuse(str(exc))
-            return
-        self.backend.move_absolute(q)
-        self.mode, self.traj = 'position', None
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        def apply(q):
+            self.backend.move_absolute(q)
+            self.mode, self.traj = 'position', None
+        self._apply(received, lambda: check_positions(msg.data, NAMES, self.limits), apply,
+                    'a position command')
+
+    def _on_trajectory(self, raw: bytes) -> None:
+        """Taken as CDR bytes: the time it came is known before its conversion, and one
+        too large for MAX_TRAJECTORY_POINTS is refused unconverted (100 000 points took rclpy
+        ~1 s, which no other thread of the process gets to use)."""
+        received = time.time_ns()
         if not self._accepting():
             return
-        if len(msg.points) > MAX_TRAJECTORY_POINTS:
-            self._refuse(f'trajectory of {len(msg.points)} points: at most '
-                         f'{MAX_TRAJECTORY_POINTS}')
+        if len(raw) > MAX_TRAJECTORY_BYTES:
+            with self._lock:
+                self._refuse(f'trajectory of {len(raw)} bytes: more than '
+                             f'{MAX_TRAJECTORY_POINTS} points of six joints take')
             return
+        msg = deserialize_message(raw, JointTrajectory)
+        if len(msg.points) > MAX_TRAJECTORY_POINTS:
+            with self._lock:
+                self._refuse(f'trajectory of {len(msg.points)} points: at most '
+                             f'{MAX_TRAJECTORY_POINTS}')
+            return
+        with self._lock:
+            q_now = self.backend.read()[0]
         now = self._now()
         start = stamp_ns(msg.header.stamp) * 1e-9 or now
-        points = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
-                   list(pt.positions), list(pt.velocities)) for pt in msg.points]
-        try:
-            traj = Trajectory.from_points(start, msg.joint_names, NAMES, points, self.limits,
-                                          self.backend.read()[0], now)
-        except CommandError as exc:
-            self._refuse(str(exc))
-            return
-        self.mode, self.traj = 'trajectory', traj
+
+        def check():
+            points = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
+                       list(pt.positions), list(pt.velocities)) for pt in msg.points]
+            return Trajectory.from_points(start, msg.joint_names, NAMES, points, self.limits,
+                                          q_now, now)
+
+        def apply(traj):
+            self.mode, self.traj = 'trajectory', traj
+        self._apply(received, check, apply, f'a trajectory of {len(msg.points)} points')
 
     def _on_stop(self, request, response):
-        self.backend.stop()
-        self.mode, self.traj = 'stopped', None
+        with self._lock:
+            self._halted_ns = time.time_ns()
+            self.backend.stop()
+            self.mode, self.traj = 'stopped', None
         response.success, response.message = True, 'all axes halted'
         self.get_logger().info('stop requested: all axes halted')
         return response
 
     def _on_enable(self, request, response):
-        self.backend.enable(request.data)
-        if request.data:
-            self._told_disabled = False
-            self.mode = 'idle'
-        else:
-            self.mode, self.traj = 'disabled', None
+        with self._lock:
+            self._halted_ns = time.time_ns()
+            self.backend.enable(request.data)
+            if request.data:
+                self._told_disabled = False
+                self.mode = 'idle'
+            else:
+                self.mode, self.traj = 'disabled', None
         response.success = True
         response.message = 'drives enabled' if request.data else 'drives disabled (halted)'
         self.get_logger().info(response.message)
@@ -263,6 +320,10 @@ class RobotDriverNode(Node):
             self.mode, self.traj = 'position', None
 
     def _tick(self) -> None:
+        with self._lock:
+            self._tick_locked()
+
+    def _tick_locked(self) -> None:
         now = self._now()
         if self.t_next is None or now - self.t_next > CLOCK_JUMP:
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
@@ -305,7 +366,9 @@ class RobotDriverNode(Node):
         self.pub_tcp.publish(out)
 
     def shutdown(self) -> None:
-        self.backend.stop()
+        with self._lock:
+            self.backend.stop()
+        self._control_loop.close()
         self.backend.update(self._now() + 0.1)
         self.backend.close()
 

@@ -38,7 +38,7 @@ OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 
     0x0B, 0x0C, 0x0D, 0x0E, 0x0F)
 
 CHUNK_BYTES = 1 << 20     # a chunk is closed when its records reach this size ...
-CHUNK_SECONDS = 0.5       # ... or when its first message is this old (wall time)
+CHUNK_SECONDS = 0.25      # ... or when its first message is this old (wall time)
 
 
 def _u16(v: int) -> bytes:

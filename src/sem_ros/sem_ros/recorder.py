@@ -8,8 +8,8 @@ and RIHS01 type-description hash their publishers announce. SIGINT or SIGTERM: t
 takes what is already queued, finalises the bag (metadata.yaml included) and exits 0; it does
 so from the moment the bag's directory exists (a signal before, while Python still imports,
 ends it without a bag). SIGKILL (or a crash): the MCAP file holds every chunk closed so far, a
-chunk being closed at 1 MiB or when its first message is 0.5 s old (``sem_core.mcap``), so
-at most the last ~0.75 s are lost; ``sem_bag recover`` rewrites such a bag whole, and the
+chunk being closed at 1 MiB or when its first message is 0.25 s old (``sem_core.mcap``), so
+at most the last ~0.4 s are lost; ``sem_bag recover`` rewrites such a bag whole, and the
 reader and the player read it as it is. A bad output directory is one error line and exit code 2.
 """
 

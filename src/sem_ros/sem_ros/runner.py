@@ -32,7 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from sem_ros.log import RateLimitedLog
 
-__all__ = ['StartupError', 'install_stop_handlers', 'run_node']
+__all__ = ['SideExecutor', 'StartupError', 'install_stop_handlers', 'run_node']
 
 
 class StartupError(Exception):
@@ -70,14 +70,7 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
             return 2
         executor = EventsExecutor()
         executor.add_node(node)
-        failures = RateLimitedLog(node.get_logger().error, 1.0, count_quiet=True)
-        while not stop.is_set() and rclpy.ok():
-            try:
-                executor.spin_once(timeout_sec=0.05)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                break
-            except Exception as exc:        # a callback raised: log it, keep the node up
-                _log_failure(failures, exc)
+        _spin(executor, node, stop)
         shutdown = getattr(node, 'shutdown', None)
         if shutdown is not None:
             shutdown()
@@ -87,6 +80,41 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _spin(executor, node, stop: threading.Event) -> None:
+    failures = RateLimitedLog(node.get_logger().error, 1.0, count_quiet=True)
+    while not stop.is_set() and rclpy.ok(context=node.context):
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            break
+        except Exception as exc:        # a callback raised: log it, keep the node up
+            _log_failure(failures, exc)
+
+
+class SideExecutor:
+    """Spin a second node of the process in a thread of its own, with ``run_node``'s rules.
+
+    For what no input may delay: the robot's control loop and its stop service run on one,
+    so that a callback of the main node that takes long (a large trajectory checked, a flood
+    of commands) never holds them up. ``close()`` ends the thread and destroys the node.
+    """
+
+    def __init__(self, node, name: str):
+        self.node = node
+        self._stop = threading.Event()
+        self._executor = EventsExecutor(context=node.context)
+        self._executor.add_node(node)
+        self._thread = threading.Thread(target=_spin, args=(self._executor, node, self._stop),
+                                        name=name, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
 
 
 def _log_failure(log: RateLimitedLog, exc: Exception) -> None:

@@ -23,6 +23,7 @@ from collections import deque
 import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image, JointState, Range
@@ -108,9 +109,14 @@ class VisualServoNode(Node):
         p.declare('min_inliers', 12, 'homography inliers below which the object is lost',
                   lo=4, hi=1000)
         p.declare('ransac_px', 1.5, 'RANSAC reprojection threshold [px]', lo=0.1, hi=50.0)
+        # the robot's own limits, once its parameter service answered: ours may not exceed
+        # them (the driver refuses, and so stops at, a command beyond its limit)
+        self.robot_vmax: np.ndarray | None = None
         p.declare('max_velocity', [0.5e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0],
-                  'per-joint velocity limits [m/s, rad/s]; the command is scaled into them',
-                  validate=numbers(6, 'non-negative'))
+                  'per-joint velocity limits [m/s, rad/s]; the command is scaled into them '
+                  'and into the robot\'s own max_velocity', validate=self._check_max_velocity)
+        p.declare('robot_node', 'robot_driver_node', 'the driver whose max_velocity bounds '
+                  'ours (read from its parameter service)', read_only=True)
         p.declare('converge_px', 1.0, 'converged when the image error stays below [px]',
                   lo=0.0, hi=1000.0)
         p.declare('converge_frames', 5, 'for this many frames', lo=1, hi=1000)
@@ -175,6 +181,9 @@ class VisualServoNode(Node):
         self.create_service(Trigger, 'visual_servo/set_reference', self._on_set_reference)
         self.create_service(Trigger, 'visual_servo/calibrate', self._on_calibrate)
         self.create_service(Trigger, 'visual_servo/cancel', self._on_cancel)
+        self._robot_params = AsyncParameterClient(self, p['robot_node'])
+        self._limits_pending = None
+        self._limits_timer = self.create_timer(1.0, self._ask_robot_limits)
 
         n = len(cams)
         self.joint_history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
@@ -727,9 +736,50 @@ class VisualServoNode(Node):
 
     def _send_servo(self, qdot: np.ndarray) -> None:
         """A servo law's velocity, with the play crossing of the newest joints, scaled into
-        ``max_velocity``."""
-        self._send(clamp(self.play.command(qdot, self._now()),
-                         np.array(self.params['max_velocity'])))
+        ``max_velocity`` and the robot's limits."""
+        limit = np.array(self.params['max_velocity'])
+        if self.robot_vmax is not None:
+            limit = np.minimum(limit, self.robot_vmax)
+        self._send(clamp(self.play.command(qdot, self._now()), limit))
+
+    def _check_max_velocity(self, value) -> str | None:
+        problem = numbers(6, 'non-negative')(value)
+        if problem is None and self.robot_vmax is not None:
+            over = [i for i in range(6) if value[i] > self.robot_vmax[i]]
+            if over:
+                i = over[0]
+                problem = (f'index {i} (j{i + 1}) {value[i]!r} is above the robot\'s own '
+                           f'limit {float(self.robot_vmax[i])!r}')
+        return problem
+
+    def _ask_robot_limits(self) -> None:
+        """Until the driver answered: ask it for its max_velocity (a 1 s timer)."""
+        if self.robot_vmax is not None or self._limits_pending is not None:
+            return
+        if not self._robot_params.services_are_ready():
+            return
+        self._limits_pending = self._robot_params.get_parameters(['max_velocity'])
+        self._limits_pending.add_done_callback(self._robot_limits)
+
+    def _robot_limits(self, future) -> None:
+        self._limits_pending = None
+        try:
+            values = list(future.result().values[0].double_array_value)
+        except Exception as exc:        # no answer, or no such parameter: asked again
+            self._warn('robot_limits', f'the robot\'s max_velocity is not known yet: {exc}')
+            return
+        if len(values) != 6 or not all(math.isfinite(v) and v >= 0 for v in values):
+            self._warn('robot_limits', f'the robot answered max_velocity {values}: ignored')
+            return
+        self.robot_vmax = np.array(values)
+        self._limits_timer.cancel()
+        own = np.array(self.params['max_velocity'])
+        over = [f'j{i + 1} {own[i]:g} > {values[i]:g}' for i in range(6) if own[i] > values[i]]
+        if over:
+            self.get_logger().warning(f'max_velocity above the robot\'s own ({", ".join(over)}):'
+                                      ' commands are scaled into the robot\'s')
+        else:
+            self.get_logger().info('the robot\'s max_velocity is known; ours is within it')
 
     def _zero_once(self) -> None:
         if self.last_cmd is not None:

@@ -1,0 +1,194 @@
+"""Benchmark: robot_driver_node under faults — watchdog stop, coast, floods, the stop service.
+
+    .venv/bin/python benchmarks/robot_faults.py [--trials 6]
+
+Starts robot_driver_node (the shipped configuration) through scripts/run_node.sh and measures,
+from the simulator's truth (/sim/joint_states, /sim/tcp_pose, stamped in system time):
+
+- the watchdog: every axis at its velocity limit under 20 Hz commands, then silence; the time
+  from the last command to the standstill of every true axis, and the distance the true TCP
+  travelled meanwhile (the coast); quiet, and with two CPU-burning processes beside it;
+- /joint_states gaps while 1 000 valid velocity commands a second arrive (3 s), and while
+  trajectories of 10 000 points arrive back to back (the largest accepted);
+- how long /robot/stop takes to answer, quiet and during both floods.
+
+Each figure is printed with the quiet run of the same process as its baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import statistics
+import sys
+import tempfile
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from sem_ros.conversions import stamp_ns, to_stamp
+from sem_ros.graph import Graph
+
+VEL = '/velocity_controller/commands'
+TRAJ = '/joint_trajectory_controller/joint_trajectory'
+LIMITS = np.array([1e-3, 1e-3, 1e-3, 0.05, 0.05, 0.5])     # config/robot_driver_node.yaml
+
+
+def burn(stop) -> None:
+    while not stop.is_set():
+        sum(i * i for i in range(10_000))
+
+
+def t_of(msg) -> float:
+    return stamp_ns(msg.header.stamp) * 1e-9
+
+
+def watchdog_trial(graph: Graph, true, tcp, sign: float) -> tuple[float, float]:
+    pub = graph.probe.publisher(VEL, Float64MultiArray)
+    cmd = Float64MultiArray(data=list(sign * LIMITS))
+    t_end = time.monotonic() + 0.5
+    while time.monotonic() < t_end:
+        pub.publish(cmd)
+        t_last = time.time()
+        time.sleep(0.05)
+    time.sleep(1.0)
+    msgs = [m for m in true.messages if t_of(m) > t_last - 0.1]
+    q = np.array([m.position for m in msgs])
+    moving = np.any(np.abs(np.diff(q, axis=0)) > 1e-12, axis=1)
+    last_move = int(np.nonzero(moving)[0][-1]) + 1 if moving.any() else 0
+    t_still = t_of(msgs[last_move])
+    poses = {round(t_of(m), 4): m.pose.position for m in tcp.messages if t_of(m) > t_last - 0.1}
+
+    def at(t):
+        key = min(poses, key=lambda k: abs(k - t))
+        p = poses[key]
+        return np.array([p.x, p.y, p.z])
+    return t_still - t_last, float(np.linalg.norm(at(t_still) - at(t_last)))
+
+
+def stop_latency(graph: Graph) -> float:
+    t0 = time.monotonic()
+    graph.probe.call('/robot/stop', Trigger, timeout=10)
+    return time.monotonic() - t0
+
+
+def gaps(joints, n0: int) -> float:
+    """The largest gap between /joint_states receptions (their stamps never show a stall:
+    the driver catches up on every missed period, each with its own stamp)."""
+    t = joints.times[n0:]
+    return float(max(np.diff(t))) if len(t) > 1 else float('nan')
+
+
+def flood(kind: str, seconds: float) -> None:
+    """The flood, in a process of its own (building 10 000-point messages in the measuring
+    process would delay its own service client, not the robot)."""
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node('flood')
+    if kind == 'velocity':
+        pub = node.create_publisher(Float64MultiArray, VEL, 10)
+    else:
+        pub = node.create_publisher(JointTrajectory, TRAJ, 10)
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.01)
+    sent = 0
+    t_next = time.monotonic()
+    t_end = t_next + seconds
+    msg = Float64MultiArray(data=[0.0] * 6)
+    while time.monotonic() < t_end:
+        if kind == 'trajectory':
+            msg = JointTrajectory(joint_names=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'])
+            msg.header.stamp = to_stamp(int((time.time() + 0.5) * 1e9))
+            msg.points = [JointTrajectoryPoint(positions=[0.0] * 6,
+                                               time_from_start=Duration(sec=1, nanosec=k * 10_000))
+                          for k in range(10_000)]
+        pub.publish(msg)
+        sent += 1
+        t_next += 1e-3 if kind == 'velocity' else 0.2
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    print(f'sent {sent}', flush=True)
+    time.sleep(0.5)
+    rclpy.shutdown()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--trials', type=int, default=6)
+    parser.add_argument('--flood', nargs=2, metavar=('KIND', 'SECONDS'), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.flood:
+        flood(args.flood[0], float(args.flood[1]))
+        return
+    with tempfile.TemporaryDirectory() as tmp, Graph(tmp) as graph:
+        joints = graph.probe.subscribe('/joint_states', JointState)
+        true = graph.probe.subscribe('/sim/joint_states', JointState)
+        tcp = graph.probe.subscribe('/sim/tcp_pose', PoseStamped)
+        graph.probe.publisher(VEL, Float64MultiArray)
+        graph.probe.publisher(TRAJ, JointTrajectory)
+        graph.start_node('robot_driver_node')
+        joints.wait_count(50, timeout=30)
+        graph.probe.wait_for_subscriber(VEL)
+        graph.probe.wait_for_subscriber(TRAJ)
+        results = {}
+        for load in ('quiet', 'two CPU burners'):
+            stop = multiprocessing.Event()
+            burners = [multiprocessing.Process(target=burn, args=(stop,)) for _ in range(2)] \
+                if load != 'quiet' else []
+            for b in burners:
+                b.start()
+            try:
+                runs = [watchdog_trial(graph, true, tcp, 1.0 if k % 2 == 0 else -1.0)
+                        for k in range(args.trials)]
+                latency = [stop_latency(graph) for _ in range(5)]
+            finally:
+                stop.set()
+                for b in burners:
+                    b.join()
+            results[load] = (runs, latency)
+        print('| watchdog, every axis at its limit then silence | stop after last command '
+              '(median / max) | TCP coast (median / max) | /robot/stop answered (median) |')
+        print('|---|---|---|---|')
+        base = statistics.median(r[0] for r in results['quiet'][0])
+        for load, (runs, latency) in results.items():
+            t = [r[0] for r in runs]
+            d = [r[1] for r in runs]
+            print(f'| {load} ({len(runs)} trials) | {statistics.median(t) * 1e3:.0f} / '
+                  f'{max(t) * 1e3:.0f} ms ({statistics.median(t) / base:.2f}× quiet) | '
+                  f'{statistics.median(d) * 1e6:.0f} / {max(d) * 1e6:.0f} µm | '
+                  f'{statistics.median(latency) * 1e3:.1f} ms |')
+        print()
+        n0 = len(joints)
+        time.sleep(3.0)
+        quiet_gap = gaps(joints, n0)
+        print('| flood | sent | largest /joint_states gap (reception) | /robot/stop answered '
+              '(median / max) |')
+        print('|---|---|---|---|')
+        quiet_lat = results['quiet'][1]
+        print(f'| none, 3 s | 0 | {quiet_gap * 1e3:.1f} ms | '
+              f'{statistics.median(quiet_lat) * 1e3:.1f} / {max(quiet_lat) * 1e3:.1f} ms |')
+        for kind, seconds in (('velocity', 3.0), ('trajectory', 3.0)):
+            n0 = len(joints)
+            proc = graph.processes.start(f'flood_{kind}', [sys.executable, __file__, '--flood',
+                                                           kind, str(seconds)])
+            time.sleep(1.0)
+            lat = []
+            while proc.running() and len(lat) < 12:
+                lat.append(stop_latency(graph))
+                time.sleep(0.13)
+            proc.wait(30)
+            sent = proc.log_text().strip().splitlines()[-1]
+            what = ('1 kHz valid velocity commands, 3 s' if kind == 'velocity'
+                    else 'trajectories of 10 000 points, 5/s for 3 s')
+            print(f'| {what} | {sent} | {gaps(joints, n0) * 1e3:.1f} ms '
+                  f'({gaps(joints, n0) / quiet_gap:.1f}× quiet) | '
+                  f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms |')
+
+
+if __name__ == '__main__':
+    main()
