@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -295,3 +296,60 @@ def test_hostile_frames_change_nothing(graph):
     assert not refused[0].successful
     assert proc.running()
     assert math.isfinite(float(values(status.last).get('frames', 'nan')))
+
+
+def test_tracking_says_its_camera_is_gone_and_goes_on_when_it_is_back(graph):
+    """SIGKILL of the camera while tracking: the status turns to level warn with the age of
+    the last frame (the job does not end: tracking has no end); the camera started again,
+    tracking takes its frames and is level ok again."""
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    args = ('-p', 'scene:=particles', '-p', 'width:=128', '-p', 'height:=128',
+            '-p', 'dwell_time:=1e-7')
+    camera = graph.start_node('sem_camera_node', *args)
+    graph.start_node('autofocus_node')
+    status.wait(timeout=60)
+    assert graph.probe.call('/autofocus/track', SetBool, SetBool.Request(data=True)).success
+    tracked_frames(status, 3)
+    camera.signal(signal.SIGKILL)
+    camera.wait(10)
+    gone = status.wait(lambda m: m.level == DiagnosticStatus.WARN
+                       and float(values(m).get('frame_age', '0')) > 1.0, since=len(status) - 1,
+                       timeout=10, what='a warning that frames stopped')
+    print(f'camera killed: {gone.message}, frame_age {values(gone)["frame_age"]} s')
+    assert gone.message == 'tracking'
+    graph.start_node('sem_camera_node', *args, name='sem_camera_node_again')
+    tracked_frames(status, 3, timeout=60)
+    assert graph.probe.call('/autofocus/track', SetBool, SetBool.Request(data=False)).success
+
+
+def tracked_frames(status, n: int, timeout: float = 30.0) -> None:
+    """Until ``n`` more frames were tracked (a status of level ok each)."""
+    since = len(status)
+    for _ in range(n):
+        status.wait(lambda m: m.message == 'tracking' and m.level == DiagnosticStatus.OK,
+                    since=since, timeout=timeout, what='a tracked frame')
+        since = next(i for i in range(since, len(status))
+                     if status.messages[i].message == 'tracking'
+                     and status.messages[i].level == DiagnosticStatus.OK) + 1
+
+
+def test_sigterm_during_a_run_puts_the_working_distance_back(graph):
+    """A microscopist stops the node in the middle of a search: the run is cancelled as by
+    autofocus/cancel, the lens back where the run started, and the node exits 0."""
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    states = graph.probe.subscribe('/sem/state', JointState)
+    graph.start_node('sem_camera_node', '-p', 'scene:=particles', '-p', 'width:=128',
+                     '-p', 'height:=128', '-p', 'dwell_time:=1e-6')
+    autofocus = graph.start_node('autofocus_node', '-p', 'method:=search')
+    status.wait(timeout=60)
+    states.wait_count(3, timeout=30)
+    start = dict(zip(states.last.name, states.last.position, strict=True))['working_distance']
+    assert graph.probe.call('/autofocus/run', Trigger).success
+    states.wait(lambda m: abs(m.position[0] - start) > 1e-6, since=len(states) - 1,
+                timeout=30, what='the search moving the lens')
+    autofocus.signal(signal.SIGTERM)
+    assert autofocus.wait(10) == 0, autofocus.log_text()
+    last = states.wait(lambda m: abs(m.position[0] - start) < 1e-12, since=len(states) - 1,
+                       timeout=10, what='the lens back at the start')
+    assert last.name[0] == 'working_distance'
+    assert status.last.message == 'cancelled: the node was stopped', status.last.message

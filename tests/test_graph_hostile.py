@@ -29,7 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_core.bag import BagReader
-from sem_ros.conversions import image_msg, to_stamp
+from sem_ros.conversions import image_msg, stamp_ns, to_stamp
 
 pytestmark = pytest.mark.graph
 
@@ -63,6 +63,7 @@ class Hostile:
     def __init__(self, graph, tmp_path):
         self.graph, self.probe = graph, graph.probe
         self.rows: list[tuple[str, str, str]] = []
+        self.sent_states: set[int] = set()     # stamps of the states this test published
         self.rosout = self.probe.subscribe('/rosout', Log)
         self.true_q = self.probe.subscribe('/sim/joint_states', JointState)
         self.states = self.probe.subscribe('/sem/state', JointState)
@@ -108,15 +109,21 @@ class Hostile:
         assert res.success != refuse, f'{name}: {res.message}'
 
     def frame(self, encoding='mono8', size=(128, 128), state_size=None, age=0.0,
-              with_image=True) -> None:
+              with_image=True, fields=None, image=None) -> None:
         t = self.probe.node.get_clock().now().nanoseconds - int(age * 1e9)
         stamp = to_stamp(t)
+        self.sent_states.add(t)
         w, h = state_size or size
-        st = JointState(name=STATE_NAMES, position=[9.6e-3, 4000.0, 5.7e-7, 3e-5, 1263.0,
-                                                     1e-10, 1e-4, float(w), float(h)])
+        values = [9.6e-3, 4000.0, 5.7e-7, 3e-5, 1263.0, 1e-10, 1e-4, float(w), float(h)]
+        for name, v in (fields or {}).items():
+            values[STATE_NAMES.index(name)] = v
+        st = JointState(name=STATE_NAMES, position=values)
         st.header.stamp = stamp
         self.probe.publish('/sem/state', st)
-        if with_image:
+        if image is not None:
+            image.header.stamp = stamp
+            self.probe.publish('/sem/image', image)
+        elif with_image:
             arr = (np.random.default_rng(1).random((size[1], size[0])) * 200).astype(np.uint8)
             img = image_msg(arr, 'mono8', stamp, 'sem_image')
             img.encoding = encoding
@@ -197,6 +204,9 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
               SetBool.Request(data=True))
     assert h.probe.call('/autofocus/cancel', Trigger).success
 
+    # every field of every message a node reads: non-finite, zero, negative
+    fields_of_every_message(h)
+
     # every node killed (SIGKILL: no clean-up) and restarted, one at a time
     for k, node in enumerate(NODES, 1):
         h.procs[node].signal(signal.SIGKILL)
@@ -215,7 +225,8 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
     alive = {n: p.returncode is None for n, p in h.procs.items()}
     q = np.array([m.position for m in h.true_q.messages])
     moved = np.abs(q - q0).max(axis=0)
-    wd = np.array([m.position[0] for m in h.states.messages])
+    wd = np.array([m.position[0] for m in h.states.messages       # the camera's own states
+                   if stamp_ns(m.header.stamp) not in h.sent_states])
     h.recorder.signal(signal.SIGINT)
     assert h.recorder.wait(15) == 0
     log = h.recorder.log_text()
@@ -237,6 +248,115 @@ def test_bad_inputs_and_killed_nodes_change_nothing(graph, tmp_path):
     assert wd.min() >= 3e-3 and wd.max() <= 50e-3
     assert closed is not None, log[-2000:]
     assert int(closed.group(1)) == int(closed.group(2)) == in_bag
+
+
+def fields_of_every_message(h: Hostile) -> None:
+    """NaN, inf, 0 and -1 in each field of each message the nodes subscribe to (the state
+    during an autofocus run, whose path reads every field); a batch per message, the node's
+    words (when it has any: rate-limited, one line per kind) in the table."""
+    bad = (math.nan, math.inf, 0.0, -1.0)
+
+    def batch(label: str, nodes: tuple[str, ...], send, must_say: str | None = None) -> None:
+        n = len(h.rosout)
+        count = send()
+        time.sleep(0.5)
+        words = {nd: h.said(nd, n, 1.0) for nd in nodes}
+        said = '; '.join(f'{nd}: {w[:50]}' for nd, w in words.items() if w)
+        h.rows.append((f'{label} ({count})', ', '.join(nodes), f'refused: {said}' if said
+                       else 'no effect'))
+        if must_say:
+            assert words[must_say], f'{must_say} said nothing about {label}'
+
+    def states():
+        for name in STATE_NAMES:
+            for v in bad:
+                h.frame(fields={name: v})
+                time.sleep(0.005)
+        return len(STATE_NAMES) * len(bad)
+
+    assert h.probe.call('/autofocus/run', Trigger).success
+    batch('state: every field NaN, inf, 0, -1, in a run', ('autofocus_node',
+                                                           'visual_servo_node'), states,
+          must_say='autofocus_node')
+    h.probe.call('/autofocus/cancel', Trigger)
+
+    def images():
+        arr = np.zeros((128, 128), np.uint8)
+        stamp = h.probe.node.get_clock().now().to_msg()
+        msgs = []
+        for width, height, step, cut in ((0, 0, 0, 0), (128, 128, 0, 0), (128, 128, 128, 100),
+                                         (2**31 - 1, 2**31 - 1, 2**31 - 1, 0)):
+            img = image_msg(arr, 'mono8', stamp, 'sem_image')
+            img.width, img.height, img.step = width, height, step
+            if cut:
+                img.data = bytes(cut)
+            msgs.append(img)
+        for img in msgs:                  # each with a state of its own size and stamp
+            h.frame(fields={'width': float(img.width), 'height': float(img.height)}, image=img)
+            time.sleep(0.01)
+        return len(msgs)
+    batch('image 0×0, step 0, data short, 2³¹ px', ('autofocus_node', 'visual_servo_node'),
+          images, must_say='autofocus_node')
+
+    def joints():
+        msgs = [JointState(name=NAMES, position=[math.nan] * 6),
+                JointState(name=NAMES, position=[math.inf] * 6, velocity=[math.nan] * 6),
+                JointState(name=NAMES[:5], position=[0.0] * 5), JointState(),
+                JointState(name=NAMES, position=[0.0] * 3)]
+        for m in msgs:
+            m.header.stamp = h.probe.node.get_clock().now().to_msg()
+            h.probe.publish('/joint_states', m)
+            h.probe.publish('/calibration/configuration', m)
+        return 2 * len(msgs)
+    batch('joint_states, configuration: NaN, inf, short, empty', ('visual_servo_node',
+                                                                  'calibration_node'), joints)
+
+    def ranges():
+        from sensor_msgs.msg import Range
+        for topic in ('/autofocus/depth', '/autofocus/depth_fit'):
+            for v in bad:
+                m = Range(range=v)
+                m.header.stamp = h.probe.node.get_clock().now().to_msg()
+                h.probe.publish(topic, m)
+        for v in (math.nan, math.inf):
+            h.probe.publish('/visual_servo/object', _point(v))
+        return 2 * len(bad) + 2
+    batch('depth, depth_fit, object: NaN, inf, 0, -1', ('visual_servo_node',
+                                                       'calibration_node'), ranges)
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    servo_status = h.probe.publisher('/visual_servo/status', DiagnosticStatus, qos=latched)
+
+    def statuses():
+        garbage = [KeyValue(key=k, value=v) for k, v in (
+            ('job', 'abc'), ('result', 'nan'), ('error_u', 'inf'), ('converged', '1e400'),
+            ('inliers', '-1'), ('', ''))]
+        for msg in (DiagnosticStatus(message='servoing', values=garbage),
+                    DiagnosticStatus(message='', values=[]),
+                    DiagnosticStatus(message='converged', values=garbage[::-1])):
+            servo_status.publish(msg)
+        return 3
+    batch('servo status: values nan, inf, abc, empty', ('calibration_node',), statuses)
+
+    def poses():
+        from geometry_msgs.msg import PoseStamped
+        msgs = []
+        for pos, quat in (((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+                          ((0.0, 0.0, math.inf), (0.0, 0.0, 0.0, 1.0)),
+                          ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)),
+                          ((0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0))):
+            m = PoseStamped()
+            m.header.stamp = h.probe.node.get_clock().now().to_msg()
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = pos
+            o = m.pose.orientation
+            o.x, o.y, o.z, o.w = quat
+            msgs.append(m)
+        for m in msgs:
+            h.probe.publish('/sim/tcp_pose', m)
+        return len(msgs)
+    batch('tcp pose NaN, inf, zero quaternion', ('sem_camera_node',), poses,
+          must_say='sem_camera_node')
 
 
 def _point(v: float) -> PointStamped:

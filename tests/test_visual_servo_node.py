@@ -539,3 +539,67 @@ def test_max_velocity_is_held_within_the_robots_own(graph):
     res = graph.probe.set_parameters('/visual_servo_node',
                                      max_velocity=[0.8e-3, 0.5e-3, 0.5e-3, 0.0, 0.0, 0.0])
     assert res[0].successful, res[0].reason
+
+
+def test_a_camera_killed_while_centring_stops_the_robot_and_the_servo_says_so(graph):
+    """SIGKILL of the camera in the middle of a centring move: the servo sends zero once its
+    last frame is stale, the true joints stop, and its status says why; the camera started
+    again, the servo tracks its object again and ends the move."""
+    from rcl_interfaces.msg import Log
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    true_q = graph.probe.subscribe('/sim/joint_states', JointState)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    rosout = graph.probe.subscribe('/rosout', Log)
+    camera_args = ('-p', 'scene:=sphere', '-p', 'width:=256', '-p', 'height:=256',
+                   '-p', 'magnification:=4000.0')
+    graph.start_node('robot_driver_node')
+    camera = graph.start_node('sem_camera_node', *camera_args)
+    cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
+    servo = graph.start_node('visual_servo_node', '-p', 'mode:=center_homography',
+                             '-p', 'use_depth:=false', '-p', 'feature_radius:=60.0',
+                             '-p', 'max_velocity:=[0.05e-3, 0.05e-3, 0.05e-3, 0.0, 0.0, 0.0]')
+    wait_frames(tr, status)
+    wait_tcp_poses(graph)
+    ref = uv(tr.last)
+    call(graph, '/visual_servo/set_reference')
+    px = 0.29 / (4000 * 256)
+    q = np.zeros(6)
+    q[0] = 40 * px
+    ramp_joints(graph, joints, q, duration=1.0)
+    tr.wait(lambda m: np.hypot(*(uv(m) - ref)) > 35, since=len(tr) - 1, timeout=10,
+            what='the object 40 px off')
+    call(graph, '/visual_servo/enable', SetBool, True)
+    true_q.wait(lambda m: abs(m.position[0] - q[0]) > 3 * px, since=len(true_q) - 1,
+                timeout=20, what='the servo moving the robot')
+    n = len(rosout)
+    camera.signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    camera.wait(10)
+    time.sleep(1.5)
+    k = len(true_q)
+    true_q.wait_count(k + 50, timeout=10)
+    held = [m.position[0] for m in true_q.messages[k:]]
+    said = [m.msg for m in rosout.messages[n:] if m.name == 'visual_servo_node']
+    spread = (max(held) - min(held)) * 1e9
+    print(f'after the kill: {said[:3]} (rate-limited); j1 moved {spread:.1f} nm from '
+          f'{time.monotonic() - t_kill - 0.25:.1f} s on')
+    last = status.last
+    print(f'status after the kill: {last.message}, level {last.level[0]}, frame_input '
+          f'{values(last)["frame_input"]}')
+    assert max(held) - min(held) < 1e-9, 'the robot moves on without frames'
+    assert values(last)['frame_input'].startswith('lost: no frame for')
+    assert last.level == DiagnosticStatus.WARN
+    graph.start_node('sem_camera_node', *camera_args, name='sem_camera_node_again')
+    final = status.wait(lambda m: m.message in ('converged', 'lost') or
+                        m.message.startswith('failed'), since=len(status) - 1, timeout=90,
+                        what='the move ended')
+    print(f'camera back: {final.message}; object {np.hypot(*(uv(tr.last) - ref)):.2f} px '
+          'from the reference')
+    assert final.message == 'converged', final.message
+    settle(tr, ref, status, timeout=30)              # judged by the truth
+    # still enabled, holding: SIGTERM ends with a zero velocity
+    n = len(cmds)
+    servo.signal(signal.SIGTERM)
+    assert servo.wait(10) == 0, servo.log_text()
+    assert len(cmds) > n and not any(cmds.last.data), 'no zero velocity at the stop'

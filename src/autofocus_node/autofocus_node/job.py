@@ -62,9 +62,16 @@ class CommandGate:
         self.t_sent = -math.inf
         self.ignored = 0                 # frames since the command that show another WD
         self.reason = ''
+        self.resends = 0                 # times the pending command was sent again
 
     def sent(self, cmd: Command, t: float) -> None:
         self.command, self.t_sent, self.ignored, self.reason = cmd, t, 0, ''
+        self.resends = 0
+
+    def resend(self, t: float) -> None:
+        """The pending command was sent again at ``t`` (after a ``REFUSED``): judged anew."""
+        self.t_sent, self.ignored, self.reason = t, 0, ''
+        self.resends += 1
 
     def clear(self) -> None:
         self.command, self.ignored, self.reason = None, 0, ''

@@ -238,8 +238,14 @@ class AutofocusNode(Node):
                 return
         verdict = self.gate.admit(self.wd, state.get('focus_step'), self._scan_start(t),
                                   self._now())
+        if verdict is Admit.REFUSED and self.gate.resends == 0:
+            # once: the command may have gone to a camera that was restarted since
+            self._warn('resend', f'{self.gate.reason}; sent again once')
+            self._publish_command(self.gate.command)
+            self.gate.resend(self._now())
+            verdict = Admit.WAIT
         if verdict is Admit.REFUSED:
-            self._abort(f'failed: {self.gate.reason}', state)
+            self._abort(f'failed: {self.gate.reason} (also when sent again)', state)
             return
         if verdict is Admit.WAIT:
             if self.mode == 'track' and self.tracker is not None \
@@ -360,13 +366,16 @@ class AutofocusNode(Node):
         self.mode = 'run'
 
     def _send(self, cmd: Command) -> None:
+        self.gate.sent(self._publish_command(cmd), self._now())
+
+    def _publish_command(self, cmd: Command) -> Command:
+        """Publish a focus step or a WD; the command as sent."""
         if cmd.step is not None and self.params['use_focus_steps'] and self.job is not None \
                 and self.job.law.uses_steps:
             self.pub_step.publish(Int32(data=int(cmd.step)))
-        else:
-            cmd = Command(cmd.wd)
-            self.pub_wd.publish(Float64(data=float(cmd.wd)))
-        self.gate.sent(cmd, self._now())
+            return cmd
+        self.pub_wd.publish(Float64(data=float(cmd.wd)))
+        return Command(cmd.wd)
 
     def _send_wd(self, wd: float) -> None:
         self._send(Command(float(wd)))
@@ -582,6 +591,14 @@ class AutofocusNode(Node):
         self._report(message, state, level, **values)
         if message != 'converged':
             self.phase = ''
+
+    def shutdown(self) -> None:
+        """SIGINT/SIGTERM: a job that runs is cancelled as by autofocus/cancel (the WD goes
+        back to where it started); tracking just stops, the lens where it is."""
+        if self.mode in ('run', 'topography'):
+            if self.job is not None:
+                self.job.cancel()
+            self._abort('cancelled: the node was stopped', self.last_state)
 
     def _abort(self, message: str, state: dict, restore: bool = True) -> None:
         """Failed, timed out or cancelled: the working distance goes back to where the job

@@ -828,18 +828,41 @@ class VisualServoNode(Node):
             self._fit_done(*done)
         self._report()
 
+    def frame_input(self) -> str:
+        """'ok', 'waiting' (no frames yet) or 'lost: …' when a camera's newest frame came
+        longer ago than its staleness limit (a camera stopped or killed)."""
+        now = self._now()
+        for cam, a in enumerate(self.arrivals):
+            if not a:
+                return 'waiting'
+            limit = self.max_age(cam)
+            if limit is not None and now - a[-1] > limit:
+                which = f'camera {cam + 1} ' if len(self.arrivals) > 1 else ''
+                return f'lost: {which}no frame for {now - a[-1]:.1f} s'
+        return 'ok'
+
     def _report(self) -> None:
         d = self.detail
         depth_input = d.get('depth_input', 'off')
-        level = 'warn' if self.state == 'lost' or depth_input.startswith('lost') else (
+        frame_input = self.frame_input()
+        level = 'warn' if (self.state == 'lost' or depth_input.startswith('lost')
+                           or frame_input.startswith('lost')) else (
             'error' if self.state.startswith('failed') else 'ok')
         self.status.publish(self.state, level, mode=self.mode, enabled=self.enabled,
-                            depth_input=depth_input,
+                            depth_input=depth_input, frame_input=frame_input,
                             inliers=d.get('inliers', 0), error_px=d.get('error_px', math.nan),
                             error_z=d.get('error_z', math.nan), frames=self.frames,
                             calibration=d.get('calibration', ''),
                             reference=self.reference is not None,
                             joints=bool(self.joint_history))
+
+
+    def shutdown(self) -> None:
+        """SIGINT/SIGTERM: zero velocity once when servoing or calibrating moved the robot
+        (the driver's watchdog would stop it too, command_timeout later)."""
+        if self.enabled or self.job is not None or self.last_cmd is not None:
+            self._send(np.zeros(6))
+            self.get_logger().info('stopping: zero velocity sent')
 
 
 def main() -> int:
