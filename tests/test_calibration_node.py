@@ -3,6 +3,7 @@ validation on the simulated graph (the calibration experiment's start-up, shorte
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -182,3 +183,82 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     assert drift['open_loop_max_error_calibrated_m'] * 10 < err0   # one drifts ~940 µm)
     assert (tmp_path / 'report' / 'open_loop_drift.png').exists()
 
+
+
+
+def test_a_servo_that_dies_during_an_acquisition_ends_it_at_once(graph, tmp_path):
+    """The probe stands in for the servo (its two services and its status at 10 Hz) and the
+    robot's stop service; its status stops in the middle of the acquisition's re-centring, as
+    a killed servo's would: the job fails saying so within seconds (not after the 60 s step
+    timeout), and holds the robot."""
+    from diagnostic_msgs.msg import KeyValue
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_srvs.srv import SetBool
+    status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
+    joints = graph.probe.publisher('/joint_states', JointState)
+    servo_status = graph.probe.publisher('/visual_servo/status', DiagnosticStatus, qos=QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    stops: list[float] = []
+
+    def answer(request, response):
+        response.success, response.message = True, 'ok'
+        return response
+
+    def stop(request, response):
+        stops.append(time.monotonic())
+        response.success = True
+        return response
+    with graph.probe._lock:
+        node = graph.probe.node
+        services = [node.create_service(Trigger, '/visual_servo/set_reference', answer),
+                    node.create_service(SetBool, '/visual_servo/enable', answer),
+                    node.create_service(Trigger, '/robot/stop', stop)]
+    graph.start_node('calibration_node', '-p', 'use_autofocus:=false',
+                     '-p', f'dataset_file:={tmp_path / "d.csv"}', name='calibration')
+    status.wait(timeout=30)
+    servo_alive, done = threading.Event(), threading.Event()
+    servo_alive.set()
+
+    def beat():
+        q = JointState(name=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'], position=[0.0] * 6)
+        servoing = DiagnosticStatus(message='servoing', values=[
+            KeyValue(key='reference', value='True'), KeyValue(key='error_px', value='5.0')])
+        while not done.is_set():
+            joints.publish(q)
+            if servo_alive.is_set():
+                servo_status.publish(servoing)
+            time.sleep(0.1)
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        t_end = time.monotonic() + 30.0
+        while True:
+            res = graph.probe.call('/calibration/acquire', Trigger)
+            if res.success or 'joint_states' not in res.message:
+                break
+            assert time.monotonic() < t_end, res.message
+            time.sleep(0.2)
+        assert res.success, res.message
+        n0 = len(status)
+        time.sleep(2.0)                              # re-centring, waiting for convergence
+        assert status.last.message.startswith('acquiring'), status.last.message
+        servo_alive.clear()
+        t_dead = time.monotonic()
+        end = status.wait(lambda m: not m.message.startswith('acquiring'), since=n0,
+                          timeout=20, what='the end of the acquisition')
+        took = time.monotonic() - t_dead
+        print(f'servo silent: {end.message} after {took:.1f} s; robot/stop called '
+              f'{len(stops)} times')
+        assert end.message.startswith('failed: visual servo: no status for'), end.message
+        assert took < 10.0                           # 3 s of silence, not the step timeout
+        t_stop = time.monotonic() + 5.0
+        while not stops and time.monotonic() < t_stop:
+            time.sleep(0.05)
+        assert stops, 'the robot was not held'
+    finally:
+        done.set()
+        thread.join(2.0)
+        with graph.probe._lock:
+            for srv in services:
+                graph.probe.node.destroy_service(srv)

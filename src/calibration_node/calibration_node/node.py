@@ -86,6 +86,10 @@ class JobFailed(Exception):
     """A job cannot go on; the message says why."""
 
 
+# ROS seconds without a visual_servo/status in a job that drives the servo: it is gone
+SERVO_SILENCE = 3.0
+
+
 class CalibrationNode(Node):
     def __init__(self):
         super().__init__('calibration_node')
@@ -204,6 +208,7 @@ class CalibrationNode(Node):
         self.stage: np.ndarray | None = None      # the axes behind their play (estimated)
         self.pixel_size = math.nan
         self.servo_state = ''
+        self.servo_status_t: float | None = None     # ROS time of its last status
         self.servo_reference = False
         self.robot_refused = 0                 # the robot's count of refused commands …
         self.refused_before: int | None = None  # … when our last trajectory was sent
@@ -270,6 +275,7 @@ class CalibrationNode(Node):
                         throttle_duration_sec=5.0)
 
     def _servo_status(self, msg: DiagnosticStatus) -> None:
+        self.servo_status_t = self._now()
         self.servo_state = msg.message
         self.servo_reference = any(kv.key == 'reference' and kv.value == 'True'
                                    for kv in msg.values)
@@ -517,6 +523,10 @@ class CalibrationNode(Node):
     def _check_servo(self) -> None:
         if self.servo_state == 'lost' or self.servo_state.startswith('failed'):
             raise JobFailed(f'visual servo: {self.servo_state}')
+        # it reports at its `rate` (ROS time, held with the clock): silence is a servo gone
+        silent = self._now() - self.servo_status_t if self.servo_status_t is not None else 0.0
+        if silent > SERVO_SILENCE:
+            raise JobFailed(f'visual servo: no status for {silent:.1f} s (the node stopped?)')
         self._check_robot()
 
     def _check_robot(self) -> None:
