@@ -118,6 +118,7 @@ def test_states_pair_with_images_and_bad_input_changes_nothing(graph):
     for name, value in (('wd_min', 0.0), ('wd_min', 0.06), ('wd_max', 0.09)):
         bad = graph.probe.set_parameters(NODE, **{name: value})    # safety limits: fixed
         assert not bad[0].successful, (name, value)
+    n = len(rosout)
     wd_pub.publish(Float64(data=1e-6))                 # still below the floor of 3 mm
     rosout.wait(lambda m: 'refused working distance 1e-06' in m.msg, since=n, timeout=10)
     assert graph.probe.call('/sem/degauss', Trigger).success

@@ -603,3 +603,35 @@ def test_a_camera_killed_while_centring_stops_the_robot_and_the_servo_says_so(gr
     servo.signal(signal.SIGTERM)
     assert servo.wait(10) == 0, servo.log_text()
     assert len(cmds) > n and not any(cmds.last.data), 'no zero velocity at the stop'
+
+
+def test_a_camera_killed_during_the_affine_calibration_ends_the_job(graph, tmp_path):
+    """Every job ends: the grid camera SIGKILLed in the middle of the affine calibration, the
+    job fails saying why once 5 s went by without a frame, and the robot holds."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    true_q = graph.probe.subscribe('/sim/joint_states', JointState)
+    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    graph.start_node('robot_driver_node')
+    grid = optical_camera(graph, '-p', 'scene:=grid', '-p', GRID_ARGS,
+                          '-p', 'working_distance:=0.05', name='grid_camera')
+    graph.start_node('visual_servo_node', '-p', 'mode:=ibvs_calibrated',
+                     '-p', f'camera_file:={tmp_path / "camera.yaml"}',
+                     '-p', 'calibration_grid:=4', '-p', 'calibration_step:=20e-6',
+                     '-p', 'feature_radius:=30.0', *LOADED)
+    wait_frames(tr, status)
+    wait_tcp_poses(graph)
+    call(graph, '/visual_servo/calibrate')
+    status.wait(lambda m: m.message == 'calibrating', since=len(status) - 1, timeout=30,
+                what='the calibration under way')
+    time.sleep(1.0)
+    grid.signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    end = status.wait(lambda m: m.message != 'calibrating', since=len(status) - 1,
+                      timeout=30, what='the end of the calibration')
+    print(f'camera killed: {end.message} after {time.monotonic() - t_kill:.1f} s')
+    assert end.message.startswith('failed: calibration: no frame for'), end.message
+    time.sleep(0.5)
+    k = len(true_q)
+    true_q.wait_count(k + 40, timeout=10)
+    q = np.array([m.position for m in true_q.messages[k:]])
+    assert np.ptp(q, axis=0).max() < 1e-9, 'the robot moves on after the job ended'

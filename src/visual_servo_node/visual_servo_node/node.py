@@ -56,6 +56,10 @@ JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time f
 JOINT_HOLD_S = 0.5        # s: a frame this far past the last joint_states uses them as they are
 
 
+# ROS seconds without a frame after which a calibration job (affine grid, stereo) fails
+JOB_FRAME_SILENCE = 5.0
+
+
 class VisualServoNode(Node):
     def __init__(self):
         super().__init__('visual_servo_node')
@@ -822,11 +826,28 @@ class VisualServoNode(Node):
             else:
                 self._send_servo(qdot)               # keep the watchdog fed between frames
         if self.job is not None:
-            self._drive_job()
+            silent = self._job_silence()
+            if silent is not None:
+                self.job = None
+                self.fitting.drop()
+                self._fail(f'calibration: no frame for {silent:.1f} s (the camera stopped?)')
+            else:
+                self._drive_job()
         done = self.fitting.poll()
         if done is not None:
             self._fit_done(*done)
         self._report()
+
+    def _job_silence(self) -> float | None:
+        """The age of the newest frame when a calibration job has gone without frames for
+        JOB_FRAME_SILENCE s (or ten staleness limits, when longer): the job cannot end."""
+        now = self._now()
+        for cam, a in enumerate(self.arrivals):
+            if a:
+                limit = max(JOB_FRAME_SILENCE, 10 * (self.max_age(cam) or 0.0))
+                if now - a[-1] > limit:
+                    return now - a[-1]
+        return None
 
     def frame_input(self) -> str:
         """'ok', 'waiting' (no frames yet) or 'lost: …' when a camera's newest frame came
