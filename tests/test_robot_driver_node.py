@@ -262,20 +262,24 @@ def long_trajectory(graph, target: float) -> JointTrajectory:
 
 
 def test_a_stop_while_a_large_trajectory_is_checked_wins(robot):
-    """The stop came after the trajectory was received but before its check ended: the
-    trajectory is dropped, not started after the stop."""
+    """Stops that come after the trajectory was received but before its check ended: the
+    trajectory is dropped, not started after them. The stops are called every 20 ms for
+    0.6 s after the publish, so that some come after its arrival however long the transfer
+    takes, and before its conversion and check (~0.2 s) end."""
     graph, proc, _, true, _, rosout = robot
     msg = long_trajectory(graph, 1e-3)
     n = len(rosout)
     before = true.last.position[0]
     graph.probe.publish(TRAJ, msg)
-    time.sleep(0.05)
-    assert graph.probe.call('/robot/stop', Trigger).success
+    t_end = time.monotonic() + 0.6
+    while time.monotonic() < t_end:
+        assert graph.probe.call('/robot/stop', Trigger).success
+        time.sleep(0.02)
     rosout.wait(lambda m: 'dropped' in m.msg and 'trajectory' in m.msg, since=n, timeout=10)
     k = len(true)
     true.wait_count(k + 200, timeout=10)
-    moved = max(abs(m.position[0] - before) for m in true.messages[k:])
-    assert moved < 1e-9, f'moved {moved * 1e6:.3f} µm after the stop'
+    moved = max(abs(m.position[0] - before) for m in true.messages)
+    assert moved < 1e-9, f'moved {moved * 1e6:.3f} µm'
     assert proc.running()
 
 
