@@ -194,6 +194,8 @@ def test_a_servo_that_dies_during_an_acquisition_ends_it_at_once(graph, tmp_path
     from diagnostic_msgs.msg import KeyValue
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_srvs.srv import SetBool
+
+    from sem_ros.experiments.steps import call
     status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
     joints = graph.probe.publisher('/joint_states', JointState)
     servo_status = graph.probe.publisher('/visual_servo/status', DiagnosticStatus, qos=QoSProfile(
@@ -232,14 +234,7 @@ def test_a_servo_that_dies_during_an_acquisition_ends_it_at_once(graph, tmp_path
     thread = threading.Thread(target=beat, daemon=True)
     thread.start()
     try:
-        t_end = time.monotonic() + 30.0
-        while True:
-            res = graph.probe.call('/calibration/acquire', Trigger)
-            if res.success or 'joint_states' not in res.message:
-                break
-            assert time.monotonic() < t_end, res.message
-            time.sleep(0.2)
-        assert res.success, res.message
+        call(graph, '/calibration/acquire', retry_on='joint_states', patience=30.0)
         n0 = len(status)
         time.sleep(2.0)                              # re-centring, waiting for convergence
         assert status.last.message.startswith('acquiring'), status.last.message

@@ -543,9 +543,7 @@ class AutofocusNode(Node):
             response.success, response.message = True, 'nothing to cancel'
             return response
         what, restored = self.mode, self.start_wd is not None
-        if self.mode == 'run' and self.job is not None:
-            self.job.cancel()
-        self._abort('cancelled', self.last_state)
+        self._cancel('cancelled')
         response.success = True
         response.message = f'{what} cancelled' + ('; working distance restored' if restored
                                                   else '')
@@ -596,9 +594,13 @@ class AutofocusNode(Node):
         """SIGINT/SIGTERM: a job that runs is cancelled as by autofocus/cancel (the WD goes
         back to where it started); tracking just stops, the lens where it is."""
         if self.mode in ('run', 'topography'):
-            if self.job is not None:
-                self.job.cancel()
-            self._abort('cancelled: the node was stopped', self.last_state)
+            self._cancel('cancelled: the node was stopped')
+
+    def _cancel(self, message: str) -> None:
+        """End the job as ``message``, the WD back at its start."""
+        if self.mode == 'run' and self.job is not None:
+            self.job.cancel()
+        self._abort(message, self.last_state)
 
     def _abort(self, message: str, state: dict, restore: bool = True) -> None:
         """Failed, timed out or cancelled: the working distance goes back to where the job

@@ -838,28 +838,29 @@ class VisualServoNode(Node):
             self._fit_done(*done)
         self._report()
 
+    def _frame_ages(self):
+        """(camera, age of its newest frame or None, its staleness limit or None) each."""
+        now = self._now()
+        for cam, a in enumerate(self.arrivals):
+            yield cam, (now - a[-1] if a else None), self.max_age(cam)
+
     def _job_silence(self) -> float | None:
         """The age of the newest frame when a calibration job has gone without frames for
         JOB_FRAME_SILENCE s (or ten staleness limits, when longer): the job cannot end."""
-        now = self._now()
-        for cam, a in enumerate(self.arrivals):
-            if a:
-                limit = max(JOB_FRAME_SILENCE, 10 * (self.max_age(cam) or 0.0))
-                if now - a[-1] > limit:
-                    return now - a[-1]
+        for _, age, limit in self._frame_ages():
+            if age is not None and age > max(JOB_FRAME_SILENCE, 10 * (limit or 0.0)):
+                return age
         return None
 
     def frame_input(self) -> str:
         """'ok', 'waiting' (no frames yet) or 'lost: …' when a camera's newest frame came
         longer ago than its staleness limit (a camera stopped or killed)."""
-        now = self._now()
-        for cam, a in enumerate(self.arrivals):
-            if not a:
+        for cam, age, limit in self._frame_ages():
+            if age is None:
                 return 'waiting'
-            limit = self.max_age(cam)
-            if limit is not None and now - a[-1] > limit:
+            if limit is not None and age > limit:
                 which = f'camera {cam + 1} ' if len(self.arrivals) > 1 else ''
-                return f'lost: {which}no frame for {now - a[-1]:.1f} s'
+                return f'lost: {which}no frame for {age:.1f} s'
         return 'ok'
 
     def _report(self) -> None:
