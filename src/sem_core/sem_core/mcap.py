@@ -249,7 +249,6 @@ class McapScan:
     chunks: list[ScanChunk] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     ended: bool = False          # a data-end record or footer was reached
-    bytes_lost: int = 0          # bytes that were no readable record
 
     @classmethod
     def read(cls, path: str | Path) -> McapScan:
@@ -291,14 +290,12 @@ class McapScan:
                     if problem:
                         self.problems.append(f'chunk at byte {pos}: {problem}; its messages '
                                              'are left out')
-                        self.bytes_lost += length + 9
                 pos = nxt
         except (struct.error, ValueError, UnicodeDecodeError) as exc:
             self._lost(pos, end, f'an unreadable record ({exc})')
 
     def _lost(self, start: int, stop: int, why: str) -> None:
         if stop > start:
-            self.bytes_lost += stop - start
             self.problems.append(f'{stop - start} bytes from byte {start}: {why}')
 
     def _definition(self, op: int, body: memoryview, schemas: dict[int, tuple[str, str]]
