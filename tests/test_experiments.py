@@ -53,7 +53,7 @@ def test_an_unknown_experiment_and_a_used_output_are_refused(tmp_path):
 # while the README listed it as working). The autofocus one has its own test above.
 SHORT = {
     'calibration': ('--stop-after', 'focus'),     # the acquisition: test_calibration_node
-    'depth': ('--runs', '1', '--heights', '60e-6'),
+    'depth': ('--runs', '1', '--heights', '30e-6', '--real-time-factor', '2'),
     'ibvs': ('--period', '6'),
     'stereo': (),
     'topography': (),
