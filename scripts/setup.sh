@@ -1,7 +1,15 @@
 #!/usr/bin/env bash
 # Create .venv if missing and install the pinned dependencies and every workspace package
 # (editable). Idempotent: prints nothing and takes well under a second when nothing changed.
+#   scripts/setup.sh          what the graph runs with (requirements.txt and its extras)
+#   scripts/setup.sh --dev    and the development tools (requirements-dev.txt: pytest, ruff, mypy)
 set -euo pipefail
+DEV=0
+case "${1:-}" in
+  --dev) DEV=1 ;;
+  '') ;;
+  *) echo "usage: scripts/setup.sh [--dev]" >&2; exit 2 ;;
+esac
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV="$ROOT/.venv"
 STAMP="$VENV/.sem_setup_stamp"
@@ -15,13 +23,17 @@ fingerprint() {
   {
     cat requirements.txt
     for e in $EXTRAS; do cat "requirements-$e.txt"; done
+    if [ "$DEV" = 1 ]; then cat requirements-dev.txt; fi
     for p in "${PACKAGES[@]}"; do cat "$p/setup.py" "$p/setup.cfg" "$p/package.xml"; done
   } | sha256sum | cut -d' ' -f1
 }
 
+# A dev set-up includes the runtime one: the stamp of either satisfies a runtime request.
 want=$(fingerprint)
-if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
-  exit 0
+if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ]; then
+  have=$(cat "$STAMP")
+  if [ "$have" = "$want" ]; then exit 0; fi
+  if [ "$DEV" = 0 ] && [ "$have" = "$(DEV=1 fingerprint)" ]; then exit 0; fi
 fi
 
 # pip complains about every package missing from the local mirror directories; not an error.
@@ -46,9 +58,12 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 
-echo "setup: installing pinned dependencies (requirements.txt${EXTRAS:+ + $EXTRAS})"
-reqs=(-r requirements.txt)
-for e in $EXTRAS; do reqs+=(-r "requirements-$e.txt"); done
+files=(requirements.txt)
+for e in $EXTRAS; do files+=("requirements-$e.txt"); done
+if [ "$DEV" = 1 ]; then files+=(requirements-dev.txt); fi
+echo "setup: installing pinned dependencies (${files[*]})"
+reqs=()
+for f in "${files[@]}"; do reqs+=(-r "$f"); done
 quiet_pip install -q --disable-pip-version-check "${reqs[@]}"
 echo "setup: installing the workspace packages (editable)"
 editable=()

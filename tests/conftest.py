@@ -7,6 +7,9 @@
   every one of them after the test, pass or fail; a SIGTERM to pytest becomes an interrupt so
   that the same clean-up runs (and sem_core.processes stops leftovers at exit).
 - When a test fails, the log of every process it started is attached to the report.
+- Every test that starts nodes carries the ``graph`` marker (``-m 'not graph'`` runs the
+  ROS-free suite alone): a test that uses the ``graph`` fixture without it is refused at
+  collection.
 """
 
 from __future__ import annotations
@@ -39,6 +42,15 @@ signal.signal(signal.SIGTERM, _sigterm)
 def pytest_report_header(config):
     return (f'ROS_DOMAIN_ID={DOMAIN_ID} '
             f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+
+
+def pytest_collection_modifyitems(config, items):
+    unmarked = [item.nodeid for item in items
+                if 'graph' in getattr(item, 'fixturenames', ()) and
+                item.get_closest_marker('graph') is None]
+    if unmarked:
+        raise pytest.UsageError('tests that start nodes (the graph fixture) without the '
+                                f'graph marker: {", ".join(unmarked)}')
 
 
 @pytest.hookimpl(hookwrapper=True)

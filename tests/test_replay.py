@@ -23,6 +23,7 @@ from sem_core.bag import BagReader, deserialize
 from sem_core.kinematics import KinematicModel
 from sem_core.optics import depth_of_field_of_pixel
 
+pytestmark = pytest.mark.graph          # the player and the node under test are processes
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / 'tests' / 'data' / 'replay'
 SIM_TIME = ('-p', 'use_sim_time:=true')

@@ -10,6 +10,7 @@ import pytest
 
 from sem_core.bag import BagWriter
 
+pytestmark = pytest.mark.graph          # record.sh and replay.sh start recorder and player nodes
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>autofocus_node</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Autofocus and depth from focus on the SEM image: focus measures, servo, Adam, search and model-based focus laws, depth maps and orientation.</description>
   <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>robot_driver_node</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Driver of the 3P3R micro-robot (x, y, z stages, goniometer, rotation stage): simulated by default, ros2_control-style command topics, watchdog.</description>
   <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>sem_camera_node</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>The SEM column: scans frames from a simulated (default) or real microscope and publishes them with the column state they were scanned with; obeys working-distance and focus-step commands.</description>
   <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>sem_core</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>
     ROS-free shared library of the SEM micro-robotics graph: kinematic model, SEM optics
     relations, image conversion, rosbag2 (MCAP) I/O and process management. Never imports rclpy.

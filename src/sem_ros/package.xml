@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>sem_ros</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>
     ROS 2 glue shared by every node of the SEM micro-robotics graph: the node runner, parameter
     descriptors, status publishing, message conversions, the simulation clock, the rosbag2

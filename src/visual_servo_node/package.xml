@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>visual_servo_node</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Visual servoing of the robot on SEM or optical images: homography centring, calibrated and uncalibrated IBVS, two-camera PBVS.</description>
   <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
   <license>Apache-2.0</license>

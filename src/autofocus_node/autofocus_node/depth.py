@@ -146,8 +146,7 @@ def median3(depth: np.ndarray) -> np.ndarray:
 def grid_noise(depth: np.ndarray) -> float:
     """Robust r.m.s. noise of window depths: the median absolute difference between
     neighbouring windows (most neighbours are on the same level), / √2 × 1.4826."""
-    d = [np.abs(np.diff(depth, axis=a)).ravel() for a in (0, 1)]
-    d = np.concatenate(d)
+    d = np.concatenate([np.abs(np.diff(depth, axis=a)).ravel() for a in (0, 1)])
     d = d[np.isfinite(d)]
     return float(np.median(d) * 1.4826 / np.sqrt(2)) if d.size else 0.0
 

@@ -207,6 +207,8 @@ class FocusJob:
             if self.last is not None and self.last >= target:
                 return self._send(below)
             return self._send(self._approach.pop(0))
+        if d.wd is None:
+            return self._fail('the law gave neither a working distance nor a result')
         return self._send(d.wd, d.step)
 
     def _send(self, wd: float, step: int | None = None, clip_step: bool = True) -> Command:

@@ -218,7 +218,8 @@ class ServoLaw(FocusLaw):
             return Decision(result=parabola_peak(self.samples, k))
         if len(self.samples) >= self.max_frames:
             return Decision(failure=f'no sharpness peak found in {self.max_frames} frames')
-        psi = self.alpha * (self.s0 / sample.s) ** 2 * self.direction if sample.s > 0 else 0.0
+        s0 = self.s0 if self.s0 is not None else sample.s
+        psi = self.alpha * (s0 / sample.s) ** 2 * self.direction if sample.s > 0 else 0.0
         move = psi + self.gamma
         if abs(move) < 1.0:
             move = math.copysign(1.0, move if move != 0 else self.direction)
@@ -354,8 +355,8 @@ class SearchLaw(FocusLaw):
         scale = self.ctx.scale
         lo_step = scale.step(self.ctx.wd_max)    # larger WD = smaller step
         hi_step = scale.step(self.ctx.wd_min)
-        grid = np.arange(round(centre - half), round(centre + half) + 1, size)
-        grid = [int(f) for f in grid if lo_step <= f <= hi_step]
+        steps = np.arange(round(centre - half), round(centre + half) + 1, size)
+        grid = [int(f) for f in steps if lo_step <= f <= hi_step]
         return sorted(grid, reverse=True)        # decreasing steps: increasing WD
 
     def start(self, first: Sample) -> Decision:
@@ -484,7 +485,7 @@ class ModelLaw(FocusLaw):
             peak, _ = lorentz_fit(w[near], s[near], dof, 1.0)
             self.centre = float(peak)
         if self.centre is not None:
-            return self._refine(w, s)
+            return self._refine(w, s, self.centre)
         peak, _ = lorentz_fit(w, s, dof, self.max_jump)
         if np.min(np.abs(w - peak)) < 0.5 * dof:
             # The fit points at a sampled place. At an end of the sampled range (still
@@ -499,21 +500,21 @@ class ModelLaw(FocusLaw):
                 peak = w[best] + (-1.0 if above else 1.0) * self.refine * dof
         return Decision(wd=self._clip(peak))
 
-    def _refine(self, w: np.ndarray, s: np.ndarray) -> Decision:
+    def _refine(self, w: np.ndarray, s: np.ndarray, centre: float) -> Decision:
         h = self.refine * self.ctx.dof
         for _ in range(4):
-            for x in (self.centre - h, self.centre + h):
+            for x in (centre - h, centre + h):
                 x = self._clip(x)
                 if np.min(np.abs(w - x)) > 0.5 * h:
                     return Decision(wd=x)
-            new = _local_vertex(w, s, self.centre, 2.5 * h)
+            new = _local_vertex(w, s, centre, 2.5 * h)
             if new is None:
                 # no downward curvature here: back to the best sample, with fresh probes
                 new = float(w[int(np.argmax(s))])
-            if abs(new - self.centre) <= self.tolerance * self.ctx.dof:
+            if abs(new - centre) <= self.tolerance * self.ctx.dof:
                 return Decision(result=float(new))
-            self.centre = float(new)
-        return Decision(wd=self._clip(self.centre))     # a sample at the estimate itself
+            centre = self.centre = float(new)
+        return Decision(wd=self._clip(centre))     # a sample at the estimate itself
 
 
 def _local_vertex(w: np.ndarray, s: np.ndarray, centre: float, half: float) -> float | None:

@@ -351,10 +351,12 @@ class PointLinkAcquisition:
 
     @property
     def total(self) -> int:
+        assert self.design is not None          # __post_init__ sets it
         return len(self.design)
 
     @property
     def target(self) -> np.ndarray:
+        assert self.design is not None
         return self.design[min(self.index, self.total - 1)]
 
     def cancel(self, reason: str = 'cancelled') -> None:

@@ -312,7 +312,8 @@ class PointLinkSolver:
         for sv, v in zip(S, Vt, strict=True):
             if sv <= self.rank_tol * S[0] and np.max(np.abs(v[gains])) > 0.1:
                 big = cols[np.argsort(-np.abs(v))[:4]]
-                raise ValueError(f'known length {self.names[self.known]} does not fix the '
+                known = self.names[self.known] if self.known is not None else '(none)'
+                raise ValueError(f'known length {known} does not fix the '
                                  'scale of the free stage gains: they still scale together '
                                  f'with {", ".join(self.names[i] for i in big)}; give a '
                                  'length no other parameter can take the part of')

@@ -93,7 +93,9 @@ class Trajectory:
         order = [names_in.index(n) for n in names]
         if not points:
             raise CommandError('trajectory has no points')
-        times, pos, vel = [], [], []
+        times: list[float] = []
+        pos: list[np.ndarray] = []
+        vel: list[np.ndarray] = []
         has_vel = all(len(p[2]) > 0 for p in points)
         for k, (tfs, p, v) in enumerate(points):
             if not math.isfinite(tfs):

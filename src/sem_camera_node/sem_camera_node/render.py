@@ -115,6 +115,7 @@ class Renderer:
         t0 = time.perf_counter()
         g = self._gbuffer(view)
         t1 = time.perf_counter()
+        assert g.yld is not None                    # _gbuffer fills it
         signal = self._defocus(g.yld, g.dz, view, g.z_ref) if view.blur else g.yld
         signal = self._scan_shift(signal, view, g.margin, cv2.INTER_LINEAR)
         t2 = time.perf_counter()
@@ -202,6 +203,7 @@ class Renderer:
             return g
         # Recompute the yield where robot-held objects landed (their edges reach a bit out).
         pad = int(math.ceil(6 * max(v.edge_width / px, 0.5))) + 2
+        assert g.yld is not None                    # a copy of the cached buffer's
         for rs, cs in dirty:
             r0, r1 = max(rs.start - pad, 0), min(rs.stop + pad, h)
             c0, c1 = max(cs.start - pad, 0), min(cs.stop + pad, w)
@@ -391,6 +393,7 @@ class Renderer:
             else:
                 np.minimum(alpha, one, out=alpha)
                 out[rs, cs] = blurred + (one - alpha) * out[rs, cs]
+        assert out is not None                      # there is always a first layer
         return out
 
     @staticmethod

@@ -85,7 +85,7 @@ class Texture:
         spectrum[0, 0] = 0.0
         img = np.real(np.fft.ifft2(spectrum))
         img /= 3.0 * img.std()
-        self.levels = [np.clip(img, -1, 1).astype(np.float32)]
+        self.levels: list[np.ndarray] = [np.clip(img, -1, 1).astype(np.float32)]
         while self.levels[-1].shape[0] > 8:
             self.levels.append(cv2.pyrDown(self.levels[-1], borderType=cv2.BORDER_WRAP))
         self.texel = period / n   # metres per texel at level 0
@@ -306,11 +306,11 @@ class SceneObject:
         t = self._affine(ct[0] - z_ref, ct[1], ct[2], xs, ys)
         mask = t > np.float32(-z_ref)
         shape = t.shape
-        pa = self._pixel_affine(*ca, xs, ys)
-        pb = self._pixel_affine(*cb, xs, ys)
+        pa = self._pixel_affine(ca[0], ca[1], ca[2], xs, ys)
+        pb = self._pixel_affine(cb[0], cb[1], cb[2], xs, ys)
         if self.extent is not None:
-            a = self._affine(*ca, xs, ys)
-            b = self._affine(*cb, xs, ys)
+            a = self._affine(ca[0], ca[1], ca[2], xs, ys)
+            b = self._affine(cb[0], cb[1], cb[2], xs, ys)
             mask &= (np.abs(a) <= self.extent[0] / 2) & (np.abs(b) <= self.extent[1] / 2)
         if not mask.any():
             return None

@@ -14,9 +14,8 @@ import sys
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
-from rosbags.interfaces import Qos
+from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
@@ -136,7 +135,7 @@ def message_class(msgtype: str):
 class _Rosbag2Writer(Writer):
     """rosbags' rosbag2 writer (metadata.yaml, connections) over the crash-safe MCAP storage."""
 
-    STORAGE_PLUGINS: ClassVar = {StoragePlugin.MCAP: McapStorage}
+    STORAGE_PLUGINS = {StoragePlugin.MCAP: McapStorage}  # noqa: RUF012 (rosbags' own)
 
 
 class BagWriter:
@@ -162,7 +161,7 @@ class BagWriter:
                            f'({probe} is not a writable directory)')
         self._writer = _Rosbag2Writer(self.path, version=Writer.VERSION_LATEST,
                                       storage_plugin=StoragePlugin.MCAP)
-        self._connections: dict[str, object] = {}
+        self._connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
         self._open = False
@@ -199,8 +198,9 @@ class BagWriter:
 
     def close_older_than(self, seconds: float = CHUNK_SECONDS) -> None:
         """Write out the open chunk when its first message is ``seconds`` old."""
-        if self._open:
-            self._writer.storage.close_older_than(seconds)
+        storage = self._writer.storage
+        if self._open and isinstance(storage, McapStorage):
+            storage.close_older_than(seconds)
 
     def close(self) -> None:
         """Finalise the MCAP file and write metadata.yaml."""
@@ -227,6 +227,7 @@ class BagReader:
     """
 
     def __init__(self, path: str | os.PathLike, *, scan: bool = False):
+        scan_closed = scan
         self.path = Path(path)
         self.recovered: str | None = None     # what was read of a bag that was not closed
         self.scan: McapScan | None = None      # the record-by-record read, when there was one
@@ -236,7 +237,7 @@ class BagReader:
         has_metadata = (self.path / 'metadata.yaml').is_file()
         if not has_metadata and not mcaps:
             raise BagError(f'{self.path} is not a rosbag2 bag (no metadata.yaml)')
-        if has_metadata and all(_ended(p) for p in mcaps) and not scan:
+        if has_metadata and all(_ended(p) for p in mcaps) and not scan_closed:
             try:
                 self._reader = Reader(self.path)
                 self._reader.open()
@@ -250,16 +251,15 @@ class BagReader:
             found = McapScan.read(mcaps[0])
         except (OSError, ValueError) as exc:
             raise BagError(f'cannot read bag {self.path}: {_one_line(exc)}') from None
-        scan = found
-        lost = '; '.join(scan.problems) or 'nothing lost'
-        if not scan.message_count() and scan.problems:
+        lost = '; '.join(found.problems) or 'nothing lost'
+        if not found.message_count() and found.problems:
             raise BagError(f'bag {self.path} is damaged and holds no whole chunk: {lost}')
-        self.scan = scan
-        if has_metadata and scan.ended:
+        self.scan = found
+        if has_metadata and found.ended:
             return
         missing = 'no metadata.yaml, no MCAP footer' if not has_metadata else 'no MCAP footer'
         self.recovered = (f'bag {self.path} was not closed ({missing}): read '
-                          f'{scan.message_count()} messages from {len(scan.chunks)} whole '
+                          f'{found.message_count()} messages from {len(found.chunks)} whole '
                           f'chunks; {lost}')
 
     @property
@@ -302,7 +302,8 @@ class BagReader:
                 except Exception:
                     out[ch.topic] = []
             return out
-        return {c.topic: list(c.ext.offered_qos_profiles) for c in self._reader.connections}
+        return {c.topic: list(getattr(c.ext, 'offered_qos_profiles', []))
+                for c in self._reader.connections}
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
         """Messages in time order, optionally only on ``topics``."""

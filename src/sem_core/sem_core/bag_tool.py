@@ -84,7 +84,8 @@ def recover(bag: Path) -> tuple[Path, McapScan, int]:
     if orig.exists():
         raise BagError(f'{orig} already exists; move it away first')
     reader = BagReader(bag, scan=True)
-    if not reader.scan.chunks:
+    scan = reader.scan
+    if scan is None or not scan.chunks:
         raise BagError(f'nothing to recover in {bag}: no whole chunk')
     work = Path(tempfile.mkdtemp(prefix='.recover-', dir=bag.parent))
     written = 0
@@ -102,7 +103,7 @@ def recover(bag: Path) -> tuple[Path, McapScan, int]:
         out.rename(bag)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    return orig, reader.scan, written
+    return orig, scan, written
 
 
 def main(argv: list[str] | None = None) -> int:

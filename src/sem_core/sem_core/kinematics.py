@@ -17,8 +17,10 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pinocchio as pin
 import yaml
 
@@ -119,17 +121,17 @@ class KinematicModel:
         return [j.name for j in self.joints]
 
     def with_params(self, joints: Sequence[JointParams] | None = None,
-                    tool: Sequence[float] | None = None) -> KinematicModel:
+                    tool: npt.ArrayLike | None = None) -> KinematicModel:
         return KinematicModel(list(joints if joints is not None else self.joints),
                               np.array(tool if tool is not None else self.tool), dict(self.extra))
 
-    def with_gains(self, gains: Sequence[float]) -> KinematicModel:
+    def with_gains(self, gains: npt.ArrayLike) -> KinematicModel:
         """The same model with these joint gains (one per joint)."""
-        gains = np.asarray(gains, dtype=float)
-        if gains.shape != (self.nq,):
-            raise ModelError(f'expected {self.nq} gains, got shape {gains.shape}')
-        return self.with_params([replace(j, gain=float(g))
-                                 for j, g in zip(self.joints, gains, strict=True)])
+        g = np.asarray(gains, dtype=float)
+        if g.shape != (self.nq,):
+            raise ModelError(f'expected {self.nq} gains, got shape {g.shape}')
+        return self.with_params([replace(j, gain=float(gj))
+                                 for j, gj in zip(self.joints, g, strict=True)])
 
     def parameter_vector(self) -> np.ndarray:
         """[β1, α1, d1, θ1, r1, …, β6 … r6, x_t, y_t, z_t] (36 values for 6 joints)."""
@@ -139,51 +141,53 @@ class KinematicModel:
     def parameter_names(joint_names: Sequence[str]) -> list[str]:
         return [f'{n}.{k}' for n in joint_names for k in PARAMS] + ['tool.x', 'tool.y', 'tool.z']
 
-    def from_vector(self, xi: Sequence[float]) -> KinematicModel:
-        xi = np.asarray(xi, dtype=float)
+    def from_vector(self, xi: npt.ArrayLike) -> KinematicModel:
+        x = np.asarray(xi, dtype=float)
         n = len(PARAMS)
-        joints = [replace(j, **{k: float(xi[i * n + m]) for m, k in enumerate(PARAMS)})
-                  for i, j in enumerate(self.joints)]
-        return self.with_params(joints, xi[n * len(self.joints):])
+        joints = []
+        for i, j in enumerate(self.joints):
+            values: dict[str, Any] = {k: float(x[i * n + m]) for m, k in enumerate(PARAMS)}
+            joints.append(replace(j, **values))
+        return self.with_params(joints, x[n * len(self.joints):])
 
     # -- kinematics ------------------------------------------------------------------
 
-    def _q(self, q: Sequence[float]) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.nq,):
-            raise ModelError(f'expected {self.nq} joint values, got shape {q.shape}')
-        return q
+    def _q(self, q: npt.ArrayLike) -> np.ndarray:
+        out = np.asarray(q, dtype=float)
+        if out.shape != (self.nq,):
+            raise ModelError(f'expected {self.nq} joint values, got shape {out.shape}')
+        return out
 
-    def _pin(self, q: Sequence[float]) -> np.ndarray:
+    def _pin(self, q: npt.ArrayLike) -> np.ndarray:
         """Pinocchio's configuration: the joint values times their gains."""
         return self._q(q) * self.gains
 
-    def tcp_pose(self, q: Sequence[float]) -> pin.SE3:
+    def tcp_pose(self, q: npt.ArrayLike) -> pin.SE3:
         """TCP frame in the base frame."""
         pin.framesForwardKinematics(self.model, self.data, self._pin(q))
         return pin.SE3(self.data.oMf[self.tcp_frame])
 
-    def tcp_position(self, q: Sequence[float]) -> np.ndarray:
+    def tcp_position(self, q: npt.ArrayLike) -> np.ndarray:
         return self.tcp_pose(q).translation.copy()
 
-    def jacobian(self, q: Sequence[float]) -> np.ndarray:
+    def jacobian(self, q: npt.ArrayLike) -> np.ndarray:
         """6×n frame Jacobian of the TCP with respect to the joint values: rows (v, ω) in
         the base frame, at the TCP."""
         J = pin.computeFrameJacobian(self.model, self.data, self._pin(q), self.tcp_frame,
                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return J * self.gains
 
-    def prismatic_map(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def prismatic_map(self, q: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(c, A) with TCP position = c + A · q_prismatic for the revolute values in ``q``.
 
         A holds the (constant) prismatic axes, the translational Jacobian columns.
         """
-        q = self._q(q).copy()
-        A = self.jacobian(q)[:3, self.prismatic]
-        q[self.prismatic] = 0.0
-        return self.tcp_position(q), A
+        q0 = self._q(q).copy()
+        A = self.jacobian(q0)[:3, self.prismatic]
+        q0[self.prismatic] = 0.0
+        return self.tcp_position(q0), A
 
-    def inverse_position(self, target: Sequence[float], q: Sequence[float]) -> np.ndarray:
+    def inverse_position(self, target: npt.ArrayLike, q: npt.ArrayLike) -> np.ndarray:
         """Joints that put the TCP at ``target`` with the revolute joints of ``q`` (exact)."""
         c, A = self.prismatic_map(q)
         out = self._q(q).copy()

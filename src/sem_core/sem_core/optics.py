@@ -12,7 +12,7 @@ eq. 12), where ρ, the screen resolution, is the blur diameter accepted as sharp
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -88,6 +88,11 @@ class FocusStepScale:
     wd_far: float = 50e-3
     wd_near: float = 1e-3
     coefficients: tuple[float, ...] = (9.6e-3, 9.0e-3, 53.6e-3, 160.0e-3, 40.0e-3)
+    # the inverse's table, set by __post_init__
+    _table_steps: np.ndarray = field(init=False, repr=False, compare=False,
+                                     default_factory=lambda: np.empty(0))
+    _table_wd: np.ndarray = field(init=False, repr=False, compare=False,
+                                  default_factory=lambda: np.empty(0))
 
     def __post_init__(self):
         if len(self.coefficients) != 5:

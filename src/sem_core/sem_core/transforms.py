@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     'Pose',
@@ -66,9 +67,9 @@ def quat_from_matrix(r: np.ndarray) -> np.ndarray:
         q[i] = s / 4
         q[j] = (m[j, i] + m[i, j]) / s
         q[k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[3] >= 0 else -q
+    u = np.array(q)
+    u /= np.linalg.norm(u)
+    return u if u[3] >= 0 else -u
 
 
 @dataclass(frozen=True)
@@ -83,9 +84,10 @@ class Pose:
         return Pose(np.eye(3), np.zeros(3))
 
     @staticmethod
-    def from_xyz_rpy(xyz: Sequence[float] = (0.0, 0.0, 0.0),
-                     rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> Pose:
-        return Pose(rpy_matrix(*rpy), np.asarray(xyz, dtype=float))
+    def from_xyz_rpy(xyz: npt.ArrayLike = (0.0, 0.0, 0.0),
+                     rpy: npt.ArrayLike = (0.0, 0.0, 0.0)) -> Pose:
+        r = np.asarray(rpy, dtype=float)
+        return Pose(rpy_matrix(r[0], r[1], r[2]), np.asarray(xyz, dtype=float))
 
     @staticmethod
     def from_quat(xyz: Sequence[float], quat_xyzw: Sequence[float]) -> Pose:

@@ -9,6 +9,7 @@ first frame that *started* at least ``settle`` later is handed over with the mea
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,7 @@ class StageWalk:
     approach: np.ndarray                 # via-point offset before each set-point
     tolerance: np.ndarray                # per joint [m, rad]
     settle: float = 0.05                 # s after arrival before a frame may start
-    samples: list[tuple[np.ndarray, object]] = field(default_factory=list)
+    samples: list[tuple[np.ndarray, Any]] = field(default_factory=list)   # (joints, data)
 
     def __post_init__(self):
         self._plan: list[tuple[np.ndarray, bool]] = []
@@ -67,9 +68,11 @@ class StageWalk:
 
     def frame(self, frame_start: float, data) -> bool:
         """Offer a frame (its scan start time, ROS s); True when it was taken."""
-        if self.done or self._arrived is None or frame_start < self._arrived + self.settle:
+        q = self._q
+        if self.done or self._arrived is None or q is None or \
+                frame_start < self._arrived + self.settle:
             return False
-        self.samples.append((self._q, data))
+        self.samples.append((q, data))
         self._i += 1
         self._arrived = None
         return True

@@ -137,7 +137,7 @@ class PlayCrossing:
         """``v`` plus the drive velocity that takes up the play where it is due."""
         v = np.asarray(v, dtype=float)
         drive = self.predicted(now) if self.active else None
-        if drive is None:
+        if drive is None or self.stage is None:
             return v
         stage = follow_play(self.stage, drive, 2 * self.half)
         engage = stage + self.direction * self.half     # the drive pushing that way
@@ -239,6 +239,8 @@ class StereoCalibration:
             pred = world @ M[:3, :3].T + M[:3, 3]
             return ((cam - pred) * weight).ravel() / scale
 
+        if starts < 1:
+            raise ValueError(f'starts must be at least 1, got {starts}')
         rng = np.random.default_rng(seed)
         best = None
         for _ in range(starts):
@@ -247,6 +249,7 @@ class StereoCalibration:
             r = least_squares(residual, x0, method='lm', x_scale='jac', max_nfev=2000)
             if best is None or r.cost < best.cost:
                 best = r
+        assert best is not None                   # starts >= 1
         M = _transform(np.r_[best.x[:3], best.x[3:] * scale])
         pred = world @ M[:3, :3].T + M[:3, 3]
         rms = float(np.sqrt(np.mean((cam[:, :2] - pred[:, :2]) ** 2)))
