@@ -19,8 +19,9 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from sem_core.kinematics import KinematicModel
+from sem_core.paths import find_root
 from sem_core.transforms import rot_x, rot_y, rot_z
-from sem_ros.graph import Graph, find_root
+from sem_ros.graph import Graph
 
 
 def per_call(fn, n: int) -> float:

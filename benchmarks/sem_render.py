@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from sem_camera_node.backends.sim import SimBackend, SimClock, SimSettings
-from sem_ros.graph import find_root
+from sem_core.paths import find_root
 
 SCENES = {  # scene: (magnification, working distance): the papers' settings for each
     'sphere': (4850.0, 9.595e-3),

@@ -193,7 +193,7 @@ def ibvs_run(cfg: dict, J_cal: np.ndarray, mode: str, shape: str, duration: floa
         J0 = np.eye(2) * 0.8 / cam.pixel_size(w)
         law = OptimalIbvs(J0, [0, 1], Q, L, UNIT, RlsJacobian(
             J0, float(_SERVO['rls_forgetting']), float(_SERVO['rls_p0']),
-            np.array(_SERVO['backlash'], dtype=float)[:2]))
+            rig.nominal.play[:2]))
     T = cam.frame_period(w, h, 180e-9)
     t0 = t
     rows = []

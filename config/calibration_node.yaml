@@ -3,5 +3,3 @@
 /**:
   ros__parameters:
     use_sim_time: false
-    # the stages' play (the robot's datasheet; here the simulated robot's default backlash)
-    backlash: [2.0e-6, 2.0e-6, 2.0e-6, 0.0, 0.0, 0.0]

@@ -10,7 +10,6 @@
     max_velocity: [1.0e-3, 1.0e-3, 1.0e-3, 0.05, 0.05, 0.5]
     max_acceleration: [5.0e-2, 5.0e-2, 5.0e-2, 2.0, 2.0, 10.0]
     time_constant: 5.0e-3
-    backlash: [2.0e-6, 2.0e-6, 2.0e-6, 0.0, 0.0, 0.0]
     encoder_resolution: [1.0e-9, 1.0e-9, 1.0e-9, 1.0e-6, 1.0e-6, 1.0e-6]
     encoder_noise: [1.0e-9, 1.0e-9, 1.0e-9, 1.0e-6, 1.0e-6, 1.0e-6]
     initial_positions: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

@@ -19,8 +19,6 @@
     initial_jacobian: [0.0]
     rls_forgetting: 0.95
     rls_p0: 1.0e12
-    # the stages' play (the robot's datasheet; here the simulated robot's default backlash)
-    backlash: [2.0e-6, 2.0e-6, 2.0e-6, 0.0, 0.0, 0.0]
     play_crossing: 1.5            # the play taken up in 1.5 s when a stage's motion reverses
     object_centre: [-1.0, -1.0]
     feature_radius: 100.0
@@ -32,9 +30,8 @@
     converge_px: 1.0
     converge_frames: 5
     stale_periods: 2.0
+    # the robot: chain, joint names, backlash, camera (1) axes in the base (base_camera_rpy)
     model_file: config/robot_nominal.yaml
-    # camera (1) axes in the robot base frame: x, y along the image, z along the beam
-    base_camera_rpy: [0.0, -1.5707963267948966, 0.0]
     stereo_cameras: [cam1, cam2]
     stereo_file: runs/stereo_calibration.yaml
     calibration_pattern: circles

@@ -25,10 +25,12 @@ from sem_core.kinematics import KinematicModel
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 
+JOINTS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']      # the robot model's joint names
+
 
 def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     true = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
-    save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 40, seed=8))
+    save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 40, seed=8), JOINTS)
     status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
     model_file = tmp_path / 'model.yaml'
     graph.start_node('calibration_node', '-p', f'dataset_file:={tmp_path / "d.csv"}',
@@ -156,7 +158,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     done = int(number(end, 'configurations_done'))
     print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')
     assert done >= 16, done                            # the solver needs > 15
-    q = load_dataset(tmp_path / 'point_link.csv')
+    q = load_dataset(tmp_path / 'point_link.csv', JOINTS)
     assert q.shape == (done, 6)
     joints.wait_count(len(joints) + 10, timeout=30)        # the stop has reached the axes
     held = np.array(joints.last.position)

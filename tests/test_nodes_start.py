@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -65,16 +66,17 @@ def test_parameter_files_then_the_callers_overrides(graph):
         doc = yaml.safe_load(path.read_text())
         assert list(doc) == ['/**'], f'{path.relative_to(ROOT)}: blocks {list(doc)}'
 
-    status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
-    graph.start_node('calibration_node', '--params-file',
-                     str(ROOT / 'config/calibration_experiment/calibration_node.yaml'),
-                     '-p', 'use_sim_time:=false', '-p', 'average_frames:=7')
-    status.wait(timeout=30, what='calibration status')
-    names = ['average_frames', 'leg_speed', 'backlash', 'converge_frames']
-    got = graph.probe.call('/calibration_node/get_parameters', GetParameters,
+    status = graph.probe.subscribe('/sem/status', DiagnosticStatus, latched=True)
+    graph.start_node('sem_camera_node', '--params-file',
+                     str(ROOT / 'config/calibration_experiment/sem_camera_node.yaml'),
+                     '-p', 'use_sim_time:=false', '-p', 'height:=128')
+    status.wait(timeout=30, what='camera status')
+    names = ['height', 'magnification', 'robot_base_pose', 'collection']
+    got = graph.probe.call('/sem_camera_node/get_parameters', GetParameters,
                            GetParameters.Request(names=names)).values
     values = dict(zip(names, got, strict=True))
-    assert values['average_frames'].integer_value == 7                # the caller's -p
-    assert values['leg_speed'].double_value == pytest.approx(0.0044)  # the caller's file
-    assert list(values['backlash'].double_array_value)[:3] == [2e-6] * 3  # config/NODE.yaml
-    assert values['converge_frames'].integer_value == 5               # the node's default
+    assert values['height'].integer_value == 128                      # the caller's -p
+    assert values['magnification'].double_value == 4000.0             # the caller's file
+    assert list(values['robot_base_pose'].double_array_value)[4] == \
+        pytest.approx(math.pi / 2)                                    # config/NODE.yaml
+    assert values['collection'].double_value == 0.5                   # the node's default

@@ -25,6 +25,8 @@ TRUE = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
 NOMINAL = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
 GAINS = [1.004, 0.997, 1.002, 1.0, 1.0, 1.0]      # stages moving 0.2-0.4 % off their readings
 
+JOINTS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']      # the robot model's joint names
+
 
 def synthetic(n, seed=0):
     return synthetic_dataset(TRUE, n, seed), TRUE.tcp_position(np.zeros(6))
@@ -163,8 +165,8 @@ def _cli(*args):
 
 def test_cli_solves_a_dataset_and_writes_model_and_report(tmp_path):
     q, _ = synthetic(30, seed=4)
-    save_dataset(tmp_path / 'd.csv', q)
-    np.testing.assert_allclose(load_dataset(tmp_path / 'd.csv'), q)
+    save_dataset(tmp_path / 'd.csv', q, JOINTS)
+    np.testing.assert_allclose(load_dataset(tmp_path / 'd.csv', JOINTS), q)
     out = tmp_path / 'model.yaml'
     r = _cli('solve', '--dataset', str(tmp_path / 'd.csv'), '--nominal',
              str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(out), '--report',
@@ -197,10 +199,10 @@ def test_cli_refuses_what_it_cannot_do_before_writing_anything(tmp_path):
     """Each case used to end in a traceback (exit 1), a half-written output, or exit 0 with a
     model of 2 or 3 identifiable parameters or a held-out error of nan."""
     q, _ = synthetic(30, seed=4)
-    save_dataset(tmp_path / 'd.csv', q)
+    save_dataset(tmp_path / 'd.csv', q, JOINTS)
     (tmp_path / 'header.csv').write_text('j1,j2,j3,j4,j5,j6\n')
-    save_dataset(tmp_path / 'same.csv', np.tile([1e-4, 0, 0, 0.1, 0.05, 0.2], (30, 1)))
-    save_dataset(tmp_path / 'zero.csv', np.zeros((30, 6)))
+    save_dataset(tmp_path / 'same.csv', np.tile([1e-4, 0, 0, 0.1, 0.05, 0.2], (30, 1)), JOINTS)
+    save_dataset(tmp_path / 'zero.csv', np.zeros((30, 6)), JOINTS)
     (tmp_path / 'a_file').write_text('')
     (tmp_path / 'a_dir').mkdir()
     nominal = (ROOT / 'config' / 'robot_nominal.yaml').read_text()
@@ -234,7 +236,7 @@ def test_cli_refuses_what_it_cannot_do_before_writing_anything(tmp_path):
 
 def test_cli_frees_the_stage_gains_only_with_a_known_length(tmp_path):
     true = TRUE.with_gains(GAINS)
-    save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 60, seed=4))
+    save_dataset(tmp_path / 'd.csv', synthetic_dataset(true, 60, seed=4), JOINTS)
     y = float(true.tool[1])
     base = ['solve', '--dataset', str(tmp_path / 'd.csv'), '--nominal',
             str(ROOT / 'config' / 'robot_nominal.yaml'), '--out', str(tmp_path / 'm.yaml'),

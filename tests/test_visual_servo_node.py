@@ -346,12 +346,17 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
           f'{offs[1]:.1f} -> {finals[1]:.2f} px')
 
 
-def test_lost_object_stops_the_robot(graph):
-    """A wrong camera-to-base rotation (yaw by π) pushes the object away instead of back: it
-    leaves the frame, the node reports lost, sends zero once and commands nothing more."""
+def test_lost_object_stops_the_robot(graph, tmp_path):
+    """A wrong camera-to-base rotation (yaw by π, in the robot model file) pushes the object
+    away instead of back: it leaves the frame, the node reports lost, sends zero once and
+    commands nothing more."""
+    from sem_core.kinematics import KinematicModel
+    wrong = KinematicModel.load(ROOT / 'config' / 'robot_nominal.yaml')
+    wrong.base_camera_rpy = np.array([0.0, -np.pi / 2, np.pi])
+    wrong.save(tmp_path / 'wrong_camera.yaml')
     cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
     tr, joints, status = sem_centring(graph, '-p', 'gain:=5.0',
-                                      '-p', f'base_camera_rpy:={[0.0, -np.pi / 2, np.pi]}',
+                                      '-p', f'model_file:={tmp_path / "wrong_camera.yaml"}',
                                       *LOADED)
     call(graph, '/visual_servo/set_reference')
     q = np.zeros(6)

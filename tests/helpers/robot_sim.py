@@ -1,6 +1,7 @@
-"""The simulated robot as the robot driver node runs it, without ROS: its limits and play
-from ``config/robot_driver_node.yaml`` and a trajectory played as the node plays one
-(``play_step`` at its control rate, then held at the last point)."""
+"""The simulated robot as the robot driver node runs it, without ROS: its limits from
+``config/robot_driver_node.yaml``, its kinematics and play from ``config/robot_true.yaml``, and
+a trajectory played as the node plays one (``play_step`` at its control rate, then held at the
+last point)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from robot_driver_node.commands import Trajectory, play_step
 from sem_core.kinematics import KinematicModel
 
 ROOT = Path(__file__).resolve().parents[2]
-NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
+TRUE = KinematicModel.load(ROOT / 'config' / 'robot_true.yaml')
+NAMES = TRUE.names
 PARAMS = yaml.safe_load((ROOT / 'config' / 'robot_driver_node.yaml').read_text()
                         )['/**']['ros__parameters']
 LIMITS = JointLimits(np.array(PARAMS['position_min']), np.array(PARAMS['position_max']),
@@ -26,13 +28,11 @@ CONTROL_PERIOD = 1.0 / PARAMS['control_rate']
 
 def sim_robot(initial=None, **kw) -> SimRobot:
     """The true robot of the simulation at ``initial`` (the node's configured time constant
-    and play unless given), its clock started at 0."""
+    unless given; the play is the model file's unless given), its clock started at 0."""
     kw.setdefault('time_constant', PARAMS['time_constant'])
-    kw.setdefault('backlash', np.array(PARAMS['backlash']))
     if initial is not None:
         kw['initial'] = np.asarray(initial, dtype=float)
-    r = SimRobot(KinematicModel.load(ROOT / 'config' / 'robot_true.yaml'),
-                 SimRobotConfig(LIMITS, **kw))
+    r = SimRobot(TRUE, SimRobotConfig(LIMITS, **kw))
     r.update(0.0)
     return r
 

@@ -135,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'sem-calibrate: {bad}', file=sys.stderr)
         return 2
     try:
-        q = load_dataset(a.dataset)
         nominal = KinematicModel.load(a.nominal)
+        q = load_dataset(a.dataset, nominal.names)
         solver = PointLinkSolver(nominal, weighting=a.weighting, free_gains=a.free_gains,
                                  known_length=parse_known_length(a.known_length))
         res = solver.solve(q, folds=a.folds)

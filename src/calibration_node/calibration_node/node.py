@@ -41,7 +41,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState, Range
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -65,16 +64,14 @@ from calibration_node.point_link import (
 )
 from calibration_node.validation import ValidationRun, write_validation
 from sem_core.kinematics import KinematicModel, ModelError
+from sem_core.paths import find_root, repo_path
 from sem_core.processes import ManagedProcess
 from sem_core.transmission import follow_play
-from sem_ros.background import Background, repo_path
-from sem_ros.conversions import stamp_ns
-from sem_ros.graph import find_root
+from sem_ros.background import Background
+from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.params import Parameters, numbers
-from sem_ros.runner import run_node
+from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
-
-JOINTS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 
 
 def _use_depth(on: bool) -> SetParameters.Request:
@@ -134,14 +131,6 @@ class CalibrationNode(Node):
                   read_only=True)
         p.declare('depth_age', 3.0, 'a servo frame\'s depth error counts only when an '
                   'autofocus/depth this recent exists [s]', lo=0.01, hi=60.0)
-        p.declare('backlash', [0.0] * 6, 'play between each drive (its encoder) and its axis '
-                  '[m, rad]: the axes\' true positions are estimated from joint_states by this '
-                  'dead band for the records, and the open-loop runs lead by half of it',
-                  validate=numbers(6, 'non-negative'))
-        p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera frame '
-                  'in the robot base frame, roll-pitch-yaw [rad] (as the visual servo\'s): the '
-                  'residual centring error is removed from the recorded joints through it',
-                  validate=numbers(3))
         p.declare('use_autofocus', True, 'acquisition: autofocus tracking holds the depth')
         p.declare('settle_depths', 20, 'autofocus depths to wait for after tracking starts, '
                   'before the reference depth is taken', lo=1, hi=10000)
@@ -157,7 +146,12 @@ class CalibrationNode(Node):
                   lo=1.0, hi=3600.0)
         p.declare('step_timeout', 60.0, 'a step of a job (service answer, re-centring, '
                   'first depth) that takes longer fails the job [s]', lo=1.0, hi=3600.0)
-        p.declare('nominal_model', 'config/robot_nominal.yaml', 'nominal kinematic model')
+        p.declare('nominal_model', 'config/robot_nominal.yaml', 'the nominal robot model: its '
+                  'chain and joint names, its drives\' play (backlash: the axes\' true '
+                  'positions are estimated from joint_states by this dead band for the records, '
+                  'and the open-loop runs lead by half of it) and base_camera_rpy (the camera '
+                  'in the robot base: the residual centring error is removed from the recorded '
+                  'joints through it)', read_only=True)
         p.declare('dataset_file', 'runs/point_link.csv', 'point-link data set (CSV j1..j6): '
                   'written by acquire, read by solve')
         p.declare('model_file', 'runs/robot_calibrated.yaml', 'calibrated model written by '
@@ -173,6 +167,12 @@ class CalibrationNode(Node):
         p.declare('known_length', '', 'solve: NAME=VALUE, a length parameter of the model '
                   'known from elsewhere [m] (e.g. tool.y=-6.3e-3), kept at that value; it '
                   'fixes the scale when the gains are free (empty: none)')
+        try:
+            self.nominal = KinematicModel.load(repo_path(p['nominal_model']))
+            self.R_base_cam = self.nominal.R_base_cam()
+        except ModelError as exc:
+            raise StartupError(f'nominal_model {p["nominal_model"]}: {exc}') from None
+        self.joint_names = self.nominal.names
         self.status = StatusPublisher(self, 'calibration/status')
         self.create_service(Trigger, 'calibration/solve', self._on_solve)
         self.create_service(Trigger, 'calibration/acquire', self._on_acquire)
@@ -241,18 +241,15 @@ class CalibrationNode(Node):
 
     def _joints(self, msg: JointState) -> None:
         try:
-            pos = dict(zip(msg.name, msg.position, strict=True))
-            q = np.array([pos[n] for n in JOINTS], dtype=float)
-        except (KeyError, ValueError):
-            self.get_logger().error(f'joint_states without {JOINTS}: ignored',
-                                    throttle_duration_sec=5.0)
+            q, _ = joint_vectors(msg, self.joint_names)
+        except JointStateError as exc:
+            self.get_logger().error(f'ignoring {exc}', throttle_duration_sec=5.0)
             return
-        if np.all(np.isfinite(q)):
-            self.q = q
-            self.stage = q.copy() if self.stage is None else \
-                follow_play(self.stage, q, self.params['backlash'])
-            if self.run is not None:
-                self.run.joints(q)
+        self.q = q
+        self.stage = q.copy() if self.stage is None else \
+            follow_play(self.stage, q, self.nominal.play)
+        if self.run is not None:
+            self.run.joints(q)
 
     def _sem_state(self, msg: JointState) -> None:
         s = dict(zip(msg.name, msg.position, strict=False))
@@ -288,9 +285,10 @@ class CalibrationNode(Node):
         if self.collected is None:               # not collecting (or our own, from robot)
             return
         pos = dict(zip(msg.name, msg.position, strict=False))   # a short list: NaN below
-        q = np.array([pos.get(n, math.nan) for n in JOINTS], dtype=float)
+        q = np.array([pos.get(n, math.nan) for n in self.joint_names], dtype=float)
         if not np.all(np.isfinite(q)):
-            self.get_logger().error(f'calibration/configuration without finite {JOINTS}: '
+            self.get_logger().error(f'calibration/configuration without finite '
+                                    f'{self.joint_names}: '
                                     f'ignored (names {list(msg.name)})')
             return
         self.collected.append(q)
@@ -366,10 +364,6 @@ class CalibrationNode(Node):
     def _on_acquire(self, request, response):
         if self._busy(response):
             return response
-        try:
-            self._nominal()
-        except ModelError as exc:
-            return self._refuse(response, 'acquire', str(exc))
         n = self.params['n_configurations']
         if self.params['acquire_from'] == 'topic' or self.q is not None:
             # the status counts this acquisition from its start, not the last job's figures
@@ -397,7 +391,7 @@ class CalibrationNode(Node):
                                     'run /calibration/solve first (or set model_file)')
             models = [('calibrated', KinematicModel.load(path))]
             if self.params['validate_nominal']:
-                models.append(('nominal', self._nominal()))
+                models.append(('nominal', self.nominal))
         except ModelError as exc:
             return self._refuse(response, 'validate', str(exc))
         return self._launch(response, 'validating', self._validate_job(models),
@@ -408,8 +402,8 @@ class CalibrationNode(Node):
             return response
         p = self.params
         try:
-            q = load_dataset(repo_path(p['dataset_file']))
-            solver = PointLinkSolver(self._nominal(), weighting=p['weighting'],
+            q = load_dataset(repo_path(p['dataset_file']), self.joint_names)
+            solver = PointLinkSolver(self.nominal, weighting=p['weighting'],
                                      free_gains=p['free_gains'],
                                      known_length=parse_known_length(p['known_length']))
         except (DatasetError, ModelError, ValueError, OSError) as exc:
@@ -434,9 +428,6 @@ class CalibrationNode(Node):
         response.message = f'{what} cancelled' if what else 'nothing to cancel'
         self.get_logger().info(response.message)
         return response
-
-    def _nominal(self) -> KinematicModel:
-        return KinematicModel.load(repo_path(self.params['nominal_model']))
 
     # -- jobs ------------------------------------------------------------------------------
 
@@ -540,7 +531,7 @@ class CalibrationNode(Node):
         zero): stamped now, one that arrived 0.5 simulated s late (real-time factor 4, a loaded
         machine) was squeezed into its first segment, the stages fell behind the revolute
         joints at their velocity limit and the TCP left its point by 26 µm."""
-        msg = JointTrajectory(joint_names=JOINTS)
+        msg = JointTrajectory(joint_names=self.joint_names)
         for t, q in points:
             pt = JointTrajectoryPoint(positions=[float(v) for v in q])
             pt.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))
@@ -644,8 +635,7 @@ class CalibrationNode(Node):
         re-centring (the acquisition's moves with ``model``, no refinement), the object held."""
         s = self._settings()
         s.refine_after, s.max_leg_refined, s.speed, s.speed_refined = 10 ** 9, leg, speed, speed
-        R = Rotation.from_euler('xyz', self.params['base_camera_rpy']).as_matrix()
-        move = PointLinkAcquisition(model, s, self.q, R, design=np.array([theta]))
+        move = PointLinkAcquisition(model, s, self.q, self.R_base_cam, design=np.array([theta]))
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
         self.acq = move
         try:
@@ -677,7 +667,7 @@ class CalibrationNode(Node):
             while len(self.collected) < n:
                 if len(self.collected) > seen:
                     seen, t_last = len(self.collected), time.monotonic()
-                    save_dataset(out, np.array(self.collected))
+                    save_dataset(out, np.array(self.collected), self.joint_names)
                     self.values['configurations_done'] = seen
                     self.get_logger().info(f'configuration {seen} of {n} received')
                 elif time.monotonic() - t_last > timeout:
@@ -690,7 +680,7 @@ class CalibrationNode(Node):
             return f'acquired: {n} of {n} configurations from calibration/configuration'
         finally:
             if self.collected:
-                save_dataset(out, np.array(self.collected[:n]))
+                save_dataset(out, np.array(self.collected[:n]), self.joint_names)
                 self.values['configurations_done'] = min(len(self.collected), n)
             self.collected = None
 
@@ -707,11 +697,10 @@ class CalibrationNode(Node):
                 while time.monotonic() < t_rec:
                     yield
             yield from self._prepare(p['set_reference'])
-            R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
             s = self._settings()
             if p['hold_depth'] and self.fit_ref is not None:
                 s.hold_depth = yield from self._servo_drives_depth()
-            acq = PointLinkAcquisition(self._nominal(), s, self.q, R)
+            acq = PointLinkAcquisition(self.nominal, s, self.q, self.R_base_cam)
             self.acq = acq
             self.acquisition_start = self.q.copy()
             self.values.update(configurations_total=acq.total, configurations_done=0,
@@ -739,8 +728,9 @@ class CalibrationNode(Node):
                 elif action.kind == 'depth_axis':
                     yield from self._servo_depth(action.value)
                 elif action.kind == 'recorded':
-                    save_dataset(out, np.array(acq.recorded))
-                    msg = JointState(name=JOINTS, position=[float(v) for v in action.value])
+                    save_dataset(out, np.array(acq.recorded), self.joint_names)
+                    msg = JointState(name=self.joint_names,
+                                     position=[float(v) for v in action.value])
                     msg.header.stamp = self.get_clock().now().to_msg()
                     self.pub_config.publish(msg)
                     e = acq.convergence_residual * 1e6
@@ -767,7 +757,7 @@ class CalibrationNode(Node):
                     self.cli_servo_params.service_is_ready():     # fire and forget
                 self.cli_servo_params.call_async(_use_depth(True))
             if acq is not None and acq.recorded:
-                save_dataset(out, np.array(acq.recorded))
+                save_dataset(out, np.array(acq.recorded), self.joint_names)
                 self.values.update(configurations_done=len(acq.recorded),
                                    skipped=len(acq.skipped))
             self._hold()
@@ -801,7 +791,7 @@ class CalibrationNode(Node):
                                           'autofocus tracking off')
                 q0 = yield from self._take_up_play(model)
                 traj = compensate_backlash(sinusoid_trajectory(
-                    model, q0, p['ranges'], p['validate_period']), p['backlash'])
+                    model, q0, p['ranges'], p['validate_period']), self.nominal.play)
                 run = ValidationRun(name, self._now())
                 self.run = run
                 self._send_trajectory(traj)
@@ -844,10 +834,10 @@ class CalibrationNode(Node):
         where the stages really are, not from the dead-band estimate (``self.stage``), which
         is off when joint_states missed the drives' last reversals; returns that start."""
         p = self.params
-        if not np.any(np.asarray(p['backlash']) > 0):
+        if not np.any(self.nominal.play > 0):
             return self.stage.copy()
         plan = sinusoid_trajectory(model, self.stage.copy(), p['ranges'], p['validate_period'])
-        take, q0 = take_up_play(self.q, plan, p['backlash'])
+        take, q0 = take_up_play(self.q, plan, self.nominal.play)
         self._send_trajectory([(1.0, take)])
         yield from self._wait(lambda: np.max(np.abs(self.q - take)[:3]) < 20e-9,
                               'the stages\' play taken up before the open-loop run',

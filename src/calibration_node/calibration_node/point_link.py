@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,7 +54,6 @@ SIM_BEAM = (1.0, 0.0, 0.0)
 # The paper's rotation ranges: j4 = ry 6°, j5 = rz 7.5°, j6 = rx 75° (peak to peak).
 PAPER_RANGES = np.radians([6.0, 7.5, 75.0])
 
-JOINT_COLUMNS = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 # fewer identifiable parameters than this and the data set does not describe the robot: 30
 # identical rows leave 3, all-zero rows 2 (a rotation seen at one angle only); a data set over
 # the paper's ranges has 15
@@ -70,8 +70,9 @@ class DatasetError(ValueError):
     """A data set that cannot be used; the message says why."""
 
 
-def load_dataset(path: str | Path) -> np.ndarray:
-    """(N, 6) joint positions from the CSV of INTERFACES.md (header j1..j6, SI units)."""
+def load_dataset(path: str | Path, names: Sequence[str]) -> np.ndarray:
+    """(N, len(names)) joint positions from the CSV of INTERFACES.md (a header naming the
+    robot model's joints ``names``, SI units; other columns are ignored)."""
     path = Path(path)
     try:
         lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
@@ -80,11 +81,11 @@ def load_dataset(path: str | Path) -> np.ndarray:
     if not lines:
         raise DatasetError(f'{path}: empty file')
     header = [h.strip() for h in lines[0].split(',')]
-    missing = [c for c in JOINT_COLUMNS if c not in header]
+    missing = [c for c in names if c not in header]
     if missing:
         raise DatasetError(f'{path}: missing column(s) {", ".join(missing)} (header: '
                            f'{",".join(header)})')
-    idx = [header.index(c) for c in JOINT_COLUMNS]
+    idx = [header.index(c) for c in names]
     rows = []
     for n, ln in enumerate(lines[1:], start=2):
         cells = ln.split(',')
@@ -95,13 +96,15 @@ def load_dataset(path: str | Path) -> np.ndarray:
         if not all(math.isfinite(v) for v in vals):
             raise DatasetError(f'{path}:{n}: non-finite value in {ln!r}')
         rows.append(vals)
-    return np.array(rows, dtype=float).reshape(-1, 6)
+    return np.array(rows, dtype=float).reshape(-1, len(idx))
 
 
-def save_dataset(path: str | Path, q: np.ndarray, extra: dict[str, np.ndarray] | None = None):
-    """Write configurations (and optional extra columns) as the INTERFACES.md CSV."""
+def save_dataset(path: str | Path, q: np.ndarray, names: Sequence[str],
+                 extra: dict[str, np.ndarray] | None = None) -> None:
+    """Write configurations (columns: the model's joint ``names``, then optional extra
+    columns) as the INTERFACES.md CSV."""
     q = np.asarray(q, dtype=float)
-    cols = list(JOINT_COLUMNS) + list(extra or {})
+    cols = list(names) + list(extra or {})
     data = np.column_stack([q] + [np.asarray(v, dtype=float) for v in (extra or {}).values()])
     lines = [','.join(cols)] + [','.join(repr(float(v)) for v in row) for row in data]
     Path(path).write_text('\n'.join(lines) + '\n')

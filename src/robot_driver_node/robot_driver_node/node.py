@@ -45,9 +45,9 @@ from robot_driver_node.commands import (
     play_step,
 )
 from sem_core.kinematics import KinematicModel, ModelError
+from sem_core.paths import find_root
 from sem_core.transforms import quat_from_matrix
 from sem_ros.conversions import stamp_ns, to_stamp
-from sem_ros.graph import find_root
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import SideExecutor, StartupError, run_node
@@ -55,7 +55,6 @@ from sem_ros.status import StatusPublisher
 
 _NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kind: its text
 
-NAMES = ['j1', 'j2', 'j3', 'j4', 'j5', 'j6']
 # ROS seconds between two ticks beyond which the clock jumped (the first /clock after start-up
 # under use_sim_time) and the time between is not integrated. A shorter gap is a stall of this
 # process and is caught up step by step: skipped (at 1 s, gaps of 1.0-1.9 s were seen at
@@ -83,7 +82,8 @@ class RobotDriverNode(Node):
         backend = p.declare('backend', 'sim', 'robot backend', choices=backend_names(),
                             read_only=True)
         model_file = p.declare('sim_model', '', 'kinematic model the simulated robot really '
-                               'has (default: config/robot_true.yaml)', read_only=True)
+                               'has, with its joint names and its drives\' play (backlash) '
+                               '(default: config/robot_true.yaml)', read_only=True)
         lower = p.declare('position_min', [-6e-3] * 3 + [-10 * DEG] * 2 + [-math.pi],
                           'lower strokes [m, rad]', read_only=True, validate=_six())
         upper = p.declare('position_max', [6e-3] * 3 + [10 * DEG] * 2 + [math.pi],
@@ -97,9 +97,6 @@ class RobotDriverNode(Node):
                          validate=_six(True))
         tau = p.declare('time_constant', 5e-3, 'first-order response of the axes [s]',
                         lo=0.0, hi=1.0, read_only=True)
-        backlash = p.declare('backlash', [2e-6] * 3 + [0.0] * 3,
-                             'play between drive and axis [m, rad]', read_only=True,
-                             validate=_six(True))
         res = p.declare('encoder_resolution', [1e-9] * 3 + [1e-6] * 3,
                         'encoder quantum [m, rad]', read_only=True, validate=_six(True))
         noise = p.declare('encoder_noise', [1e-9] * 3 + [1e-6] * 3,
@@ -124,21 +121,22 @@ class RobotDriverNode(Node):
                   >= self.limits.upper[~self.limits.continuous]):
             raise StartupError('position_min must be below position_max for every joint')
         try:
-            check_positions(initial, NAMES, self.limits, 'initial_positions')
-        except CommandError as exc:
-            raise StartupError(str(exc)) from None
-        try:
             if backend == 'sim':
                 self.model = KinematicModel.load(model_file or root / 'config' / 'robot_true.yaml')
-                config = SimRobotConfig(self.limits, tau, np.array(backlash), np.array(res),
+                if self.model.nq != 6:
+                    raise StartupError(f'sim_model has {self.model.nq} joints; the driver '
+                                       'drives six')
+                check_positions(initial, self.model.names, self.limits, 'initial_positions')
+                config = SimRobotConfig(self.limits, tau, None, np.array(res),
                                         np.array(noise), np.array(initial), seed)
                 self.backend = create_backend('sim', model=self.model, config=config)
             else:
                 self.model = None
                 self.backend = create_backend(backend)
-        except (ModelError, RobotError) as exc:
+        except (ModelError, RobotError, CommandError) as exc:
             raise StartupError(str(exc)) from None
         self.caps = self.backend.capabilities()
+        self.names = list(self.caps.joints)      # the model's (the backend's) joint names
 
         self.pub_joints = self.create_publisher(JointState, 'joint_states', 50)
         self.pub_true = self.create_publisher(JointState, 'sim/joint_states', 50) \
@@ -237,7 +235,7 @@ class RobotDriverNode(Node):
         def apply(v):
             self.backend.set_velocity(v)
             self.mode, self.traj, self.t_velocity = 'velocity', None, self._now()
-        self._apply(received, lambda: check_velocities(msg.data, NAMES, self.limits), apply,
+        self._apply(received, lambda: check_velocities(msg.data, self.names, self.limits), apply,
                     'a velocity command')
 
     def _on_position(self, msg: Float64MultiArray) -> None:
@@ -248,7 +246,7 @@ class RobotDriverNode(Node):
         def apply(q):
             self.backend.move_absolute(q)
             self.mode, self.traj = 'position', None
-        self._apply(received, lambda: check_positions(msg.data, NAMES, self.limits), apply,
+        self._apply(received, lambda: check_positions(msg.data, self.names, self.limits), apply,
                     'a position command')
 
     def _on_trajectory(self, raw: bytes) -> None:
@@ -277,7 +275,7 @@ class RobotDriverNode(Node):
         def check():
             points = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
                        list(pt.positions), list(pt.velocities)) for pt in msg.points]
-            return Trajectory.from_points(start, msg.joint_names, NAMES, points, self.limits,
+            return Trajectory.from_points(start, msg.joint_names, self.names, points, self.limits,
                                           q_now, now)
 
         def apply(traj):
@@ -345,13 +343,13 @@ class RobotDriverNode(Node):
     def _publish(self, t: float) -> None:
         stamp = to_stamp(int(round(t * 1e9)))
         q, v = self.backend.read()
-        msg = JointState(name=NAMES, position=list(q), velocity=list(v))
+        msg = JointState(name=self.names, position=list(q), velocity=list(v))
         msg.header.stamp = stamp
         self.pub_joints.publish(msg)
         if self.pub_true is None:
             return
         qt = self.backend.true_positions()
-        true = JointState(name=NAMES, position=list(qt))
+        true = JointState(name=self.names, position=list(qt))
         true.header.stamp = stamp
         self.pub_true.publish(true)
         pose = self.model.tcp_pose(qt)

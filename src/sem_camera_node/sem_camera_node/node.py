@@ -29,9 +29,9 @@ from sem_camera_node.backends import BackendError, backend_names, create_backend
 from sem_camera_node.backends.sim import SimClock, SimSettings
 from sem_camera_node.scene import SceneError, scene_names
 from sem_core.optics import SCREEN_WIDTH, FocusStepScale
+from sem_core.paths import find_root
 from sem_core.transforms import Pose
 from sem_ros.conversions import image_msg, stamp_ns
-from sem_ros.graph import find_root
 from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher

@@ -24,6 +24,7 @@ import numpy.typing as npt
 import pinocchio as pin
 import yaml
 
+from sem_core.transforms import rot_x, rot_y, rot_z, rpy_matrix
 from sem_core.yamlfile import write_yaml
 
 __all__ = ['JointParams', 'KinematicModel', 'ModelError', 'kk_transform']
@@ -35,26 +36,11 @@ class ModelError(ValueError):
     """A model file or model data that cannot be used; the message says where."""
 
 
-def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def kk_transform(beta: float, alpha: float, d: float, theta: float, r: float) -> pin.SE3:
     """rot(y, β) · rot(x, α) · trans(x, d) · rot(z, θ) · trans(z, r) as an SE3."""
-    R1 = _ry(beta) @ _rx(alpha)
+    R1 = rot_y(beta) @ rot_x(alpha)
     p = R1 @ np.array([d, 0.0, 0.0])
-    R = R1 @ _rz(theta)
+    R = R1 @ rot_z(theta)
     return pin.SE3(R, p + R @ np.array([0.0, 0.0, r]))
 
 
@@ -75,14 +61,36 @@ class JointParams:
 
 @dataclass
 class KinematicModel:
+    """The robot as a file describes it: the chain and its TCP, and the two facts about the
+    robot that every node needs with it (one source for each): ``backlash``, the play between
+    each drive (its encoder) and its axis [m or rad per joint; zeros when not given], and
+    ``base_camera_rpy``, the rotation of the camera (SEM image) frame in the robot base
+    (roll, pitch, yaw [rad], R = Rz·Ry·Rx; None when the file does not say). Joint names are
+    the chain's."""
+
     joints: list[JointParams]
     tool: np.ndarray                          # TCP in the last joint frame [m]
     extra: dict = field(default_factory=dict)  # e.g. the calibration section of a file
+    backlash: np.ndarray | None = None
+    base_camera_rpy: np.ndarray | None = None
 
     def __post_init__(self):
         self.tool = np.asarray(self.tool, dtype=float)
         if self.tool.shape != (3,) or not np.all(np.isfinite(self.tool)):
             raise ModelError(f'tool must be 3 finite numbers, got {self.tool!r}')
+        play = np.zeros(len(self.joints)) if self.backlash is None else \
+            np.asarray(self.backlash, dtype=float)
+        if play.shape != (len(self.joints),) or not np.all(np.isfinite(play)) or \
+                np.any(play < 0):
+            raise ModelError(f'backlash must be {len(self.joints)} finite numbers >= 0, got '
+                             f'{self.backlash!r}')
+        self.backlash = play
+        if self.base_camera_rpy is not None:
+            rpy = np.asarray(self.base_camera_rpy, dtype=float)
+            if rpy.shape != (3,) or not np.all(np.isfinite(rpy)):
+                raise ModelError(f'base_camera_rpy must be 3 finite angles [rad], got '
+                                 f'{self.base_camera_rpy!r}')
+            self.base_camera_rpy = rpy
         for j in self.joints:
             if j.type not in ('prismatic', 'revolute'):
                 raise ModelError(f'joint {j.name}: type must be prismatic or revolute')
@@ -123,7 +131,22 @@ class KinematicModel:
     def with_params(self, joints: Sequence[JointParams] | None = None,
                     tool: npt.ArrayLike | None = None) -> KinematicModel:
         return KinematicModel(list(joints if joints is not None else self.joints),
-                              np.array(tool if tool is not None else self.tool), dict(self.extra))
+                              np.array(tool if tool is not None else self.tool), dict(self.extra),
+                              self.backlash, self.base_camera_rpy)
+
+    @property
+    def play(self) -> np.ndarray:
+        """``backlash`` as an array (zeros when the file gave none)."""
+        assert self.backlash is not None              # __post_init__ sets it
+        return self.backlash
+
+    def R_base_cam(self) -> np.ndarray:
+        """The camera frame's rotation in the robot base (from ``base_camera_rpy``)."""
+        if self.base_camera_rpy is None:
+            raise ModelError('the model file does not say how the camera sits in the robot '
+                             'base (base_camera_rpy)')
+        r, p, y = (float(v) for v in self.base_camera_rpy)
+        return rpy_matrix(r, p, y)
 
     def with_gains(self, gains: npt.ArrayLike) -> KinematicModel:
         """The same model with these joint gains (one per joint)."""
@@ -221,8 +244,10 @@ class KinematicModel:
             joints.append(JointParams(str(jd['name']), str(jd['type']),
                                       **{p: float(jd[p]) for p in PARAMS},
                                       gain=float(jd.get('gain', 1.0))))
-        extra = {k: v for k, v in doc.items() if k not in ('joints', 'tool')}
-        return KinematicModel(joints, np.array(doc['tool'], dtype=float), extra)
+        extra = {k: v for k, v in doc.items()
+                 if k not in ('joints', 'tool', 'backlash', 'base_camera_rpy')}
+        return KinematicModel(joints, np.array(doc['tool'], dtype=float), extra,
+                              doc.get('backlash'), doc.get('base_camera_rpy'))
 
     def to_dict(self) -> dict:
         doc = {'joints': [{'name': j.name, 'type': j.type,
@@ -230,6 +255,10 @@ class KinematicModel:
                            **({'gain': float(j.gain)} if j.gain != 1.0 else {})}
                           for j in self.joints],
                'tool': [float(v) for v in self.tool]}
+        if np.any(self.play > 0):
+            doc['backlash'] = [float(v) for v in self.play]
+        if self.base_camera_rpy is not None:
+            doc['base_camera_rpy'] = [float(v) for v in self.base_camera_rpy]
         doc.update(self.extra)
         return doc
 

@@ -1,4 +1,4 @@
-"""Work a node must not do in its callbacks (a fit of seconds), and paths of its files.
+"""Work a node must not do in its callbacks (a fit of seconds).
 
 ``Background`` runs one job at a time in a worker thread; the node polls it from a timer and
 gets the result or the exception there, so that frames, joints and services keep being served
@@ -9,18 +9,11 @@ working directory.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
-__all__ = ['Background', 'repo_path']
-
-
-def repo_path(value: str | os.PathLike) -> Path:
-    p = Path(value)
-    return p if p.is_absolute() else Path(os.environ.get('SEM_ROOT', Path.cwd())) / p
+__all__ = ['Background']
 
 
 class Background:

@@ -10,7 +10,35 @@ from sensor_msgs.msg import Image
 
 from sem_core.image import ImageError, array_to_fields, image_to_array
 
-__all__ = ['ImageError', 'image_msg', 'image_to_array', 'message_type', 'stamp_ns', 'to_stamp']
+__all__ = ['ImageError', 'JointStateError', 'image_msg', 'image_to_array', 'joint_vectors',
+           'message_type', 'stamp_ns', 'to_stamp']
+
+
+class JointStateError(ValueError):
+    """A sensor_msgs/JointState that does not give the joints asked for; says why."""
+
+
+def joint_vectors(msg, names) -> tuple[np.ndarray, np.ndarray | None]:
+    """(positions, velocities or None) of the joints ``names``, in that order, read by name
+    from a sensor_msgs/JointState (the one way every node reads /joint_states). Raises
+    JointStateError when a name is missing, the lists disagree in length or a position is
+    not finite; velocities are None unless given for every joint and finite."""
+    got = list(msg.name)
+    if len(got) != len(msg.position):
+        raise JointStateError(f'joint_states with {len(got)} names and {len(msg.position)} '
+                              'positions')
+    missing = [n for n in names if n not in got]
+    if missing:
+        raise JointStateError(f'joint_states without {", ".join(missing)} (names {got})')
+    idx = [got.index(n) for n in names]
+    q = np.array([msg.position[i] for i in idx], dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise JointStateError(f'joint_states with non-finite positions {q.tolist()}')
+    qd = None
+    if len(msg.velocity) == len(got):
+        v = np.array([msg.velocity[i] for i in idx], dtype=float)
+        qd = v if np.all(np.isfinite(v)) else None
+    return q, qd
 
 
 def image_msg(arr: np.ndarray, encoding: str, stamp: Time, frame_id: str) -> Image:

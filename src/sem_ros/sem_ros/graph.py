@@ -24,24 +24,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from sem_core.domain import reserve_domain_id
+from sem_core.paths import find_root
 from sem_core.processes import ManagedProcess, ProcessGroup, StopResult
 
-__all__ = ['Graph', 'GraphProbe', 'Inbox', 'WaitTimeout', 'find_root', 'graph_env']
+__all__ = ['Graph', 'GraphProbe', 'Inbox', 'WaitTimeout', 'graph_env']
 
 
 class WaitTimeout(AssertionError):
     """What was waited for did not happen in time (an AssertionError, for pytest)."""
-
-
-def find_root() -> Path:
-    """The repository root: $SEM_ROOT, else the first parent holding scripts/run_node.sh."""
-    if os.environ.get('SEM_ROOT'):
-        return Path(os.environ['SEM_ROOT']).resolve()
-    for start in (Path.cwd(), Path(__file__).resolve()):
-        for d in (start, *start.parents):
-            if (d / 'scripts' / 'run_node.sh').is_file():
-                return d
-    raise FileNotFoundError('cannot find the repository (scripts/run_node.sh); set SEM_ROOT')
 
 
 def graph_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str, str]:

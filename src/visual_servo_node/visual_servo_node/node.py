@@ -25,14 +25,14 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image, JointState, Range
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from sem_core.kinematics import KinematicModel, ModelError
-from sem_ros.background import Background, repo_path
-from sem_ros.conversions import stamp_ns
+from sem_core.paths import repo_path
+from sem_ros.background import Background
+from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters, numbers
@@ -95,10 +95,6 @@ class VisualServoNode(Node):
                   lo=0.5, hi=1.0)
         p.declare('rls_p0', 1e12, 'ibvs_uncalibrated: initial RLS covariance [1/m²]',
                   lo=1.0, hi=1e20)
-        p.declare('backlash', [0.0] * 6, 'play between each drive (its encoder) and its axis '
-                  '[m, rad]: every mode takes it up when its motion reverses (play_crossing), '
-                  'and the Jacobian estimate of ibvs_uncalibrated follows the axes behind it',
-                  validate=numbers(6, 'non-negative'))
         p.declare('play_crossing', 1.5, 'the play is crossed within this time (at least three '
                   'command periods of `rate`) once the wanted motion of an axis has reversed for '
                   '8 frames [s] (0: not compensated)', lo=0.0, hi=10.0, read_only=True)
@@ -126,10 +122,11 @@ class VisualServoNode(Node):
         p.declare('converge_frames', 5, 'for this many frames', lo=1, hi=1000)
         p.declare('stale_periods', 2.0, 'a frame older than this many frame periods is never '
                   'used', lo=1.0, hi=20.0)
-        p.declare('model_file', 'config/robot_nominal.yaml', 'kinematic model (nominal)',
-                  read_only=True)
-        p.declare('base_camera_rpy', [0.0, -math.pi / 2, 0.0], 'rotation of the camera (1) '
-                  'frame in the robot base frame, roll-pitch-yaw [rad]', validate=numbers(3))
+        p.declare('model_file', 'config/robot_nominal.yaml', 'the robot model (nominal or '
+                  'calibrated): its chain and joint names, its drives\' play (backlash: every '
+                  'mode takes it up when its motion reverses, and the Jacobian estimate of '
+                  'ibvs_uncalibrated follows the axes behind it) and base_camera_rpy (camera 1 '
+                  'in the robot base)', read_only=True)
         p.declare('stereo_cameras', ['cam1', 'cam2'], 'pbvs_stereo: camera namespaces',
                   read_only=True)
         p.declare('stereo_file', 'runs/stereo_calibration.yaml', 'pbvs_stereo: camera-to-world '
@@ -217,7 +214,7 @@ class VisualServoNode(Node):
         # simulated time, a crossing of one send period made 7 of 18 configurations of the
         # calibration test oscillate and time out).
         crossing = p['play_crossing'] and max(p['play_crossing'], 3.0 / p['rate'])
-        self.play = PlayCrossing(p['backlash'], crossing)
+        self.play = PlayCrossing(self.model.play, crossing)
         self.job_sent = -math.inf
         self.frames = 0
         self.create_timer(1.0 / p['rate'], self._tick)
@@ -229,10 +226,13 @@ class VisualServoNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _joints(self, msg: JointState) -> None:
-        if len(msg.position) != 6 or not all(math.isfinite(v) for v in msg.position):
-            self._warn('joints', f'ignoring joint_states with {len(msg.position)} positions '
-                                 '(need 6 finite values)')
+        try:
+            q, qd = joint_vectors(msg, self.model.names)
+        except JointStateError as exc:
+            self._warn('joints', f'ignoring {exc}')
             return
+        if qd is None:
+            qd = np.zeros(len(q))
         t = stamp_ns(msg.header.stamp) * 1e-9
         h = self.joint_history
         if h and t < h[-1][0]:
@@ -241,8 +241,6 @@ class VisualServoNode(Node):
                                      'the last ones')
                 return
             h.clear()                                # time started again (a new sim clock)
-        q = np.array(msg.position, dtype=float)
-        qd = np.array(msg.velocity, dtype=float) if len(msg.velocity) == 6 else np.zeros(6)
         self.joint_history.append((t, q, qd))
         self.play.joints(q, t)
         while self.joint_history and self.joint_history[0][0] < t - JOINT_HISTORY_S:
@@ -548,9 +546,8 @@ class VisualServoNode(Node):
         p = self.params
         mode = self.mode
         if mode == 'center_homography':
-            R = Rotation.from_euler('xyz', p['base_camera_rpy']).as_matrix()
-            return HomographyCentering(self.model, R, p['gain'], p['depth_gain'],
-                                       p['max_step'])
+            return HomographyCentering(self.model, self.model.R_base_cam(), p['gain'],
+                                       p['depth_gain'], p['max_step'])
         if mode == 'pbvs_stereo':
             calib = StereoCalibration.load(repo_path(p['stereo_file']))
             return StereoPbvs(self.model, calib, p['gain'])
@@ -571,8 +568,7 @@ class VisualServoNode(Node):
             J0 = AffineCamera.load(repo_path(p['camera_file'])).J[:, joints]
         rls = None
         if mode == 'ibvs_uncalibrated':
-            rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'],
-                              np.array(p['backlash'], dtype=float)[joints])
+            rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'], self.model.play[joints])
         return OptimalIbvs(J0, joints, Q, L, p['step_unit'], rls)
 
     def _on_enable(self, request, response):

@@ -34,7 +34,7 @@ TRACK_GAIN = 50.0     # 1/s, proportional gain of set-point tracking
 class SimRobotConfig:
     limits: JointLimits
     time_constant: float = 5e-3
-    backlash: np.ndarray = field(default_factory=lambda: np.array([2e-6] * 3 + [0.0] * 3))
+    backlash: np.ndarray | None = None      # None: the model file's (KinematicModel.play)
     encoder_resolution: np.ndarray = field(
         default_factory=lambda: np.array([1e-9] * 3 + [1e-6] * 3))
     encoder_noise: np.ndarray = field(default_factory=lambda: np.array([1e-9] * 3 + [1e-6] * 3))
@@ -47,6 +47,8 @@ class SimRobot(RobotBackend):
         self.model = model
         self.c = config
         self.lim = config.limits
+        self.play = model.play if config.backlash is None else \
+            np.asarray(config.backlash, dtype=float)
         n = model.nq
         self.rng = np.random.default_rng(config.seed)
         self.x = np.array(config.initial, dtype=float)     # drive (encoder side)
@@ -171,4 +173,4 @@ class SimRobot(RobotBackend):
             v_new = np.where(over, 0.0, v_new)
         self.x, self.v = x_new, v_new
         # Backlash: the stage follows the drive with a dead band of the play.
-        self.stage = follow_play(self.stage, self.x, self.c.backlash)
+        self.stage = follow_play(self.stage, self.x, self.play)

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from sem_ros.graph import find_root
+from sem_core.paths import find_root
 
 __all__ = ['EXPERIMENTS', 'ExperimentFailed', 'main', 'write_summary']
 

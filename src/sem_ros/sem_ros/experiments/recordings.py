@@ -105,7 +105,7 @@ def tracking(out: Path, say) -> dict:
                                                   '/joint_states'], name='recorder_tracking')
         n0 = len(truth)
         wait_frames(truth, 8, 'tracking')          # 4 s still: the reference
-        traj = JointTrajectory(joint_names=['j1', 'j2', 'j3', 'j4', 'j5', 'j6'])
+        traj = JointTrajectory(joint_names=list(joints.last.name))   # the driver's names
         path = [(0, 0), (a, 0), (a, a), (0, a), (0, 0)]
         for k, (x, y) in enumerate(path):
             pt = JointTrajectoryPoint(positions=[x, y, 0.0, 0.0, 0.0, 0.0])
