@@ -256,3 +256,75 @@ def test_depth_approach_slows_to_the_edge_of_the_reference_dof_and_never_backs()
             past = [*past[1:], z]
         left = law.target - z
         assert (left > 0) if k == 0 else (abs(left) < 1e-6), left * 1e6
+
+
+def _lagging_plant(control, z0: float, lag: int = 2, period: float = 0.5,
+                   noise: float = 0.2e-6, frames: int = 5000, seed: int = 0):
+    """The depth control closed on a tracker whose fit lags ``lag`` frames of ``period`` s
+    behind the true depth and scatters by ``noise``: (final true depth, frames)."""
+    rng = np.random.default_rng(seed)
+    z, past, t = z0, [z0] * lag, 0.0
+    for k in range(frames):
+        t += period
+        control.depth(past[0] + rng.normal(0.0, noise), t)
+        z += control.speed(t) * period
+        past = [*past[1:], z]
+        if control.done:
+            return z, k + 1
+    raise AssertionError(f'not done in {frames} frames: {control.phase}')
+
+
+def test_depth_control_lands_within_the_tolerance_in_passes_judged_by_the_truth():
+    """DepthControl: from 60 and 150 µm above the target, a fast pass stops DOF/2 short (the
+    moving estimate lags 1 s: 5 µm at full speed), slow ones land the true depth within 1 µm
+    of the near edge of the reference's DOF (0.66 and 0.29 µm short); already within DOF/2
+    the fast pass is skipped; each still estimate is the median of the second 8 fits after a
+    stop."""
+    from autofocus_node.depth_control import DepthControl
+
+    ref, dof = 9.6e-3, 26e-6
+    for start in (60e-6, 150e-6):
+        c = DepthControl(ref, dof)
+        z, _ = _lagging_plant(c, ref - dof / 2 - start)
+        assert c.phase == 'done', c.failure
+        assert abs(z - c.target) < 1.5e-6, (z - c.target) * 1e6       # the truth
+        assert len(c.passes) >= 2 and c.speed(1e9) == 0.0
+        assert c.passes[0][1] < c.target - 1e-6                     # the fast pass stopped short
+    c = DepthControl(ref, dof)
+    z, _ = _lagging_plant(c, c.target - 8e-6)
+    assert c.phase == 'done' and abs(z - c.target) < 1.5e-6
+    assert c.approach is not None and c.approach.max_speed == pytest.approx(1e-6)  # slow only
+
+
+def test_depth_control_holds_on_old_fits_and_fails_when_they_stop():
+    """No new fit for ``stale`` s: speed 0 (nothing moves on old data), then on again when
+    they come back; none for ``silence`` s: failed, saying so; ``timeout``: failed; cancel:
+    failed; non-finite fits are ignored; bad settings refused."""
+    from autofocus_node.depth_control import DepthControl
+
+    c = DepthControl(9.6e-3, 26e-6, stale=1.5, silence=10.0)
+    t = 0.0
+    for _ in range(16):                            # still: the first estimate, 150 µm short
+        t += 0.5
+        c.depth(9.45e-3, t)
+        assert c.speed(t) == 0.0
+    t += 0.5
+    c.depth(9.45e-3, t)
+    assert c.phase == 'lower' and c.speed(t) == 5e-6
+    assert c.speed(t + 1.0) == 5e-6 and c.speed(t + 2.0) == 0.0       # stale: held
+    c.depth(math.nan, t + 2.0)
+    assert c.speed(t + 2.1) == 0.0                                     # NaN is no fit
+    c.depth(9.451e-3, t + 2.5)
+    assert c.speed(t + 2.5) == 5e-6                                    # fresh again: on
+    assert c.speed(t + 13.0) == 0.0 and c.phase == 'failed'
+    assert 'no depth fit for 10.5 s' in c.failure
+    slow = DepthControl(9.6e-3, 26e-6, timeout=5.0)
+    slow.depth(9.45e-3, 0.0)
+    slow.speed(0.0)
+    assert slow.speed(6.0) == 0.0 and slow.phase == 'failed' and 'within 5 s' in slow.failure
+    stop = DepthControl(9.6e-3, 26e-6)
+    stop.cancel()
+    assert stop.done and stop.failure == 'cancelled' and stop.speed(0.0) == 0.0
+    for bad in ({'stale': 0.0}, {'silence': math.inf}, {'settle': 0}, {'dof': -1.0}):
+        with pytest.raises(ValueError):
+            DepthControl(**{'reference_depth': 9.6e-3, 'dof': 26e-6, **bad})
