@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/autofocus.py [--quick]
 
 Runs the node's laws and job (autofocus_node.laws / job / depth) closed on the simulated
-column directly (tests/helpers/focus_sim.py: the same simulator the node talks to, on a
+column directly (``sem_experiments.focus_sim``: the same simulator the node talks to, on a
 virtual clock), with the simulator's truth as the reference, all in one run:
 
 0. compute: each focus measure and the per-frame work of the node at 512²;
@@ -21,7 +21,7 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 7. (with 5) the noise-free sharpness curve of the centred sphere in the experiment's 36-px
    ROI: where it peaks and its largest steps between neighbouring working distances;
 8. (``--only other_sem``) every law on another column written apart from the simulator
-   (tests/helpers/other_sem.py: its own sample, blur law, noise, lens play and WD rounding),
+   (``sem_experiments.other_sem``: its own sample, blur law, noise, lens play and WD rounding),
    20 seeds from ±5 DOF, the laws working on the WD the column reports; beside them the
    paper's servo (α never halved) and search (its best step), the baselines.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
@@ -41,20 +41,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 
 import cv2
 import numpy as np
-from helpers.focus_sim import column, run_law, sweep, track_still
-from helpers.other_sem import OtherColumn
 
-from autofocus_node.depth_control import approach_in_passes
+from autofocus_node.depth_control import DepthControl
 from autofocus_node.job import FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
 from sem_core.image import array_to_fields, image_to_array
 from sem_core.optics import depth_of_field_of_pixel
 from sem_core.transforms import Pose
-from sem_ros.experiments.calibration import sphere_roi
+from sem_experiments.calibration import sphere_roi
+from sem_experiments.focus_sim import column, run_law, sweep, track_still
+from sem_experiments.other_sem import OtherColumn
 
 SIZE, DWELL = 512, 180e-9
-# the depth experiment's ROIs (src/sem_ros/sem_ros/experiments/depth.py)
+# the depth experiment's ROIs (src/sem_experiments/sem_experiments/depth.py)
 PART_ROI, PART_ROI_WIDE, CANT_ROI = [40, 360, 420, 90], [16, 340, 480, 160], [40, 40, 250, 180]
 
 
@@ -229,8 +229,8 @@ class Tracker:
 def depth_run(k: int):
     """One run of the depth control (what experiment.sh depth does over ROS, with its ROIs
     and passes): the model law in an ROI on the part and its edge, tracking still on its top
-    face; the model law on the cantilever, then approach_in_passes on its tracking depth, the
-    robot moving between frames at the speed the approach gives."""
+    face; the model law on the cantilever, then DepthControl (what the depth_control node
+    runs) on its tracking depth, the robot moving between frames at the speed it gives."""
     sem = column('cantilever', 8300.0, seed=k, hysteresis=5e-6)
     home = sem.scene.default_tcp_pose
     part_top = sem.renderer.surface_depth(0.0, 10e-6, {'sem': Pose.identity(), 'tcp': home})
@@ -250,15 +250,16 @@ def depth_run(k: int):
         return f'- run {k + 1}: autofocus on the cantilever {cant.status}'
     tracker = Tracker(sem, ctx, cant.result, CANT_ROI)
 
-    def lower(approach):
-        est, n = tracker.step()[0], 0
-        while not approach.reached(est) and n < 2000:
-            est, period = tracker.step()
-            z[0] += approach.speed(est) * period          # the robot moves
-            n += 1
-        return est
-
-    _, passes = approach_in_passes(part_depth, dof, tracker.still, lower)
+    control = DepthControl(part_depth, dof)
+    t = 0.0
+    while not control.done and tracker.frames < 4000:
+        est, period = tracker.step()
+        t += period
+        control.depth(est, t)
+        z[0] += control.speed(t) * period                  # the robot moves
+    if control.phase != 'done':
+        return f'- run {k + 1}: depth control {control.phase}: {control.failure}'
+    passes = control.passes
     frames = part.frames + tracked.frames + cant.frames + tracker.frames
     tcp = {'sem': Pose.identity(), 'tcp': sem.tcp_pose(0.0)}
     final_top = sem.renderer.surface_depth(home.p[0] - 2e-6, home.p[1], tcp)
@@ -439,7 +440,7 @@ def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
 
 def other_sem(quick: bool) -> None:
     seeds = range(30, 34) if quick else range(30, 50)
-    print('\n### 8. The laws on another column (tests/helpers/other_sem.py), '
+    print('\n### 8. The laws on another column (src/sem_experiments/sem_experiments/other_sem.py), '
           f'{len(seeds)} seeds from ±5 DOF\n')
     dof = None
     rows = {}
@@ -473,14 +474,16 @@ def other_sem(quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
-    parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem'],
+    parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control'],
                         help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    if args.only in ('accuracy', 'other_sem'):
+    if args.only in ('accuracy', 'other_sem', 'depth_control'):
         if args.only == 'accuracy':
             verdict(tables23(args.quick))
+        elif args.only == 'depth_control':
+            depth_control(args.quick)
         else:
             other_sem(args.quick)
         print(f'\n(benchmark took {time.time() - t0:.0f} s)')

@@ -35,10 +35,10 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
+from sem_experiments.ibvs import uv
+from sem_experiments.run_report import header_seconds
+from sem_experiments.steps import call, servo_ready, values
 from sem_ros.conversions import stamp_ns
-from sem_ros.experiments.ibvs import uv
-from sem_ros.experiments.run_report import header_seconds
-from sem_ros.experiments.steps import call, servo_ready, values
 from sem_ros.graph import Graph
 
 ROOT = Path(__file__).resolve().parents[1]

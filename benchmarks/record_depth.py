@@ -32,15 +32,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 
 import numpy as np
 import yaml
-from helpers.focus_sim import column
 
 from autofocus_node.laws import Sample, tracking_peak
 from autofocus_node.sharpness import sharpness
 from sem_core.bag import BagReader, deserialize
 from sem_core.optics import depth_of_field_of_pixel
 from sem_core.transforms import Pose
-from sem_ros.experiments.calibration import camera_settings, sphere_roi
-from sem_ros.experiments.run_report import header_seconds, named
+from sem_experiments.calibration import camera_settings, sphere_roi
+from sem_experiments.focus_sim import column
+from sem_experiments.run_report import header_seconds, named
 
 ROOT = Path(__file__).resolve().parents[1]
 TOPICS = ['/sem/state', '/sim/sem_truth', '/sim/tcp_pose', '/autofocus/depth_fit',

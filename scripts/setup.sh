@@ -16,7 +16,7 @@ STAMP="$VENV/.sem_setup_stamp"
 cd "$ROOT"
 
 PACKAGES=(src/sem_core src/sem_ros src/sem_camera_node src/robot_driver_node
-          src/autofocus_node src/visual_servo_node src/calibration_node)
+          src/autofocus_node src/visual_servo_node src/calibration_node src/sem_experiments)
 EXTRAS=${SEM_SETUP_EXTRAS-fibsem}   # optional extras (requirements-<name>.txt); "" for none
 
 fingerprint() {

@@ -7,16 +7,18 @@ the laws see nothing but the commanded working distance and the image.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.focus_sim import ROOT, column, run_law, sweep, track_still
 
 from autofocus_node.depth import levels
 from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, sharpness
+from sem_experiments.focus_sim import column, run_law, sweep, track_still
 
+ROOT = Path(__file__).resolve().parents[1]
 TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
 START = {'servo': 15.0, 'search': 15.0, 'model': 15.0, 'adam': 1.5}   # DOF from focus
 

@@ -17,8 +17,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from sem_experiments.steps import autofocus_job, job_number, truth_at_wd
 from sem_ros.conversions import image_msg
-from sem_ros.experiments.steps import autofocus_job, job_number, truth_at_wd
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""autofocus_node on a second SEM that speaks the contract (tests/helpers/other_sem.py).
+"""autofocus_node on a second SEM that speaks the contract (``sem_experiments.other_sem``).
 
 That instrument shares no code with sem_camera_node: its own sample, blur law (a disc, 1.3×
 the nominal aperture's), noise, lens play, a WD rounded to 0.5 µm and a linear focus-step map
@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from sem_ros.experiments.steps import autofocus_job, job_number, values
+from sem_experiments.steps import autofocus_job, job_number, values
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,8 +36,8 @@ def start(graph, *sem_args, autofocus=()):
     status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
     state = graph.probe.subscribe('/sem/state', JointState)
     graph.probe.publisher('/sem/working_distance_cmd', Float64)
-    camera = graph.processes.start('other_sem', [str(ROOT / '.venv' / 'bin' / 'python'),
-                                        str(ROOT / 'tests' / 'helpers' / 'other_sem.py'),
+    camera = graph.processes.start('other_sem', [str(ROOT / '.venv' / 'bin' / 'python'), '-m',
+                                        'sem_experiments.other_sem',
                                         '--ros-args', '-p', f'best_focus:={BEST!r}',
                                         '-p', f'working_distance:={BEST + 5 * DOF!r}',
                                         '-p', 'frame_rate:=40.0', *sem_args])

@@ -105,7 +105,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     model's 892.7 µm."""
     from calibration_node.point_link import load_dataset
     from sem_core.bag import BagReader
-    from sem_ros.experiments.calibration import (
+    from sem_experiments.calibration import (
         call,
         global_focus,
         number,
@@ -197,7 +197,7 @@ def test_a_servo_that_dies_during_an_acquisition_ends_it_at_once(graph, tmp_path
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_srvs.srv import SetBool
 
-    from sem_ros.experiments.steps import call
+    from sem_experiments.steps import call
     status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
     joints = graph.probe.publisher('/joint_states', JointState)
     servo_status = graph.probe.publisher('/visual_servo/status', DiagnosticStatus, qos=QoSProfile(

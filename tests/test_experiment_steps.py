@@ -1,4 +1,4 @@
-"""The experiments' shared steps that need no running graph (sem_ros.experiments.steps)."""
+"""The experiments' shared steps that need no running graph (sem_experiments.steps)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import threading
 import pytest
 from sensor_msgs.msg import JointState
 
+from sem_experiments.steps import truth_at_wd
 from sem_ros.conversions import stamp_ns, to_stamp
-from sem_ros.experiments.steps import truth_at_wd
 from sem_ros.graph import Inbox, WaitTimeout
 
 PERIOD_NS = 17_000_000

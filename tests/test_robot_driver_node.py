@@ -312,8 +312,8 @@ def test_ramp_joints_sends_a_lost_command_again(robot, capsys):
     moves the robot there."""
     import threading
 
-    from sem_ros.experiments import ExperimentFailed
-    from sem_ros.experiments.steps import ramp_joints
+    from sem_experiments import ExperimentFailed
+    from sem_experiments.steps import ramp_joints
     graph, _, joints, *_ = robot
     assert graph.probe.call('/robot/enable', SetBool, SetBool.Request(data=False)).success
     q = [2e-5, -1e-5, 0.0, 0.0, 0.0, 0.0]

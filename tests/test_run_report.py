@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sem_core.bag import BagWriter, message_class, serialize
-from sem_ros.experiments.run_report import RunSeries, write_run_plots
+from sem_experiments.run_report import RunSeries, write_run_plots
 
 T = {name: message_class(name) for name in (
     'builtin_interfaces/msg/Time', 'std_msgs/msg/Header', 'rosgraph_msgs/msg/Clock',
@@ -87,7 +87,7 @@ def test_a_bag_without_those_topics_draws_nothing(tmp_path):
 
 
 def test_the_calibration_report_names_each_figure_and_its_target(tmp_path):
-    from sem_ros.experiments.calibration import write_report
+    from sem_experiments.calibration import write_report
 
     write_bag(tmp_path / 'bag')
     summary = {'frames_to_focus': 7, 'configurations_used': 48, 'configurations_requested': 50,

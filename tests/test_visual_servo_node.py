@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from sem_ros.experiments.steps import call as steps_call
-from sem_ros.experiments.steps import ramp_joints
+from sem_experiments.steps import call as steps_call
+from sem_experiments.steps import ramp_joints
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]

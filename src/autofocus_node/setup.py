@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'autofocus_node = autofocus_node.node:main',
+            'depth_control = autofocus_node.depth_control_node:main',
         ],
     },
 )

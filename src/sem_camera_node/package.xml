@@ -20,6 +20,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- optional: backend:=fibsem (requirements-fibsem.txt) -->
+  <exec_depend>python3-fibsem-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

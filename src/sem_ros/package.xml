@@ -6,7 +6,8 @@
   <description>
     ROS 2 glue shared by every node of the SEM micro-robotics graph: the node runner, parameter
     descriptors, status publishing, message conversions, the simulation clock, the rosbag2
-    recorder and player, and the graph runner used by experiments and tests.
+    recorder and player, and the graph runner used by experiments and tests. It imports no node
+    package (the experiments are in sem_experiments, on top of them).
   </description>
   <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
   <license>Apache-2.0</license>
@@ -23,6 +24,7 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

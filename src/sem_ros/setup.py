@@ -14,14 +14,14 @@ setup(
     zip_safe=True,
     maintainer='SEM robotics developers',
     maintainer_email='dev@sem-robotics.invalid',
-    description='ROS 2 glue: node runner, status, clock, rosbag2 recorder and player.',
+    description='ROS 2 glue shared by the nodes: runner, parameters, status, clock, recorder, '
+                'player, graph probe.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'sem_record = sem_ros.recorder:main',
             'sem_replay = sem_ros.player:main',
             'sem_clock = sem_ros.clock:main',
-            'sem_experiment = sem_ros.experiments:main',
         ],
     },
 )

@@ -47,3 +47,14 @@ class Background:
             return tag, f.result(), None
         except Exception as exc:             # the job's failure, reported to the node
             return tag, None, exc
+
+    def wait(self, timeout: float) -> tuple[Any, Any, BaseException | None] | None:
+        """``poll()`` after waiting up to ``timeout`` s for the running job (at a node's
+        shutdown: what must finish before the process ends)."""
+        f = self._future
+        if f is not None:
+            try:
+                f.exception(timeout=timeout)
+            except TimeoutError:
+                return None
+        return self.poll()

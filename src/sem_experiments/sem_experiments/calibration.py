@@ -21,9 +21,9 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from sem_core.bag import BagError
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import run_plot_sections
-from sem_ros.experiments.steps import autofocus_job, call, number, set_params, values, wait_state
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import run_plot_sections
+from sem_experiments.steps import autofocus_job, call, number, set_params, values, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 STAGES = ('focus', 'acquire', 'solve', 'validate')

@@ -24,9 +24,9 @@ from std_msgs.msg import Float64
 
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import named, run_plot_sections
-from sem_ros.experiments.steps import (
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import named, run_plot_sections
+from sem_experiments.steps import (
     autofocus_job,
     number,
     set_params,

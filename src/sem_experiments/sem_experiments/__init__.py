@@ -21,28 +21,28 @@ __all__ = ['EXPERIMENTS', 'ExperimentFailed', 'main', 'write_summary']
 
 # name -> (module, one-line description)
 EXPERIMENTS: dict[str, tuple[str, str]] = {
-    'calibration': ('sem_ros.experiments.calibration',
+    'calibration': ('sem_experiments.calibration',
                     'the point-link calibration paper end to end: autofocus, acquisition of '
                     'N configurations, solve, open-loop validation (main job)'),
-    'autofocus': ('sem_ros.experiments.autofocus',
+    'autofocus': ('sem_experiments.autofocus',
                   'global autofocus on the simulated SEM: servo, model and Adam against the '
                   'iterative search (frames, time, focus error against truth)'),
-    'depth': ('sem_ros.experiments.depth',
+    'depth': ('sem_experiments.depth',
               'depth control from focus: the cantilever lowered onto the micro-part\'s depth of '
               'field, 5 runs from different heights (final-depth spread against truth)'),
-    'ibvs': ('sem_ros.experiments.ibvs',
+    'ibvs': ('sem_experiments.ibvs',
              'image-based visual servoing on the optical microscope: micropositioning from an '
              'offset, then tracking a moving target (uncalibrated, RLS)'),
-    'stereo': ('sem_ros.experiments.stereo',
+    'stereo': ('sem_experiments.stereo',
                'two-camera position-based visual servoing: stereo calibration, then the object '
                'brought back in 3-D'),
-    'topography': ('sem_ros.experiments.topography',
+    'topography': ('sem_experiments.topography',
                    'depth from focus over the frame: step heights of the step sample and the '
                    'inclination of a plane, against the scenes'),
-    'recordings': ('sem_ros.experiments.recordings',
+    'recordings': ('sem_experiments.recordings',
                    'make the small recordings of the replay tests (scripts/make_recordings.sh '
                    'writes them into tests/data/replay)'),
-    'graph': ('sem_ros.experiments.graph_check',
+    'graph': ('sem_experiments.graph_check',
               'start every node and the recorder, record the graph, list what was recorded'),
 }
 

@@ -11,9 +11,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_srvs.srv import SetBool, Trigger
 
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import named
 from sem_ros.conversions import stamp_ns
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import named
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 __all__ = ['autofocus_finished', 'autofocus_job', 'call', 'job_number', 'number',

@@ -3,7 +3,8 @@
 The autofocus paper's execution phase (Sec. III-B.2, Fig. 7): a tip-less cantilever held by
 the robot above a 500 × 10 × 20 µm³ silicon micro-part (scene ``cantilever``, ×8300, 512² at
 180 ns: DOF ≈ 26 µm, the paper's 27.3 µm). Starts ``sem_clock``, ``robot_driver_node``,
-``sem_camera_node`` and ``autofocus_node`` on simulated time, and the recorder. First, with
+``sem_camera_node``, ``autofocus_node`` and ``depth_control`` on simulated time, and the
+recorder. First, with
 the cantilever moved out of the field and the lens where the operator left it on the stage,
 the part's depth: autofocus in an ROI on the part and its edge, then focus tracking on its
 top face, still (the median of 8 tracking fits). Then each of ``--runs`` runs starts the
@@ -11,12 +12,13 @@ cantilever at another height above the part (``--heights``):
 
 1. global autofocus on the whole frame (the initialization phase);
 2. autofocus in the cantilever's ROI, then focus tracking there;
-3. the robot lowers the cantilever along the beam (velocity commands on the z stage) by
-   ``autofocus_node.depth_control`` (``approach_in_passes``, ``DepthApproach``) on
-   ``/autofocus/depth_fit``: at most ``--max-speed``, slowing in proportion to what is left
-   to the near edge of the part's depth of field; stopped DOF/2 short of it (a moving
-   estimate lags), measured still, then lowered at a fifth of the speed until the still
-   estimate is within 1 µm of it.
+3. the ``depth_control`` node (``autofocus_node.depth_control.DepthControl``, in ROS time)
+   lowers the cantilever along the beam on ``/autofocus/depth_fit``: at most
+   ``--max-speed``, slowing in proportion to what is left to the near edge of the part's
+   depth of field; stopped DOF/2 short of it (a moving estimate lags), measured still, then
+   lowered at a fifth of the speed until the still estimate is within 1 µm of it. The
+   experiment sets its ``reference_depth`` (the part's depth) and ``dof``, calls
+   ``/depth_control/approach`` and waits for ``/depth_control/status`` to end.
 
 The ROIs are where an operator would draw them on this layout (the paper finds them by
 template matching). Only the SEM contract and the robot's joints are used to control;
@@ -35,21 +37,23 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState, Range
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
-from autofocus_node.depth_control import DepthApproach, approach_in_passes
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import named, run_plot_sections
-from sem_ros.experiments.steps import (
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import named, run_plot_sections
+from sem_experiments.steps import (
     autofocus_job,
+    call,
+    job_number,
     number,
     ramp_joints,
     set_params,
     start_recorder,
     stop_recorder,
+    values,
+    wait_state,
 )
 from sem_ros.graph import Graph, WaitTimeout
 
@@ -100,10 +104,14 @@ def run(args, out: Path, say) -> dict:
                          '-p', f'magnification:={MAG}', '-p', f'width:={SIZE}',
                          '-p', f'height:={SIZE}', '-p', f'dwell_time:={DWELL}')
         graph.start_node('autofocus_node', *SIM, '-p', 'method:=model')
+        dc = graph.probe.subscribe('/depth_control/status', DiagnosticStatus, latched=True)
+        graph.start_node('depth_control', *SIM, '-p', f'gain:={args.gain}',
+                         '-p', f'max_speed:={args.max_speed}')
         try:
             truth.wait_count(3, timeout=90)
             joints.wait(timeout=30, what='joint states')
             af.wait(timeout=30, what='autofocus status')
+            dc.wait(timeout=30, what='depth control status')
         except WaitTimeout as exc:
             raise ExperimentFailed(f'the graph did not start: {exc}') from None
         top, half_thickness = part_top(graph)
@@ -113,7 +121,8 @@ def run(args, out: Path, say) -> dict:
             f'{dof * 1e6:.1f} µm; the part\'s top face at {top * 1e3:.4f} mm (truth)')
         rec = start_recorder(graph, out / 'bag', [
             '/sem/image', '/sem/state', '/sim/sem_truth', '/joint_states', '/autofocus/status',
-            '/autofocus/depth', '/autofocus/depth_fit', '/velocity_controller/commands'])
+            '/autofocus/depth', '/autofocus/depth_fit', '/velocity_controller/commands',
+            '/depth_control/status'])
         heights = [args.heights[k % len(args.heights)] for k in range(args.runs)]
         # the cantilever out of the field (y: its 20 µm width beyond the 35 µm field's edge)
         ramp_joints(graph, joints, [START_XY[0], -45e-6, -max(heights), 0.0, 0.0, 0.0],
@@ -121,7 +130,7 @@ def run(args, out: Path, say) -> dict:
         part = measure_part(graph, af, fit, top, say)
         for k, h in enumerate(heights):
             runs.append(one_run(graph, k, h, dof, top, half_thickness, part['part_depth_m'],
-                                args, truth, joints, af, fit, say))
+                                args, truth, joints, af, dc, say))
         stop_recorder(rec, 'depth')
     finals = np.array([r['final_top_m'] for r in runs])
     gaps = np.array([r['final_gap_m'] for r in runs])
@@ -184,7 +193,7 @@ def measure_part(graph, af, fit, top: float, say) -> dict:
 
 
 def one_run(graph, k, height, dof, top, half_thickness, part_depth, args, truth, joints, af,
-            fit, say) -> dict:
+            dc, say) -> dict:
     label = f'run {k + 1}'
     n_frames = len(truth)
     ramp_joints(graph, joints, [*START_XY, -height, 0.0, 0.0, 0.0], timeout=120)
@@ -202,19 +211,23 @@ def one_run(graph, k, height, dof, top, half_thickness, part_depth, args, truth,
     c = focus(graph, af, CANT_ROI, f'{label}: autofocus on the cantilever')
     say(f'{label}: the cantilever in focus at {number(c, "working_distance") * 1e3:.4f} mm in '
         f'{int(number(c, "frames"))} frames')
-    graph.probe.wait_for_subscriber('/velocity_controller/commands', timeout=30)
     expected = height / args.max_speed / args.real_time_factor
     t0 = time.monotonic()
     track(graph, True)
-    est, raw = approach_in_passes(
-        part_depth, dof, lambda: still_depth(fit, f'{label}: the cantilever'),
-        lambda approach: lower(graph, fit, approach, expected, label), args.gain,
-        args.max_speed)
-    passes = [{'moving_estimate_m': m, 'still_estimate_m': e} for m, e in raw]
-    for n, (m, e) in enumerate(raw):
-        say(f'{label}, pass {n + 1}: stopped at {m * 1e3:.4f} mm (moving estimate), '
-            f'{e * 1e3:.4f} mm still')
+    set_params(graph, '/depth_control', reference_depth=part_depth, dof=dof)
+    before, n0 = job_number(dc.last), len(dc)
+    say(f'{label}: {call(graph, "/depth_control/approach")}')
+    end = wait_state(dc, lambda m: job_number(m) > before and
+                     (m.message.startswith('done') or m.message.startswith('failed')),
+                     120.0 + 4 * expected, f'{label}: the approach', n0)
     track(graph, False)
+    if not end.message.startswith('done'):
+        raise ExperimentFailed(f'{label}: depth control {end.message}')
+    est = number(end, 'estimate')
+    passes = [{'still_estimate_m': float(e)}
+              for e in values(end).get('pass_estimates', '').split(',') if e]
+    for n, e in enumerate(passes):
+        say(f'{label}, pass {n + 1}: {e["still_estimate_m"] * 1e3:.4f} mm still')
     truth.wait_count(len(truth) + 2, timeout=60)
     final_top = named(truth.last, 'object_depth') - half_thickness
     r = {'run': k + 1, 'start_height_m': top - start_top, 'stop_estimate_m': est,
@@ -238,30 +251,6 @@ def still_depth(fit, what: str, samples: int = 8) -> float:
     except WaitTimeout as exc:
         raise ExperimentFailed(f'{what}: no depth from tracking: {exc}') from None
     return float(np.median([m.range for m in fit.messages[n0 + samples:n0 + 2 * samples]]))
-
-
-def lower(graph: Graph, fit, approach: DepthApproach, expected: float, what: str) -> float:
-    """Velocity commands on the z stage by ``approach`` on each new tracking depth until it
-    is reached; the robot stopped; the last (moving) estimate [m]. A tracking depth older
-    than 1.5 s wall holds the robot (nothing moves on old data)."""
-    seen, last_new, est = len(fit), time.monotonic(), float(fit.last.range)
-    t0 = time.monotonic()
-    limit = 60.0 + 3 * expected
-    try:
-        while not approach.reached(est):
-            if len(fit) > seen:
-                seen, last_new, est = len(fit), time.monotonic(), float(fit.last.range)
-            v = approach.speed(est) if time.monotonic() - last_new < 1.5 else 0.0
-            graph.probe.publish('/velocity_controller/commands',
-                                Float64MultiArray(data=[0.0, 0.0, v, 0.0, 0.0, 0.0]))
-            if time.monotonic() - t0 > limit:
-                raise ExperimentFailed(f'{what}: the target was not reached within '
-                                       f'{limit:.0f} s (estimate {est * 1e3:.4f} mm, target '
-                                       f'{approach.target * 1e3:.4f} mm)')
-            time.sleep(0.1)
-    finally:
-        graph.probe.publish('/velocity_controller/commands', Float64MultiArray(data=[0.0] * 6))
-    return est
 
 
 def write_report(out: Path, s: dict) -> Path:

@@ -15,7 +15,7 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from sem_core.bag import BagReader
-from sem_ros.experiments import ExperimentFailed
+from sem_experiments import ExperimentFailed
 from sem_ros.graph import Graph, WaitTimeout
 
 NODES = {

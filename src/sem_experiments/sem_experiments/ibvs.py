@@ -25,9 +25,9 @@ from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import header_seconds
-from sem_ros.experiments.steps import (
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import header_seconds
+from sem_experiments.steps import (
     call,
     ramp_joints,
     servo_ready,

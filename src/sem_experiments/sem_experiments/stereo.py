@@ -21,10 +21,10 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.ibvs import ok, uv
-from sem_ros.experiments.run_report import header_seconds
-from sem_ros.experiments.steps import (
+from sem_experiments import ExperimentFailed
+from sem_experiments.ibvs import ok, uv
+from sem_experiments.run_report import header_seconds
+from sem_experiments.steps import (
     ramp_joints,
     servo_ready,
     start_recorder,

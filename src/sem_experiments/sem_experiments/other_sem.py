@@ -27,7 +27,7 @@ purpose wherever a real column may:
 Faults on request: ``frozen`` (commands are accepted and ignored), ``flat`` (no texture).
 The hidden best focus is the parameter ``best_focus``: what the tests judge against.
 
-  python tests/helpers/other_sem.py --ros-args -p best_focus:=0.0121 -p working_distance:=...
+  python -m sem_experiments.other_sem --ros-args -p best_focus:=0.0121 -p working_distance:=...
 """
 
 from __future__ import annotations

@@ -23,9 +23,9 @@ from sensor_msgs.msg import Image
 
 from sem_core.bag import BagError
 from sem_core.image import image_to_array
-from sem_ros.experiments import ExperimentFailed
-from sem_ros.experiments.run_report import run_plot_sections
-from sem_ros.experiments.steps import (
+from sem_experiments import ExperimentFailed
+from sem_experiments.run_report import run_plot_sections
+from sem_experiments.steps import (
     autofocus_job,
     number,
     start_recorder,

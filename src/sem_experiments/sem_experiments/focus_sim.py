@@ -1,7 +1,8 @@
 """Run autofocus jobs against the simulated SEM column directly, without ROS.
 
-Used by the autofocus tests and benchmarks/autofocus.py: the same laws and job as the node,
-closed on the same simulator, on a virtual clock (so a run of 60 frames takes a second).
+Used by the autofocus tests and benchmarks/autofocus.py (and so not a test helper): the same
+laws and job as the node, closed on the same simulator, on a virtual clock (so a run of 60
+frames takes a second).
 """
 
 from __future__ import annotations
@@ -10,19 +11,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from autofocus_node.depth import TopographySweep
-from autofocus_node.job import FocusJob
+from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import sharpness
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.optics import depth_of_field
-
-ROOT = Path(__file__).resolve().parents[2]
-
+from sem_core.paths import find_root
 
 
 def column(scene: str, magnification: float, seed: int = 0, scenes_dir: Path | None = None,
            **settings) -> SimBackend:
-    path = (scenes_dir or ROOT / 'config' / 'scenes') / f'{scene}.yaml'
+    path = (scenes_dir or find_root() / 'config' / 'scenes') / f'{scene}.yaml'
     return SimBackend(SimSettings(path, magnification=magnification, seed=seed, **settings),
                       VirtualClock())
 
@@ -55,15 +54,16 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
     ctx = FocusContext(dof, wd_min, wd_max, sem.s.focus_scale)
     job = FocusJob(LAWS[law](ctx, **law_args), ctx, start_wd, sem.clock.now(), timeout)
     t0 = sem.clock.now()
-    cmd = job.begin(Sample(start_wd, sharpness(first.image, measure, roi)))
+    cmd: Command | None = job.begin(Sample(start_wd, sharpness(first.image, measure, roi)))
     acq = first
     while cmd is not None:
         sem.set_working_distance(cmd.wd)
         acq = sem.acquire(size, size, dwell)
         cmd = job.on_sample(Sample(cmd.wd, sharpness(acq.image, measure, roi), cmd.step),
                             sem.clock.now())
+    truth = acq.truth or {}                  # the simulator always gives its truth
     return Run(law, job.status, job.frames, job.result, sem.lens_working_distance(),
-               acq.truth['best_focus_wd'], dof, sem.clock.now() - t0, job.history)
+               truth['best_focus_wd'], dof, sem.clock.now() - t0, job.history)
 
 
 def sweep(sem: SimBackend, lo: float, hi: float, step: float, window=(64, 64), size=512):
@@ -85,7 +85,7 @@ def track_still(sem: SimBackend, frames: int, offset: float = 0.0, pull: float =
     pulled by ``pull`` onto the 20-sample fit (``AdamLaw.recentre``). Returns (the law, the
     best focus, the DOF)."""
     first = sem.acquire(256, 256, 7.5e-6)
-    best = first.truth['best_focus_wd']
+    best = (first.truth or {})['best_focus_wd']
     dof = 4 * first.state.pixel_size * best / sem.s.aperture
     law = AdamLaw(FocusContext(dof, 3e-3, 50e-3, sem.s.focus_scale), converge=False,
                   dither=0.5 * dof, alpha=0.1 * dof)
@@ -93,7 +93,10 @@ def track_still(sem: SimBackend, frames: int, offset: float = 0.0, pull: float =
     for n in range(frames + 1):
         sem.set_working_distance(wd)
         sample = Sample(wd, sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
-        wd = (law.start(sample) if n == 0 else law.update(sample)).wd
+        d = law.start(sample) if n == 0 else law.update(sample)
+        if d.wd is None:                     # tracking never converges: always a next WD
+            raise RuntimeError(f'tracking gave no working distance: {d}')
+        wd = d.wd
         fit = tracking_peak(law.samples, 20, dof) if pull > 0 else None
         if fit is not None:
             law.recentre(fit, pull)

@@ -29,10 +29,10 @@ from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_core.optics import depth_of_field_of_pixel
-from sem_ros.experiments import ExperimentFailed, write_summary
-from sem_ros.experiments import calibration as cal
-from sem_ros.experiments.run_report import named
-from sem_ros.experiments.steps import number, start_recorder, stop_recorder, wait_state
+from sem_experiments import ExperimentFailed, write_summary
+from sem_experiments import calibration as cal
+from sem_experiments.run_report import named
+from sem_experiments.steps import number, start_recorder, stop_recorder, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
 RUNS = ('focus_sweep', 'tracking', 'acquisition')

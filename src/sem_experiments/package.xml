@@ -1,0 +1,40 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>sem_experiments</name>
+  <version>0.2.0</version>
+  <description>
+    The papers' experiments on the simulated graph (scripts/experiment.sh, console script
+    sem_experiment): each starts the nodes it needs, drives them through their topics and
+    services, records a rosbag2 bag and writes a summary and a report. On top of the node
+    packages; no node imports it.
+  </description>
+  <maintainer email="dev@sem-robotics.invalid">SEM robotics developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>sem_core</exec_depend>
+  <exec_depend>sem_ros</exec_depend>
+  <exec_depend>sem_camera_node</exec_depend>
+  <exec_depend>robot_driver_node</exec_depend>
+  <exec_depend>autofocus_node</exec_depend>
+  <exec_depend>visual_servo_node</exec_depend>
+  <exec_depend>calibration_node</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
