@@ -21,6 +21,7 @@ from calibration_node.point_link import (
     synthetic_dataset,
 )
 from sem_core.kinematics import KinematicModel
+from sem_experiments.steps import values
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +58,9 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
 def test_a_cancel_right_after_acquire_keeps_its_bag(graph, tmp_path):
     """/calibration/cancel within a second of /calibration/acquire: the recorder the acquire
     started is still importing Python then, and a SIGINT there killed it without a bag; the
-    node now waits for the bag's directory before it stops the recorder."""
+    node now waits for the bag's directory before it stops the recorder, in a worker thread:
+    the cancel answers at once, the status says ``bag: closing`` and then ``closed``, and a
+    new acquire is refused meanwhile."""
     status = graph.probe.subscribe('/calibration/status', DiagnosticStatus, latched=True)
     joints = graph.probe.publisher('/joint_states', JointState)
     graph.start_node('calibration_node', '-p', f'bag_dir:={tmp_path / "bag"}',
@@ -73,8 +76,17 @@ def test_a_cancel_right_after_acquire_keeps_its_bag(graph, tmp_path):
         assert time.monotonic() < t_end, res.message
         time.sleep(0.2)
     assert res.success, res.message
+    t0 = time.monotonic()
     res = graph.probe.call('/calibration/cancel', Trigger, timeout=30.0)
+    answered = time.monotonic() - t0
     assert res.success and res.message == 'acquiring cancelled', res.message
+    again = graph.probe.call('/calibration/acquire', Trigger)
+    closed = status.wait(lambda m: values(m).get('bag') == 'closed', since=0, timeout=30,
+                         what='the bag closed')
+    print(f'cancel answered in {answered:.2f} s; a new acquire meanwhile: {again.message}')
+    assert answered < 1.0
+    assert not again.success and 'still closing' in again.message, again.message
+    assert closed.message == 'cancelled', closed.message
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), \
         (tmp_path / 'bag.log').read_text() if (tmp_path / 'bag.log').exists() else 'no log'
     assert 'the recorder exited' not in graph.processes.processes[-1].log_text()
@@ -112,7 +124,6 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
         solve,
         start_graph,
         validate,
-        values,
         wait_state,
     )
 
@@ -144,6 +155,8 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     end = wait_state(cal, lambda m: not m.message.startswith('acquiring'), 30, 'the cancel',
                      cal.messages.index(last))
     assert end.message == 'cancelled', end.message
+    wait_state(cal, lambda m: values(m).get('bag') == 'closed', 30, 'the bag closed',
+               cal.messages.index(end))
     request = GetParameters.Request(names=['use_depth'])   # hold_depth: put back on cancel
     t_end = time.monotonic() + 5.0
     while not graph.probe.call('/visual_servo_node/get_parameters', GetParameters,

@@ -14,89 +14,19 @@ missing columns, a non-finite value, no or too few configurations, fewer than
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from calibration_node.point_link import (
     WEIGHTINGS,
-    CalibrationResult,
     DatasetError,
     PointLinkSolver,
+    calibrated_model,
     load_dataset,
-    parameter_table,
     parse_known_length,
 )
+from calibration_node.report import write_solve_report
 from sem_core.kinematics import KinematicModel, ModelError
-
-
-def calibrated_model(res: CalibrationResult) -> KinematicModel:
-    """The calibrated model with its calibration section (INTERFACES.md: per parameter,
-    identifiable and σ)."""
-    model = res.model
-    model.extra = dict(model.extra)
-    model.extra['calibration'] = {
-        'method': 'point-link',
-        'configurations': int(res.used.sum()),
-        'rejected': [int(i) for i in np.nonzero(~res.used)[0]],
-        'fixed_point': [float(v) for v in res.point],
-        'spread_nominal_m': res.nominal_spread,
-        'spread_calibrated_m': res.spread,
-        'holdout_rms_m': None if math.isnan(res.holdout) else res.holdout,
-        'condition': res.condition,
-        'parameters': {n: {'identifiable': bool(res.identifiable[i]),
-                           'sigma': None if math.isnan(res.sigma[i]) else float(res.sigma[i])}
-                       for i, n in enumerate(res.names)},
-    }
-    return model
-
-
-def write_report(res: CalibrationResult, directory: Path, dataset: str) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    directory.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    idx = np.arange(len(res.residuals))
-    ax.bar(idx[res.used], res.residuals[res.used] * 1e6, label='used')
-    if (~res.used).any():
-        ax.bar(idx[~res.used], res.residuals[~res.used] * 1e6, color='tab:red',
-               label='rejected')
-    ax.set_xlabel('configuration')
-    ax.set_ylabel('‖x_c − p‖ [µm]')
-    ax.set_title('point-link residuals, calibrated model')
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(directory / 'residuals.png', dpi=100)
-    plt.close(fig)
-    ok = int(res.identifiable.sum())
-    text = [
-        '# Point-link calibration report', '',
-        f'Data set: `{dataset}`, {len(res.used)} configurations, {int(res.used.sum())} used'
-        f'{", rejected " + str(np.nonzero(~res.used)[0].tolist()) if (~res.used).any() else ""}.',
-        f'Identifiable parameters: {ok} of {len(res.names)}; scaled condition number '
-        f'{res.condition:.3g}. Solve time {res.seconds:.2f} s.', '',
-        '| TCP spread (r.m.s. ‖x_c − mean‖) | µm |', '|---|---|',
-        f'| nominal model | {res.nominal_spread * 1e6:.3f} |',
-        f'| calibrated model | {res.spread * 1e6:.3f} |',
-        f'| held-out (k-fold) | {res.holdout * 1e6:.3f} |', '',
-        *noise_lines(res), parameter_table(res), '', '![residuals](residuals.png)', '']
-    text += [f'Warning: {w}' for w in res.warnings]
-    (directory / 'report.md').write_text('\n'.join(text) + '\n')
-
-
-def noise_lines(res) -> list[str]:
-    """The residuals' principal scatter and how they were weighed (Markdown lines)."""
-    if res.weighting != 'estimated' or not np.all(np.isfinite(res.noise)):
-        return [f'Residual weighting: {res.weighting}.', '']
-    axes = ', '.join(f'{sd * 1e6:.3f} µm along ({", ".join(f"{c:+.2f}" for c in ax)})'
-                     for sd, ax in zip(res.noise, res.noise_axes.T, strict=True))
-    return ['Residual weighting: estimated (each direction by the inverse of the residuals\' '
-            f'own scatter). Principal standard deviations, base frame: {axes}; the largest '
-            'is along the beam when depth comes from focus.', '']
 
 
 def _bad_outputs(out: Path, report: Path | None) -> str | None:
@@ -148,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     model = calibrated_model(res)
     try:                               # the report first: the model only when it is written
         if a.report:
-            write_report(res, Path(a.report), a.dataset)
+            write_solve_report(res, Path(a.report), a.dataset)
         model.save(a.out, f'Calibrated by point-link from {a.dataset} ({int(res.used.sum())} '
                           f'configurations); base frame and p as in the nominal model.')
     except OSError as exc:

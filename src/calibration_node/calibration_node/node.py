@@ -53,16 +53,17 @@ from calibration_node.acquisition import (
     sinusoid_trajectory,
     take_up_play,
 )
-from calibration_node.cli import calibrated_model, write_report
 from calibration_node.point_link import (
     WEIGHTINGS,
     DatasetError,
     PointLinkSolver,
+    calibrated_model,
     load_dataset,
     parse_known_length,
     save_dataset,
 )
-from calibration_node.validation import ValidationRun, write_validation
+from calibration_node.report import write_solve_report, write_validation
+from calibration_node.validation import ValidationRun
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import find_root, repo_path
 from sem_core.processes import ManagedProcess
@@ -72,6 +73,21 @@ from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+
+
+def _close_recorder(rec: ManagedProcess, bag: Path) -> int:
+    """SIGINT to the recorder once it takes signals, then its exit code (in a worker thread).
+
+    A recorder still importing would die of the SIGINT and leave no bag: it takes signals from
+    when its bag directory exists (a cancel right after acquire)."""
+    t_end = time.monotonic() + 10.0
+    while rec.running() and not bag.is_dir() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    rec.signal(signal.SIGINT)
+    code = rec.wait(10.0)
+    if code != 0:
+        rec.stop()
+    return -1 if code is None else code
 
 
 def _use_depth(on: bool) -> SetParameters.Request:
@@ -203,6 +219,7 @@ class CalibrationNode(Node):
         self.cli_servo_get = self.create_client(
             GetParameters, f'{self.params["servo_node"]}/get_parameters')
         self.solving = Background('solve')
+        self.closing = Background('recorder')  # a recorder closing its bag (never in a callback)
         self.state = 'idle'
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
         self.stage: np.ndarray | None = None      # the axes behind their play (estimated)
@@ -228,7 +245,7 @@ class CalibrationNode(Node):
         self.values = dict(configurations_done=0, configurations_total=p['n_configurations'],
                            skipped=0, residual_px=math.nan, depth_error=math.nan,
                            rms_residual=math.nan, max_open_loop_error=math.nan,
-                           model_file='')
+                           model_file='', bag='')
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._tick, clock=wall)
         self.create_timer(0.5, self._report, clock=wall)
@@ -364,6 +381,9 @@ class CalibrationNode(Node):
     def _on_acquire(self, request, response):
         if self._busy(response):
             return response
+        if self.closing.busy:
+            return self._refuse(response, 'acquire', 'the last acquisition\'s bag is still '
+                                'closing')
         n = self.params['n_configurations']
         if self.params['acquire_from'] == 'topic' or self.q is not None:
             # the status counts this acquisition from its start, not the last job's figures
@@ -438,6 +458,9 @@ class CalibrationNode(Node):
         done = self.solving.poll()
         if done is not None:
             self._solved(*done[1:])
+        closed = self.closing.poll()
+        if closed is not None:
+            self._bag_closed(*closed[1:])
         if self.job is None:
             return
         try:
@@ -580,25 +603,29 @@ class CalibrationNode(Node):
         self.recorder = ManagedProcess('recorder', argv,
                                        bag.parent / f'{bag.name}.log', cwd=root).start()
         self.recorder_bag = bag
+        self.values['bag'] = 'recording'
         self.get_logger().info(f'recording the acquisition into {bag}')
 
     def _stop_recorder(self) -> None:
+        """The recorder closes its bag in a worker thread (up to 20 s: it may still be
+        starting); ``bag`` in the status says ``closing``, then ``closed`` or ``failed: …``."""
         rec, self.recorder = self.recorder, None
         if rec is None:
             return
-        # A recorder still importing would die of the SIGINT and leave no bag: it takes
-        # signals from when its bag directory exists (a cancel right after acquire)
+        self.values['bag'] = 'closing'
+        self._report()
+        self.closing.start(_close_recorder, rec, self.recorder_bag)
+
+    def _bag_closed(self, code, error: BaseException | None) -> None:
         bag = self.recorder_bag
-        t_end = time.monotonic() + 10.0
-        while rec.running() and not bag.is_dir() and time.monotonic() < t_end:
-            time.sleep(0.05)
-        rec.signal(signal.SIGINT)
-        code = rec.wait(10.0)
-        if code != 0:
-            rec.stop()
-            self.get_logger().error(f'the recorder exited with {code}; see {rec.log_path}')
+        if error is not None or code != 0:
+            why = f'{error}' if error is not None else f'the recorder exited with {code}'
+            self.values['bag'] = f'failed: {why}'
+            self.get_logger().error(f'{why}; see {bag}.log')
         else:
+            self.values['bag'] = 'closed'
             self.get_logger().info(f'bag closed: {bag}')
+        self._report()
 
     def _reference(self, attempts: int = 5) -> Iterator:
         """The servo's reference on the current frame; retried on later frames (a frame
@@ -860,7 +887,7 @@ class CalibrationNode(Node):
         out.parent.mkdir(parents=True, exist_ok=True)
         calibrated_model(res).save(out, f'Calibrated by point-link from {p["dataset_file"]}')
         if p['report_dir']:
-            write_report(res, repo_path(p['report_dir']), p['dataset_file'])
+            write_solve_report(res, repo_path(p['report_dir']), p['dataset_file'])
         rms = float(math.sqrt((res.residuals[res.used] ** 2).mean()))
         self.values.update(configurations_done=int(res.used.sum()), rms_residual=rms,
                            model_file=str(out), identifiable=int(res.identifiable.sum()),
@@ -879,6 +906,9 @@ class CalibrationNode(Node):
     def shutdown(self) -> None:
         if self.job is not None:
             self._end_job('stopped')
+        closed = self.closing.wait(25.0)           # the bag closed before the node exits
+        if closed is not None:
+            self._bag_closed(*closed[1:])
 
 
 def main() -> int:

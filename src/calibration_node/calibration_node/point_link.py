@@ -38,9 +38,22 @@ from scipy.optimize import least_squares
 
 from sem_core.kinematics import JointParams, KinematicModel
 
-__all__ = ['PAPER_RANGES', 'SIM_BEAM', 'WEIGHTINGS', 'CalibrationResult', 'DatasetError',
-           'PointLinkSolver', 'forward', 'load_dataset', 'open_loop_error', 'parse_known_length',
-           'random_orientations', 'save_dataset', 'synthetic_dataset']
+__all__ = [
+    'PAPER_RANGES',
+    'SIM_BEAM',
+    'WEIGHTINGS',
+    'CalibrationResult',
+    'DatasetError',
+    'PointLinkSolver',
+    'calibrated_model',
+    'forward',
+    'load_dataset',
+    'open_loop_error',
+    'parse_known_length',
+    'random_orientations',
+    'save_dataset',
+    'synthetic_dataset',
+]
 
 # How the residuals of the configurations are weighed: 'estimated' (by the inverse of their
 # own 3 × 3 covariance, re-estimated after each fit) or 'none' (plain least squares).
@@ -508,17 +521,6 @@ def _spread(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))
 
 
-def parameter_table(res: CalibrationResult) -> str:
-    """Markdown table in the style of the paper's Table II."""
-    lines = ['| parameter | nominal | calibrated | σ | identifiable |', '|---|---|---|---|---|']
-    for i, name in enumerate(res.names):
-        unit = 'rad' if _is_angle(name) else 'm' if _is_length(name) else '1'
-        sig = '' if math.isnan(res.sigma[i]) else f'{res.sigma[i]:.3g}'
-        lines.append(f'| {name} [{unit}] | {res.nominal[i]:.6g} | {res.xi[i]:.6g} | {sig} | '
-                     f'{"yes" if res.identifiable[i] else "no (nominal)"} |')
-    return '\n'.join(lines)
-
-
 def _is_length(name: str) -> bool:
     """A parameter name of a length: a joint's d or r, or a tool coordinate."""
     return name.endswith(('.d', '.r')) or name.startswith('tool.')
@@ -527,3 +529,24 @@ def _is_length(name: str) -> bool:
 def _is_angle(name: str) -> bool:
     """A parameter name of an angle: a joint's β, α or θ."""
     return name.endswith(('.beta', '.alpha', '.theta'))
+
+
+def calibrated_model(res: CalibrationResult) -> KinematicModel:
+    """The calibrated model with its calibration section (INTERFACES.md: per parameter,
+    identifiable and σ)."""
+    model = res.model
+    model.extra = dict(model.extra)
+    model.extra['calibration'] = {
+        'method': 'point-link',
+        'configurations': int(res.used.sum()),
+        'rejected': [int(i) for i in np.nonzero(~res.used)[0]],
+        'fixed_point': [float(v) for v in res.point],
+        'spread_nominal_m': res.nominal_spread,
+        'spread_calibrated_m': res.spread,
+        'holdout_rms_m': None if math.isnan(res.holdout) else res.holdout,
+        'condition': res.condition,
+        'parameters': {n: {'identifiable': bool(res.identifiable[i]),
+                           'sigma': None if math.isnan(res.sigma[i]) else float(res.sigma[i])}
+                       for i, n in enumerate(res.names)},
+    }
+    return model

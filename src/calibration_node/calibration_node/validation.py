@@ -2,20 +2,18 @@
 
 A ``ValidationRun`` collects, from the start of the motion, the object's image position
 (tracking, converted to metres with the pixel size) and, in simulation, the true TCP position;
-drift is the distance from the first sample. ``write_validation`` plots the runs like Fig. 6
-of the calibration paper (drift in µm over time, one line per model) and writes their figures
-as Markdown and CSV.
+drift is the distance from the first sample (``calibration_node.report.write_validation``
+plots the runs like Fig. 6 of the calibration paper).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-__all__ = ['ValidationRun', 'write_validation']
+__all__ = ['ValidationRun']
 
 
 @dataclass
@@ -74,52 +72,3 @@ class ValidationRun:
             parts.append(f'image drift max {di.max() * 1e6:.2f} µm over {len(di)} tracked '
                          f'frames ({ti[-1] - ti[0]:.1f} s)')
         return '; '.join(parts) or 'no samples'
-
-
-def write_validation(runs: list[ValidationRun], directory: Path) -> None:
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    directory.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    rows = ['| model | max drift, truth [µm] | r.m.s. drift, truth [µm] | max drift, image '
-            '[µm] | tracked frames | tracked for [s] |', '|---|---|---|---|---|---|']
-    csv = ['model,source,t,drift_m']
-    for k, run in enumerate(runs):
-        colour = f'C{k}'
-        t, d = run.truth_drift()
-        ti, di = run.image_drift()
-        if len(d):
-            ax.plot(t - run.t0, d * 1e6, color=colour, label=f'{run.name}: truth')
-        if len(di):
-            ax.plot(ti - run.t0, di * 1e6, color=colour, ls='--', lw=1,
-                    label=f'{run.name}: image')
-        csv += [f'{run.name},truth,{a - run.t0:.4f},{b:.9g}' for a, b in zip(t, d, strict=True)]
-        csv += [f'{run.name},image,{a - run.t0:.4f},{b:.9g}'
-                for a, b in zip(ti, di, strict=True)]
-        rows.append(f'| {run.name} | {_um(d.max()) if len(d) else "–"} | '
-                    f'{_um(np.sqrt(np.mean(d ** 2))) if len(d) else "–"} | '
-                    f'{_um(di.max()) if len(di) else "–"} | {len(di)} | '
-                    f'{(ti[-1] - ti[0]) if len(ti) else 0.0:.1f} |')
-    ax.set_yscale('log')
-    ax.set_xlabel('time [s]')
-    ax.set_ylabel('drift of the object [µm]')
-    ax.set_title('open-loop rotation about the object (cf. Fig. 6)')
-    ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(directory / 'open_loop_drift.png', dpi=100)
-    plt.close(fig)
-    (directory / 'open_loop_drift.csv').write_text('\n'.join(csv) + '\n')
-    text = ['# Open-loop validation', '',
-            'Sinusoidal rotation of the three revolute joints, the stages from each model\'s '
-            'inverse kinematics; visual servo and autofocus off. Drift: distance from the start '
-            '(truth: the simulated TCP in 3-D; image: the tracked object in the image plane, '
-            'until it leaves the field).', '', *rows, '',
-            '![open-loop drift](open_loop_drift.png)', '']
-    (directory / 'validation.md').write_text('\n'.join(text))
-
-
-def _um(v: float) -> str:
-    return f'{v * 1e6:.2f}'

@@ -168,6 +168,10 @@ def acquire(graph, st, say) -> dict:
     if not msg.message.startswith('acquired'):
         raise ExperimentFailed(f'acquisition: {msg.message}')
     say(msg.message)
+    if values(msg).get('bag'):                  # the recorder closes its bag meanwhile
+        bag = wait_state(cal, lambda m: values(m).get('bag') not in ('recording', 'closing'),
+                         60, 'the acquisition\'s bag closed', cal.messages.index(msg))
+        say(f'the acquisition\'s bag: {values(bag)["bag"]}')
     done = int(number(msg, 'configurations_done'))
     return {'configurations_recorded': done,
             'configurations_skipped': int(number(msg, 'skipped'))}
