@@ -38,6 +38,7 @@ from visual_servo_node.calibration_jobs import (
 from visual_servo_node.control import RlsJacobian, clamp
 from visual_servo_node.servo import (
     HomographyCentering,
+    Measurement,
     OptimalIbvs,
     StereoPbvs,
     image_to_camera,
@@ -50,6 +51,7 @@ SCENES = ROOT / 'config' / 'scenes'
 ROT_MAG, ROT_RADIUS = 4000.0, 30.0   # centring while rotating: magnification, feature radius
 _SERVO = yaml.safe_load((ROOT / 'config' / 'visual_servo_node.yaml').read_text())[
     '/**']['ros__parameters']
+CENTRE_256 = np.array([127.5, 127.5])          # the centre of a 256² frame [px]
 UNIT = float(_SERVO['step_unit'])              # the node's defaults: px per frame of u
 VMAX = np.array(_SERVO['max_velocity'], dtype=float)
 GRID_ARGS = {'pitch': '300e-6', 'diameter': '150e-6', 'size': '200e-6', 'extent': '3e-3',
@@ -208,7 +210,8 @@ def ibvs_run(cfg: dict, J_cal: np.ndarray, mode: str, shape: str, duration: floa
             break
         q = rig.q()
         nxt = target_at(shape, t - t0 + T, centre, size, period)
-        cmd = law.command(res.centre, target, q, t, T, px, nxt)
+        cmd = law.command(Measurement(np.asarray(res.centre), np.asarray(target), q, px, t, T,
+                                      next_target=np.asarray(nxt)))
         rig.robot.set_velocity(clamp(cmd.qdot, VMAX))
         rows.append((t - t0, *target, tr['object_u'], tr['object_v'],
                      time.perf_counter() - c0))
@@ -344,7 +347,8 @@ def section_pbvs(quick):
         for _ in range(int((3.0 if lam == 0.1 else 5.0) * 33)):
             frames = both()
             xy = track(frames)
-            cmd = law.command(xy[0], xy[1], s_star, rig.q(), px)
+            cmd = law.command(Measurement(np.zeros(2), np.zeros(2), rig.q(), px,
+                                          cameras_xy=(xy[0], xy[1]), target_3d=s_star))
             rig.robot.set_velocity(clamp(cmd.qdot, VMAX))
             e = _stereo_truth_error(frames, ref_truth, px)
             if math.isnan(reached) and np.all(np.abs(e) < 1e-6):
@@ -384,7 +388,7 @@ def _centre_step(rig, cam, tracker, law, extra=None):
     if not res.ok:
         rig.robot.set_velocity(np.zeros(6))
         return None, tr, t, px, res.reason
-    cmd = law.command(res.centre, (127.5, 127.5), px, rig.q(), None)
+    cmd = law.command(Measurement(np.asarray(res.centre), CENTRE_256, rig.q(), px))
     v = clamp(cmd.qdot, VMAX)
     if extra is not None:
         v = v + extra
@@ -453,7 +457,7 @@ def section_centring(quick, calibrated: Path | None = None):
                         'from the reference (no depth axis here)')
                 break
             qm, qd = rig.robot.read()
-            cmd = law.command(res.centre, (127.5, 127.5), px, qm, None, qd)
+            cmd = law.command(Measurement(np.asarray(res.centre), CENTRE_256, qm, px, qdot=qd))
             v = clamp(cmd.qdot, VMAX)
             v[5] = omega
             rig.robot.set_velocity(v)
@@ -494,7 +498,8 @@ def section_compute(quick):
     law = HomographyCentering(rig.nominal, np.eye(3), 1.0, 1.0)
     c0 = time.perf_counter()
     for _ in range(200):
-        law.command((250.0, 260.0), (255.5, 255.5), 1e-7, np.zeros(6), 1e-6)
+        law.command(Measurement(np.array([250.0, 260.0]), np.array([255.5, 255.5]), np.zeros(6),
+                                1e-7, depth_error=1e-6))
     law_t = (time.perf_counter() - c0) / 200
     med = float(np.median(times))
     print(f'- KLT + RANSAC per frame, 512², {len(tracker.ref_pts)} features: median '

@@ -17,14 +17,9 @@ from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
 from sem_core.kinematics import KinematicModel
 from visual_servo_node.acquisition import StageWalk
 from visual_servo_node.calibration_jobs import stereo_path
-from visual_servo_node.control import (
-    RlsJacobian,
-    StereoCalibration,
-    _transform,
-    clamp,
-    optimal_control,
-)
-from visual_servo_node.servo import OptimalIbvs
+from visual_servo_node.camera_calibration import StereoCalibration, _transform
+from visual_servo_node.control import RlsJacobian, clamp, optimal_control
+from visual_servo_node.servo import Measurement, OptimalIbvs
 from visual_servo_node.tracking import HomographyTracker
 from visual_servo_node.trajectories import SHAPES, target_at
 
@@ -124,7 +119,7 @@ def _uncalibrated_step(play, seed: int) -> float:
         f = 255.5 + J_true @ (robot.true_positions()[:2] - s0) + rng.normal(0, 0.05, 2)
         t += T
         robot.update(t)
-        cmd = law.command(f, target, robot.read()[0], t, T, 0.566e-6)
+        cmd = law.command(Measurement(f, target, robot.read()[0], 0.566e-6, t, T))
         robot.set_velocity(clamp(cmd.qdot, np.array(drv['max_velocity'], dtype=float)))
     return float(np.hypot(*(f - target)))
 
@@ -220,14 +215,16 @@ def test_centring_moves_the_tcp_against_the_camera_frame_error_including_depth()
     R_world_base = Rotation.from_euler('xyz', [0.0, np.pi / 2, 0.0]).as_matrix()
     law = HomographyCentering(model, R_world_base.T, gain=2.0, depth_gain=1.0)
     q = np.zeros(6)
-    cmd = law.command((137.5, 132.5), (127.5, 127.5), 1e-7, q, 3e-6)
+    cmd = law.command(Measurement(np.array([137.5, 132.5]), np.array([127.5, 127.5]), q, 1e-7,
+                                  depth_error=3e-6))
     _, A = model.prismatic_map(q)
     v_world = R_world_base @ (A @ cmd.qdot[:3])
     np.testing.assert_allclose(v_world, -2.0 * np.array([10e-7, 5e-7, 3e-6]), atol=1e-15)
     assert not np.any(cmd.qdot[3:])
     # with revolute motion, the feed-forward cancels the TCP velocity it causes
     qd = np.array([0, 0, 0, 0.0, 0.0, 0.01])
-    still = law.command((127.5, 127.5), (127.5, 127.5), 1e-7, q, 0.0, qd)
+    still = law.command(Measurement(np.array([127.5, 127.5]), np.array([127.5, 127.5]), q,
+                                    1e-7, depth_error=0.0, qdot=qd))
     J = model.jacobian(q)[:3]
     np.testing.assert_allclose(J @ (still.qdot + qd), 0.0, atol=1e-15)
 
@@ -327,3 +324,47 @@ def test_features_only_on_the_object_follow_it_over_a_static_background(segment)
         assert trk.segmentation.startswith('segmented') and err < 0.3
     else:
         assert err > 3.0
+
+
+def test_joint_buffer_interpolates_at_frame_times_and_restarts_with_a_new_clock():
+    from visual_servo_node.loop import JointBuffer
+
+    b = JointBuffer(span=5.0, hold=0.5)
+    assert not b and b.at(1.0) is None and b.velocities_at(1.0) is None
+    for k in range(11):                                   # 0 … 1 s, j1 at 1 mm/s
+        assert b.add(0.1 * k, np.array([1e-4 * k, 0, 0, 0, 0, 0]), np.full(6, float(k))) is None
+    np.testing.assert_allclose(b.at(0.55)[0], 0.55e-3)      # interpolated
+    np.testing.assert_allclose(b.at(1.3)[0], 1e-3)          # held past the newest …
+    assert b.at(1.6) is None and b.at(-0.1) is None         # … but not beyond ``hold``
+    assert b.lags(1.2) and not b.lags(0.5) and not b.lags(7.0)
+    assert b.velocities_at(0.31)[0] == 3.0
+    assert 'older than the last ones' in b.add(0.5, np.zeros(6), np.zeros(6))
+    assert b.newest[0] == pytest.approx(1.0)
+    assert b.add(-100.0, np.zeros(6), np.zeros(6)) is None    # a new clock: history restarts
+    assert b.newest[0] == -100.0 and b.at(0.5) is None
+    for k in range(80):                                   # only ``span`` seconds are kept
+        b.add(-100.0 + 0.1 * (k + 1), np.zeros(6), np.zeros(6))
+    assert b.at(-99.5) is None
+
+
+def test_frame_clock_period_age_and_staleness():
+    """The period is the median stamp interval; a frame's age counts from its end (stamps are
+    mid-frame); the staleness limit grows with the arrival interval of a slow camera."""
+    from visual_servo_node.loop import FrameClock
+
+    c = FrameClock()
+    assert c.period is None and c.max_age(2.0) is None and c.silence(1.0) is None
+    for k in range(5):
+        assert c.add(0.1 * k, 0.1 * k + 0.02)
+    assert not c.add(0.3, 1.0)                             # not newer: not kept
+    assert c.period == pytest.approx(0.1)
+    assert c.age(0.4, 0.5) == pytest.approx(0.05)
+    assert c.max_age(2.0) == pytest.approx(0.2)
+    assert c.stale(0.4, 0.5, 2.0) is None
+    age, limit = c.stale(0.1, 0.5, 2.0)
+    assert age == pytest.approx(0.35) and limit == pytest.approx(0.2)
+    assert c.silence(1.0) == pytest.approx(0.58)
+    slow = FrameClock()
+    for k in range(5):                                     # stamps 0.1 s apart, arrivals 0.3 s
+        slow.add(0.1 * k, 0.3 * k)
+    assert slow.max_age(2.0) == pytest.approx(0.6)

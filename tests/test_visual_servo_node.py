@@ -323,7 +323,7 @@ def test_stereo_calibration_then_pbvs(graph, tmp_path):
     done = status.wait(lambda m: m.message == 'calibrated' or m.message.startswith('failed'),
                        since=len(status) - 1, timeout=180, what='stereo calibration')
     assert done.message == 'calibrated', done.message
-    from visual_servo_node.control import StereoCalibration
+    from visual_servo_node.camera_calibration import StereoCalibration
     calib = StereoCalibration.load(stereo_file)
     print(f'stereo calibration residuals {calib.residual[0] * 1e6:.3f}, '
           f'{calib.residual[1] * 1e6:.3f} µm')

@@ -71,7 +71,7 @@ def run(args, out: Path, say) -> dict:
                           m.message.startswith('failed'), 300, 'stereo calibration', n0)
         if done.message != 'calibrated':
             raise ExperimentFailed(f'stereo calibration: {done.message}')
-        from visual_servo_node.control import StereoCalibration
+        from visual_servo_node.camera_calibration import StereoCalibration
         calib = StereoCalibration.load(stereo_file)
         residual = [float(r) for r in calib.residual]
         say(f'stereo calibration in {time.monotonic() - t_cal:.0f} s: residuals '

@@ -19,11 +19,11 @@ from sem_core.kinematics import KinematicModel
 from visual_servo_node.acquisition import StageWalk
 from visual_servo_node.camera_calibration import (
     AffineCamera,
+    StereoCalibration,
     detect_points,
     fit_affine_camera,
     serpentine,
 )
-from visual_servo_node.control import StereoCalibration
 
 __all__ = ['AffineCalibrationJob', 'StereoCalibrationJob', 'stereo_path']
 

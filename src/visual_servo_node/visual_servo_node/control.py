@@ -8,27 +8,18 @@
   (eqs. 11–13, forgetting factor λ, moving-target term).
 - ``PlayCrossing`` — ours: a velocity servo on stages with play takes the play up at once
   when its wanted motion reverses, instead of crawling through it.
-- ``StereoCalibration`` and ``pbvs_velocity`` — the stereo paper: camera-to-world transforms
-  by Levenberg–Marquardt against the robot's own sensors (weight 0.001 on the unobservable
-  depth, best of 20 random starts), depth of camera 1 by the pseudo-inverse A⁺B, and
-  q̇ = −λ (c1 M_w)⁻¹ e.
+- ``pbvs_velocity`` — the stereo paper: q̇ = −λ (c1 M_w)⁻¹ e (its camera-to-world
+  transforms, ``StereoCalibration``, are in ``camera_calibration``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
-import yaml
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from sem_core.transmission import follow_play
-from sem_core.yamlfile import write_yaml
 
-__all__ = ['PlayCrossing', 'RlsJacobian', 'StereoCalibration', 'centering_velocity', 'clamp',
-           'optimal_control', 'pbvs_velocity']
+__all__ = ['PlayCrossing', 'RlsJacobian', 'centering_velocity', 'clamp', 'optimal_control',
+           'pbvs_velocity']
 
 
 def clamp(v: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -198,102 +189,6 @@ class RlsJacobian:
 
 
 # -- stereo PBVS -----------------------------------------------------------------------------
-
-def _transform(x: np.ndarray) -> np.ndarray:
-    """4×4 from [rx, ry, rz (rotation vector), tx, ty, tz]."""
-    M = np.eye(4)
-    M[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
-    M[:3, 3] = x[3:]
-    return M
-
-
-@dataclass
-class StereoCalibration:
-    """c1 M_w and c2 M_w estimated from tracker positions and robot-sensor positions."""
-
-    c1_M_w: np.ndarray
-    c2_M_w: np.ndarray
-    residual: tuple[float, float]          # r.m.s. image-plane residual of each camera [m]
-
-    @property
-    def c2_M_c1(self) -> np.ndarray:
-        return self.c2_M_w @ np.linalg.inv(self.c1_M_w)
-
-    @staticmethod
-    def fit_camera(cam_xy: np.ndarray, world: np.ndarray, starts: int = 20,
-                   depth_weight: float = 1e-3, seed: int = 0,
-                   cam_z: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """c M_w minimising Σ Δᵀ C Δ, Δ = (c x, c y, c z) − c M_w w t, C = diag(1, 1, w_z).
-
-        ``cam_xy``: (n, 2) tracker positions in the camera frame [m]; the camera's own depth
-        is unknown (0, or ``cam_z`` once reconstructed, then weighted 1). Best of ``starts``
-        Levenberg–Marquardt runs from random rotations.
-        """
-        cam = np.column_stack([cam_xy, np.zeros(len(cam_xy)) if cam_z is None else cam_z])
-        weight = np.sqrt(np.array([1.0, 1.0, depth_weight if cam_z is None else 1.0]))
-        world = np.asarray(world, dtype=float)
-        scale = max(np.ptp(world, axis=0).max(), 1e-9)
-
-        def residual(x):
-            M = _transform(np.r_[x[:3], x[3:] * scale])
-            pred = world @ M[:3, :3].T + M[:3, 3]
-            return ((cam - pred) * weight).ravel() / scale
-
-        if starts < 1:
-            raise ValueError(f'starts must be at least 1, got {starts}')
-        rng = np.random.default_rng(seed)
-        best = None
-        for _ in range(starts):
-            x0 = np.r_[Rotation.random(random_state=rng.integers(1 << 31)).as_rotvec(),
-                       (cam.mean(0) - world.mean(0)) / scale]
-            r = least_squares(residual, x0, method='lm', x_scale='jac', max_nfev=2000)
-            if best is None or r.cost < best.cost:
-                best = r
-        assert best is not None                   # starts >= 1
-        M = _transform(np.r_[best.x[:3], best.x[3:] * scale])
-        pred = world @ M[:3, :3].T + M[:3, 3]
-        rms = float(np.sqrt(np.mean((cam[:, :2] - pred[:, :2]) ** 2)))
-        return M, rms
-
-    @classmethod
-    def fit(cls, c1_xy, c2_xy, world, starts: int = 20, seed: int = 0) -> StereoCalibration:
-        M1, r1 = cls.fit_camera(c1_xy, world, starts, seed=seed)
-        M2, r2 = cls.fit_camera(c2_xy, world, starts, seed=seed + 1)
-        calib = cls(M1, M2, (r1, r2))
-        # Refit camera 1 with its depth reconstructed from camera 2 (the paper's second pass).
-        z1 = np.array([calib.depth(a, b) for a, b in zip(c1_xy, c2_xy, strict=True)])
-        M1b, r1b = cls.fit_camera(c1_xy, world, starts, seed=seed + 2, cam_z=z1)
-        return cls(M1b, M2, (r1b, r2))
-
-    def depth(self, c1_xy: np.ndarray, c2_xy: np.ndarray) -> float:
-        """c1 z from A z = B (eq. 10): the first two rows of c2 M_c1, by pseudo-inverse."""
-        M = self.c2_M_c1
-        A = M[:2, 2]
-        B = np.asarray(c2_xy, dtype=float) - (M[:2, :2] @ np.asarray(c1_xy, dtype=float)
-                                               + M[:2, 3])
-        return float((np.linalg.pinv(A.reshape(2, 1)) @ B).item())
-
-    def position(self, c1_xy, c2_xy) -> np.ndarray:
-        """The object in camera 1's frame: (x, y, reconstructed z)."""
-        return np.array([*c1_xy, self.depth(c1_xy, c2_xy)])
-
-    def save(self, path: str | Path, points: int = 0) -> None:
-        doc = {'c1_M_w': np.asarray(self.c1_M_w, dtype=float).tolist(),
-               'c2_M_w': np.asarray(self.c2_M_w, dtype=float).tolist(),
-               'residual_rms_m': [float(r) for r in self.residual], 'points': int(points)}
-        write_yaml(path, doc, 'Stereo calibration: world (robot base) -> camera 1, camera 2 '
-                              '(visual_servo_node, metres)')
-
-    @staticmethod
-    def load(path: str | Path) -> StereoCalibration:
-        doc = yaml.safe_load(Path(path).read_text())
-        mats = [np.array(doc[k], dtype=float) for k in ('c1_M_w', 'c2_M_w')]
-        for k, M in zip(('c1_M_w', 'c2_M_w'), mats, strict=True):
-            if M.shape != (4, 4) or not np.all(np.isfinite(M)):
-                raise ValueError(f'{path}: {k} must be a finite 4 × 4 matrix')
-        res = doc.get('residual_rms_m', [np.nan, np.nan])
-        return StereoCalibration(mats[0], mats[1], (float(res[0]), float(res[1])))
-
 
 def pbvs_velocity(s: np.ndarray, s_star: np.ndarray, gain: float, c1_M_w: np.ndarray,
                   prismatic_axes: np.ndarray) -> np.ndarray:

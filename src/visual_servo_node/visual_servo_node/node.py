@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import sys
-from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -39,11 +38,13 @@ from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 from visual_servo_node.calibration_jobs import AffineCalibrationJob, StereoCalibrationJob
-from visual_servo_node.camera_calibration import AffineCamera
-from visual_servo_node.control import PlayCrossing, RlsJacobian, StereoCalibration, clamp
+from visual_servo_node.camera_calibration import AffineCamera, StereoCalibration
+from visual_servo_node.control import PlayCrossing, RlsJacobian, clamp
+from visual_servo_node.loop import FrameClock, JointBuffer
 from visual_servo_node.servo import (
     Command,
     HomographyCentering,
+    Measurement,
     OptimalIbvs,
     StereoPbvs,
     image_to_camera,
@@ -187,11 +188,10 @@ class VisualServoNode(Node):
         self._limits_timer = self.create_timer(1.0, self._ask_robot_limits)
 
         n = len(cams)
-        self.joint_history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self.joint_buffer = JointBuffer(JOINT_HISTORY_S, JOINT_HOLD_S)
         self.depth: tuple[float, float] | None = None         # (range, stamp s)
         self.last: list[Frame | None] = [None] * n             # last frame per camera
-        self.stamps: list[deque[float]] = [deque(maxlen=9) for _ in range(n)]
-        self.arrivals: list[deque[float]] = [deque(maxlen=9) for _ in range(n)]
+        self.clocks = [FrameClock() for _ in range(n)]        # frame timing per camera
         self.trackers: list[HomographyTracker | None] = [None] * n
         self.tracked: list[tuple[float, np.ndarray] | None] = [None] * n   # (stamp, centre)
         self.target: np.ndarray | None = None                  # px (and z offset in pbvs)
@@ -234,44 +234,17 @@ class VisualServoNode(Node):
         if qd is None:
             qd = np.zeros(len(q))
         t = stamp_ns(msg.header.stamp) * 1e-9
-        h = self.joint_history
-        if h and t < h[-1][0]:
-            if h[-1][0] - t <= JOINT_HISTORY_S:
-                self._warn('joints', f'ignoring joint_states {h[-1][0] - t:.3f} s older than '
-                                     'the last ones')
-                return
-            h.clear()                                # time started again (a new sim clock)
-        self.joint_history.append((t, q, qd))
+        problem = self.joint_buffer.add(t, q, qd)      # (a much older one: a new sim clock)
+        if problem is not None:
+            self._warn('joints', f'ignoring {problem}')
+            return
         self.play.joints(q, t)
-        while self.joint_history and self.joint_history[0][0] < t - JOINT_HISTORY_S:
-            self.joint_history.popleft()
         if self.job is not None:
             self.job.walk.joints(q, qd, t)
         if self.pending is not None and t >= self.pending[0].t:
             frame, T = self.pending
             self.pending = None
             self._servo_pending(frame, T)
-
-    def _joints_at(self, t: float) -> np.ndarray | None:
-        """Joint positions at time t, interpolated in the history (None when none near)."""
-        h = self.joint_history
-        if not h or t < h[0][0] - 0.05 or t > h[-1][0] + JOINT_HOLD_S:
-            return None
-        ts = np.array([e[0] for e in h])
-        k = int(np.searchsorted(ts, t))
-        if k <= 0:
-            return h[0][1].copy()
-        if k >= len(h):
-            return h[-1][1].copy()
-        (t0, q0, _), (t1, q1, _) = h[k - 1], h[k]
-        f = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
-        return q0 + f * (q1 - q0)
-
-    def _velocities_at(self, t: float) -> np.ndarray | None:
-        """Measured joint velocities nearest to time t."""
-        if not self.joint_history:
-            return None
-        return min(self.joint_history, key=lambda e: abs(e[0] - t))[2].copy()
 
     def _depth(self, msg: Range) -> None:
         if not math.isfinite(msg.range) or msg.range <= 0:
@@ -308,40 +281,11 @@ class VisualServoNode(Node):
 
     # -- frames ----------------------------------------------------------------------------
 
-    def period(self, cam: int = 0) -> float | None:
-        """The frame period: median interval of the frame stamps [s]."""
-        s = self.stamps[cam]
-        if len(s) < 3:
-            return None
-        return float(np.median(np.diff(np.array(s))))
-
-    def _age(self, stamp: float, cam: int, now: float) -> float:
-        """Time since the frame ended: the stamp is mid-frame (the SEM contract)."""
-        return now - stamp - 0.5 * (self.period(cam) or 0.0)
-
-    def max_age(self, cam: int = 0) -> float | None:
-        """Frames older than this are stale: ``stale_periods`` frame periods, the period being
-        the longer of the stamp and the arrival intervals (a camera slower than its nominal
-        rate delivers each frame later)."""
-        T = self.period(cam)
-        a = self.arrivals[cam]
-        if T is None or len(a) < 3:
-            return None
-        return self.params['stale_periods'] * max(T, float(np.median(np.diff(np.array(a)))))
-
-    def _stale(self, t: float, cam: int, now: float) -> tuple[float, float] | None:
-        """(age, limit) [s] when a frame of camera ``cam`` stamped ``t`` is stale at ``now``;
-        None when it is fresh or the limit is not known yet (too few frames)."""
-        limit, age = self.max_age(cam), self._age(t, cam, now)
-        return (age, limit) if limit is not None and age > limit else None
-
     def _frame(self, cam: int, frame: Frame) -> None:
-        if self.stamps[cam] and frame.t <= self.stamps[cam][-1]:
+        now = self._now()
+        if not self.clocks[cam].add(frame.t, now):
             self._warn('order', 'skipping a frame not newer than the last one')
             return
-        now = self._now()
-        self.stamps[cam].append(frame.t)
-        self.arrivals[cam].append(now)
         self.last[cam] = frame
         if cam == 0:
             self.frames += 1
@@ -359,7 +303,8 @@ class VisualServoNode(Node):
                 obj.header = frame.msg.header
                 obj.point.x, obj.point.y = float(res.centre[0]), float(res.centre[1])
                 self.pub_obj.publish(obj)
-        T, stale = self.period(cam), self._stale(frame.t, cam, now)
+        clock = self.clocks[cam]
+        T, stale = clock.period, clock.stale(frame.t, now, self.params['stale_periods'])
         if stale is not None:
             age, limit = stale
             self._warn('stale', f'a frame {age:.3f} s old (more than {limit:.3f} s after its '
@@ -374,9 +319,8 @@ class VisualServoNode(Node):
             self._servo(frame, T)
 
     def _servo(self, frame: Frame, T: float) -> None:
-        q = self._joints_at(frame.t)
-        h = self.joint_history
-        if q is None and h and h[-1][0] < frame.t <= h[-1][0] + JOINT_HISTORY_S:
+        q = self.joint_buffer.at(frame.t)
+        if q is None and self.joint_buffer.lags(frame.t):
             # The drive's joint_states lag the frame (a loaded machine, a high real-time
             # factor): the frame waits for them (_joints) rather than being dropped; a newer
             # frame replaces it, and one gone stale meanwhile commands nothing.
@@ -424,8 +368,8 @@ class VisualServoNode(Node):
         if not (self.enabled and self.job is None and self.law is not None and
                 self.reference is not None and self.tracked[0] is not None):
             return
-        limit = self.max_age(0)
-        age = self._age(frame.t, 0, self._now())
+        limit = self.clocks[0].max_age(self.params['stale_periods'])
+        age = self.clocks[0].age(frame.t, self._now())
         if limit is not None and age > limit:
             self._warn('stale', f'a frame {age:.3f} s old when its joint_states came (more '
                                 f'than {limit:.3f} s after its end): no command')
@@ -434,36 +378,44 @@ class VisualServoNode(Node):
         self._servo(frame, T)
 
     def _command(self, frame: Frame, centre, tgt, q, T, px) -> Command | None:
+        """The frame's measurement, with what this mode's law needs besides, through the
+        law; None when an input it needs is missing (the reason is logged)."""
+        m = Measurement(np.asarray(centre, dtype=float), tgt[:2], q, px, frame.t, T)
         if self.mode == 'center_homography':
-            depth_error = None
-            ref_depth = self.reference.get('depth')
-            self.detail['depth_input'] = 'off'
-            if self.params['use_depth'] and ref_depth is not None:
-                if self.depth is not None and \
-                        abs(self.depth[1] - frame.t) <= self.params['depth_timeout']:
-                    depth_error = self.depth[0] - ref_depth
-                    self.detail['depth_input'] = 'driven'
-                else:
-                    gone = 'missing' if self.depth is None else \
-                        f'stale ({frame.t - self.depth[1]:.1f} s old)'
-                    self.detail['depth_input'] = f'lost: autofocus/depth {gone}'
-                    self._warn('depth', f'autofocus/depth is {gone}: the depth axis is held '
-                                        'until it comes back')
-            qd = self._velocities_at(frame.t) if self.params['feed_forward'] else None
-            return self.law.command(centre, tgt[:2], px, q, depth_error, qd, period=T)
-        if self.mode.startswith('ibvs'):
-            return self.law.command(centre, tgt[:2], q, frame.t, T, px,
-                                    self.next_target(tgt, T)[:2])
-        # pbvs_stereo: both cameras' tracks of about the same time
-        other = self.tracked[1]
-        T2 = self.period(1) or T
-        if other is None or abs(other[0] - frame.t) > max(T, T2) * self.params['stale_periods']:
-            self._warn('stereo', 'no recent frame of camera 2: no command')
-            self._zero_once()
+            m.depth_error = self._depth_error(frame.t)
+            if self.params['feed_forward']:
+                m.qdot = self.joint_buffer.velocities_at(frame.t)
+        elif self.mode.startswith('ibvs'):
+            m.next_target = self.next_target(tgt, T)[:2]
+        else:                       # pbvs_stereo: both cameras' tracks of about the same time
+            other = self.tracked[1]
+            T2 = self.clocks[1].period or T
+            if other is None or \
+                    abs(other[0] - frame.t) > max(T, T2) * self.params['stale_periods']:
+                self._warn('stereo', 'no recent frame of camera 2: no command')
+                self._zero_once()
+                return None
+            m.cameras_xy = (self._camera_xy(0, centre), self._camera_xy(1, other[1]))
+            m.target_3d = np.array([*self._camera_xy(0, tgt[:2]),
+                                    self.reference['z1'] + tgt[2]])
+        return self.law.command(m)
+
+    def _depth_error(self, t: float) -> float | None:
+        """Centring: the depth from focus against the reference's, None (the depth axis
+        held) when not used or when autofocus/depth is missing or stale (said in
+        ``depth_input``)."""
+        ref_depth = self.reference.get('depth')
+        self.detail['depth_input'] = 'off'
+        if not self.params['use_depth'] or ref_depth is None:
             return None
-        s_star = np.array([*self._camera_xy(0, tgt[:2]), self.reference['z1'] + tgt[2]])
-        return self.law.command(self._camera_xy(0, centre), self._camera_xy(1, other[1]),
-                                s_star, q, px)
+        if self.depth is not None and abs(self.depth[1] - t) <= self.params['depth_timeout']:
+            self.detail['depth_input'] = 'driven'
+            return self.depth[0] - ref_depth
+        gone = 'missing' if self.depth is None else f'stale ({t - self.depth[1]:.1f} s old)'
+        self.detail['depth_input'] = f'lost: autofocus/depth {gone}'
+        self._warn('depth', f'autofocus/depth is {gone}: the depth axis is held until it '
+                            'comes back')
+        return None
 
     # -- services --------------------------------------------------------------------------
 
@@ -495,7 +447,7 @@ class VisualServoNode(Node):
         # reach other subscribers), which the next frame may not resemble.
         now = self._now()
         for cam, f in enumerate(self.last):
-            stale = self._stale(f.t, cam, now)
+            stale = self.clocks[cam].stale(f.t, now, self.params['stale_periods'])
             if stale is not None:
                 age, limit = stale
                 which = f'camera {cam + 1}' if len(self.last) > 1 else 'the camera'
@@ -617,7 +569,8 @@ class VisualServoNode(Node):
         if self.enabled or self.job is not None or self.fitting.busy:
             response.success, response.message = False, 'busy: disable or cancel first'
             return response
-        q = self.joint_history[-1][1] if self.joint_history else None
+        newest = self.joint_buffer.newest
+        q = newest[1] if newest is not None else None
         if q is None or self.last[0] is None:
             response.success, response.message = False, 'no joint_states or frames yet'
             return response
@@ -667,7 +620,7 @@ class VisualServoNode(Node):
 
     def _job_frame(self, cam: int, frame: Frame) -> None:
         job = self.job
-        T = self.period(cam) or 0.0
+        T = self.clocks[cam].period or 0.0
         start = frame.t
         if isinstance(job, AffineCalibrationJob):
             if cam == 0:
@@ -814,8 +767,8 @@ class VisualServoNode(Node):
     def _tick(self) -> None:
         if self.last_cmd is not None:
             qdot, t, cam = self.last_cmd
-            limit = self.max_age(cam)
-            if limit is None or self._age(t, cam, self._now()) > limit:
+            limit = self.clocks[cam].max_age(self.params['stale_periods'])
+            if limit is None or self.clocks[cam].age(t, self._now()) > limit:
                 self._warn('stale_cmd', 'no fresh frame: zero velocity sent')
                 self._send(np.zeros(6))
                 self.last_cmd = None
@@ -837,8 +790,8 @@ class VisualServoNode(Node):
     def _frame_ages(self):
         """(camera, age of its newest frame or None, its staleness limit or None) each."""
         now = self._now()
-        for cam, a in enumerate(self.arrivals):
-            yield cam, (now - a[-1] if a else None), self.max_age(cam)
+        for cam, clock in enumerate(self.clocks):
+            yield cam, clock.silence(now), clock.max_age(self.params['stale_periods'])
 
     def _job_silence(self) -> float | None:
         """The age of the newest frame when a calibration job has gone without frames for
@@ -855,7 +808,7 @@ class VisualServoNode(Node):
             if age is None:
                 return 'waiting'
             if limit is not None and age > limit:
-                which = f'camera {cam + 1} ' if len(self.arrivals) > 1 else ''
+                which = f'camera {cam + 1} ' if len(self.clocks) > 1 else ''
                 return f'lost: {which}no frame for {age:.1f} s'
         return 'ok'
 
@@ -872,7 +825,7 @@ class VisualServoNode(Node):
                             error_z=d.get('error_z', math.nan), frames=self.frames,
                             calibration=d.get('calibration', ''),
                             reference=self.reference is not None,
-                            joints=bool(self.joint_history))
+                            joints=bool(self.joint_buffer))
 
 
     def shutdown(self) -> None:

@@ -1,8 +1,10 @@
 """The four servo schemes as ROS-free laws: measurements in, six joint velocities out.
 
-Each law turns the tracked object (image position of its centre, plus depth or a second
-camera) and the joint positions into joint velocities [m/s, rad/s] on the prismatic stages
-j1–j3; the revolute joints are never driven by a servo law. The node clamps the result.
+Every law has one interface, ``command(Measurement) -> Command``: the tracked object at one
+frame of camera 1 (image position of its centre and the target, plus depth or a second
+camera), the joint positions at that frame's time, and the frame's timing, turned into joint
+velocities [m/s, rad/s] on the prismatic stages j1–j3; the revolute joints are never driven
+by a servo law. The node clamps the result.
 
 - ``HomographyCentering`` — the calibration paper: e = q_t − c in the camera frame (the image
   error times the pixel size, the depth error from focus against the reference's depth),
@@ -18,19 +20,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from sem_core.kinematics import KinematicModel
+from visual_servo_node.camera_calibration import StereoCalibration
 from visual_servo_node.control import (
     RlsJacobian,
-    StereoCalibration,
     centering_velocity,
     optimal_control,
     pbvs_velocity,
 )
 
-__all__ = ['Command', 'HomographyCentering', 'OptimalIbvs', 'StereoPbvs', 'image_to_camera']
+__all__ = ['Command', 'HomographyCentering', 'Measurement', 'OptimalIbvs', 'ServoLaw',
+           'StereoPbvs', 'image_to_camera']
 
 PRISMATIC = [0, 1, 2]
 
@@ -40,6 +44,27 @@ def image_to_camera(uv: np.ndarray, size: tuple[int, int], pixel_size: float) ->
     x along the columns, y along the rows, z along the viewing direction)."""
     w, h = size
     return (np.asarray(uv, dtype=float) - [(w - 1) / 2, (h - 1) / 2]) * pixel_size
+
+
+@dataclass
+class Measurement:
+    """What a law sees at one frame of camera 1."""
+
+    centre: np.ndarray                  # the tracked object's centre [px]
+    target: np.ndarray                  # where it is to be, f* [px]
+    q: np.ndarray                       # joint positions at the frame's time
+    pixel_size: float                   # [m/px]
+    t: float = 0.0                      # the frame's stamp [s]
+    period: float | None = None         # the frame period [s]
+    next_target: np.ndarray | None = None   # f*(k+1), one period later (a moving target)
+    depth_error: float | None = None    # centring: depth from focus − the reference's [m]
+    qdot: np.ndarray | None = None      # measured joint velocities (centring feed-forward)
+    cameras_xy: tuple[np.ndarray, np.ndarray] | None = None   # pbvs: c1, c2 (x, y) [m]
+    target_3d: np.ndarray | None = None     # pbvs: s*, camera 1 frame [m]
+
+
+class ServoLaw(Protocol):
+    def command(self, m: Measurement) -> Command: ...
 
 
 @dataclass
@@ -65,16 +90,15 @@ class HomographyCentering:
         self.gain, self.depth_gain = gain, depth_gain
         self.max_step = max_step
 
-    def command(self, centre_px, target_px, pixel_size: float, q: np.ndarray,
-                depth_error: float | None, qdot: np.ndarray | None = None,
-                period: float | None = None) -> Command:
-        """``qdot``: measured joint velocities; the TCP motion the revolute joints cause
+    def command(self, m: Measurement) -> Command:
+        """``m.qdot``: measured joint velocities; the TCP motion the revolute joints cause
         (by the kinematic model) is compensated on the stages as a feed-forward, so that the
         feedback only corrects the model's error (the calibration paper: "the revolute axes
         are commanded independently, and the translations ... maintain the object at
-        center")."""
-        e_px = np.asarray(centre_px, dtype=float) - np.asarray(target_px, dtype=float)
-        e = np.array([*(e_px * pixel_size), 0.0 if depth_error is None else depth_error])
+        center"). ``m.depth_error`` None: the depth axis is held."""
+        q, qdot, period = m.q, m.qdot, m.period
+        e_px = np.asarray(m.centre, dtype=float)[:2] - np.asarray(m.target, dtype=float)[:2]
+        e = np.array([*(e_px * m.pixel_size), 0.0 if m.depth_error is None else m.depth_error])
         _, A = self.model.prismatic_map(q)
         # A sampled loop with a frame of delay rings when λT nears 1: with slow frames (a
         # loaded machine, a high real-time factor) the gain is capped at max_step per frame.
@@ -110,18 +134,22 @@ class OptimalIbvs:
         s = np.linalg.svd(self.J, compute_uv=False)
         return self.step_unit / T * 2.0 / max(s[0] + s[-1], 1e-30)
 
-    def command(self, centre_px, target_px, q: np.ndarray, t: float, T: float,
-                pixel_size: float, next_target_px=None) -> Command:
-        """``next_target_px`` is f*(k+1), the target one frame period later (eq. 16; the
-        current target when it does not move)."""
-        f, f_star = np.asarray(centre_px, dtype=float), np.asarray(target_px, dtype=float)
-        f_next = f_star if next_target_px is None else np.asarray(next_target_px, dtype=float)
+    def command(self, m: Measurement) -> Command:
+        """``m.next_target`` is f*(k+1), the target one frame period later (eq. 16; the
+        current target when it does not move); ``m.period`` is needed."""
+        if not m.period:
+            raise ValueError('IBVS needs the frame period')
+        T = m.period
+        f = np.asarray(m.centre, dtype=float)[:2]
+        f_star = np.asarray(m.target, dtype=float)[:2]
+        f_next = f_star if m.next_target is None else \
+            np.asarray(m.next_target, dtype=float)[:2]
         e = f - f_star
         if self.rls is not None:
-            self.J = self.rls.update(np.asarray(q)[self.joints], e, f_star, t)
+            self.J = self.rls.update(np.asarray(m.q)[self.joints], e, f_star, m.t)
         unit = self.metres_per_unit(T)
         u = optimal_control(self.J * unit, f - f_next, T, self.Q, self.L)
-        return Command(_six(u * unit, self.joints), np.array([*(e * pixel_size), 0.0]),
+        return Command(_six(u * unit, self.joints), np.array([*(e * m.pixel_size), 0.0]),
                        float(np.hypot(*e)))
 
 
@@ -132,10 +160,12 @@ class StereoPbvs:
     def position(self, c1_xy, c2_xy) -> np.ndarray:
         return self.calib.position(c1_xy, c2_xy)
 
-    def command(self, c1_xy, c2_xy, s_star: np.ndarray, q: np.ndarray,
-                pixel_size: float) -> Command:
-        s = self.position(c1_xy, c2_xy)
-        _, A = self.model.prismatic_map(q)
-        v = pbvs_velocity(s, s_star, self.gain, self.calib.c1_M_w, A)
-        e = s - np.asarray(s_star, dtype=float)
-        return Command(_six(v), e, float(np.hypot(*e[:2]) / pixel_size))
+    def command(self, m: Measurement) -> Command:
+        """``m.cameras_xy``: the object in both cameras' frames [m]; ``m.target_3d``: s*."""
+        if m.cameras_xy is None or m.target_3d is None:
+            raise ValueError('PBVS needs both cameras\' positions and a 3-D target')
+        s = self.position(*m.cameras_xy)
+        _, A = self.model.prismatic_map(m.q)
+        v = pbvs_velocity(s, m.target_3d, self.gain, self.calib.c1_M_w, A)
+        e = s - np.asarray(m.target_3d, dtype=float)
+        return Command(_six(v), e, float(np.hypot(*e[:2]) / m.pixel_size))
