@@ -49,7 +49,6 @@ from calibration_node.acquisition import (
     AcquisitionSettings,
     Convergence,
     PointLinkAcquisition,
-    compensate_backlash,
     sinusoid_trajectory,
     take_up_play,
 )
@@ -63,7 +62,13 @@ from calibration_node.point_link import (
     save_dataset,
 )
 from calibration_node.report import write_solve_report, write_validation
-from calibration_node.validation import ValidationRun
+from calibration_node.validation import (
+    Step,
+    ValidationFailed,
+    ValidationRun,
+    ValidationSettings,
+    open_loop_validation,
+)
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import find_root, repo_path
 from sem_core.processes import ManagedProcess
@@ -666,20 +671,45 @@ class CalibrationNode(Node):
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
         self.acq = move
         try:
-            while move.phase != 'done':
-                self._check_servo()
-                action = move.step(self._now(), self.q)
-                if action is None:
-                    yield
-                elif action.kind == 'trajectory':
-                    yield from self._servo(False)
-                    self._send_trajectory(action.value)
-                elif action.kind == 'servo':
-                    yield from self._servo(True)
-                elif action.kind == 'skipped':
-                    raise JobFailed(f'{what}: {action.value}')
+            yield from self._follow(move, what)
         finally:
             self.acq = None
+
+    def _follow(self, acq: PointLinkAcquisition, what: str, record=None) -> Iterator:
+        """The one dispatcher of an acquisition's actions (``PointLinkAcquisition.step``),
+        for the acquisition itself (``record(action)`` for each configuration recorded) and
+        for the moves of the validation (a configuration skipped there fails the job)."""
+        servo_on = True
+        while acq.phase != 'done':
+            self._check_servo()
+            action = acq.step(self._now(), self.q)
+            if record is not None:
+                self.values.update(phase=acq.phase,
+                                   depth_axis='driven' if acq.depth_axis else 'held')
+            if action is None:
+                yield
+                continue
+            if action.kind == 'trajectory':
+                if servo_on:
+                    yield from self._servo(False)
+                    servo_on = False
+                self._send_trajectory(action.value)
+                self.values['leg_speed'] = acq.leg_speed()
+            elif action.kind == 'servo':
+                yield from self._servo(True)
+                servo_on = True
+            elif action.kind == 'depth_axis':
+                yield from self._servo_depth(action.value)
+            elif action.kind == 'recorded' and record is not None:
+                record(action)
+            elif action.kind == 'skipped':
+                if record is None:
+                    raise JobFailed(f'{what}: {action.value}')
+                self.get_logger().warning(action.value)
+            if record is not None:
+                self.values.update(configurations_done=len(acq.recorded),
+                                   skipped=len(acq.skipped))
+            yield
 
     def _collect_job(self) -> Iterator:
         """acquire_from topic: the data set from calibration/configuration, written as it
@@ -734,45 +764,23 @@ class CalibrationNode(Node):
                                skipped=0)
             log.info(f'point-link acquisition: {acq.total} configurations over ranges '
                      f'{np.degrees(p["ranges"]).round(2).tolist()} deg -> {out}')
-            servo_on = True
-            while acq.phase != 'done':
-                self._check_servo()
-                action = acq.step(self._now(), self.q)
-                self.values.update(phase=acq.phase,
-                                   depth_axis='driven' if acq.depth_axis else 'held')
-                if action is None:
-                    yield
-                    continue
-                if action.kind == 'trajectory':
-                    if servo_on:
-                        yield from self._servo(False)
-                        servo_on = False
-                    self._send_trajectory(action.value)
-                    self.values['leg_speed'] = acq.leg_speed()
-                elif action.kind == 'servo':
-                    yield from self._servo(True)
-                    servo_on = True
-                elif action.kind == 'depth_axis':
-                    yield from self._servo_depth(action.value)
-                elif action.kind == 'recorded':
-                    save_dataset(out, np.array(acq.recorded), self.joint_names)
-                    msg = JointState(name=self.joint_names,
-                                     position=[float(v) for v in action.value])
-                    msg.header.stamp = self.get_clock().now().to_msg()
-                    self.pub_config.publish(msg)
-                    e = acq.convergence_residual * 1e6
-                    log.info(f'configuration {acq.index} of {acq.total} recorded '
-                             f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '
-                             f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
-                             f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
-                             + (f'; legs now by the {acq.refined} at '
-                                f'{math.degrees(acq.leg_speed()):.2f} deg/s'
-                                if acq.refined else ''))
-                elif action.kind == 'skipped':
-                    log.warning(action.value)
-                self.values.update(configurations_done=len(acq.recorded),
-                                   skipped=len(acq.skipped))
-                yield
+
+            def recorded(action) -> None:
+                save_dataset(out, np.array(acq.recorded), self.joint_names)
+                msg = JointState(name=self.joint_names,
+                                 position=[float(v) for v in action.value])
+                msg.header.stamp = self.get_clock().now().to_msg()
+                self.pub_config.publish(msg)
+                e = acq.convergence_residual * 1e6
+                log.info(f'configuration {acq.index} of {acq.total} recorded '
+                         f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '
+                         f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
+                         f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
+                         + (f'; legs now by the {acq.refined} at '
+                            f'{math.degrees(acq.leg_speed()):.2f} deg/s'
+                            if acq.refined else ''))
+
+            yield from self._follow(acq, 'the acquisition', recorded)
             if not acq.depth_axis:                  # held over the last configuration
                 yield from self._servo_depth(True)
                 acq.depth_axis = True
@@ -792,68 +800,93 @@ class CalibrationNode(Node):
 
     def _validate_job(self, models) -> Iterator:
         p = self.params
-        log = self.get_logger()
-        runs: list[ValidationRun] = []
         self.sub_truth = self.create_subscription(PoseStamped, 'sim/tcp_pose', self._truth, 50)
+        centre = (self.acquisition_start if self.acquisition_start is not None
+                  else np.zeros(6))[3:]
+        settings = ValidationSettings(np.asarray(p['ranges'], dtype=float),
+                                      p['validate_period'], self.nominal.play, p['max_leg'],
+                                      p['leg_speed'], p['leg_speed_refined'],
+                                      p['use_autofocus'])
         try:
-            yield from self._prepare(False)
-            centre = (self.acquisition_start if self.acquisition_start is not None
-                      else np.zeros(6))[3:]
-            if np.max(np.abs(self.q[3:] - centre)) > 1e-4:
-                log.info(f'back to the centre of the ranges, θ = '
-                         f'{np.degrees(centre).round(3).tolist()} deg')
-                name, model = models[0]          # a calibrated model moves in long legs
-                good = name == 'calibrated'
-                yield from self._move_to(centre, model, 'the move to the centre',
-                                         math.radians(10.0) if good else p['max_leg'],
-                                         p['leg_speed_refined' if good else 'leg_speed'])
-            for k, (name, model) in enumerate(models):
-                if k > 0 and (self.servo_state == 'lost' or not self.servo_reference):
-                    log.info('the object was lost during the last run; new reference')
-                    yield from self._reference()
-                yield from self._recentre(f'the servo to re-centre before the {name} run')
-                yield from self._servo(False)
-                if p['use_autofocus']:
-                    yield from self._call(self.cli_track, SetBool.Request(data=False),
-                                          'autofocus tracking off')
-                q0 = yield from self._take_up_play(model)
-                traj = compensate_backlash(sinusoid_trajectory(
-                    model, q0, p['ranges'], p['validate_period']), self.nominal.play)
-                run = ValidationRun(name, self._now())
-                self.run = run
-                self._send_trajectory(traj)
-                log.info(f'open-loop rotation with the {name} model: {p["validate_period"]:.0f} '
-                         f's of sinusoids over {np.degrees(p["ranges"]).round(2).tolist()} deg')
-                t_end = self._now() + traj[-1][0] + 1.0
-                while self._now() < t_end:             # losing the object is measured here
-                    self._check_robot()
-                    self.values[f'open_loop_error_{name}'] = run.max_error()
-                    yield
-                self.run = None
-                moved = run.revolute_span()
-                if moved < 0.5 * float(np.max(p['ranges'])):
-                    raise JobFailed(f'the robot did not follow the {name} run (its revolute '
-                                    f'joints spanned {math.degrees(moved):.2f}°): refused? '
-                                    'see the robot log')
-                runs.append(run)
-                log.info(f'{name} model: {run.summary()}')
-                self.values[f'open_loop_error_{name}'] = run.max_error()
-                if p['use_autofocus']:
-                    yield from self._call(self.cli_track, SetBool.Request(data=True),
-                                          'autofocus tracking')
-                    n0 = self.depths
-                    yield from self._wait(lambda n0=n0: self.depths >= n0 + 5,
-                                          'autofocus depths', servo=False)
+            runs = yield from self._carry_out(open_loop_validation(models, self.q, centre,
+                                                                   settings))
             self.values['max_open_loop_error'] = runs[0].max_error()
             if p['report_dir']:
                 write_validation(runs, repo_path(p['report_dir']))
             return 'validated: ' + '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm'
                                              for r in runs)
+        except ValidationFailed as exc:
+            raise JobFailed(str(exc)) from None
         finally:
             self.run = None
             self.destroy_subscription(self.sub_truth)
             self.sub_truth = None
             self._hold()
+
+    def _carry_out(self, procedure) -> Iterator:
+        """The one dispatcher of a procedure's ``Step``s: each carried out by the node (over
+        ticks: never blocking), its result sent back; returns the procedure's value."""
+        result = None
+        while True:
+            try:
+                step = procedure.send(result)
+            except StopIteration as stop:
+                return stop.value
+            result = yield from self._step(step)
+
+    def _step(self, step: Step) -> Iterator:
+        log = self.get_logger()
+        kind, value = step.kind, step.value
+        if kind == 'prepare':
+            yield from self._prepare(value)
+        elif kind == 'move_to':
+            theta, model, leg, speed = value
+            log.info(f'back to the centre of the ranges, θ = '
+                     f'{np.degrees(theta).round(3).tolist()} deg')
+            yield from self._move_to(theta, model, step.what, leg, speed)
+        elif kind == 'ensure_reference':
+            if self.servo_state == 'lost' or not self.servo_reference:
+                log.info('the object was lost during the last run; new reference')
+                yield from self._reference()
+        elif kind == 'recentre':
+            yield from self._recentre(step.what)
+        elif kind == 'servo':
+            yield from self._servo(value)
+        elif kind == 'track':
+            yield from self._call(self.cli_track, SetBool.Request(data=value), step.what)
+        elif kind == 'wait_depths':
+            n0 = self.depths
+            yield from self._wait(lambda: self.depths >= n0 + value, 'autofocus depths',
+                                  servo=False)
+        elif kind == 'take_up_play':
+            return (yield from self._take_up_play(value))
+        elif kind == 'run':
+            return (yield from self._open_loop_run(*value))
+        else:
+            raise JobFailed(f'a procedure asked for an unknown step {kind!r}')
+        return None
+
+    def _open_loop_run(self, name: str, trajectory) -> Iterator:
+        """One open-loop run: the trajectory sent, measured until it ended (losing the object
+        is measured here too); returns its ``ValidationRun``."""
+        p = self.params
+        run = ValidationRun(name, self._now())
+        self.run = run
+        self._send_trajectory(trajectory)
+        self.get_logger().info(f'open-loop rotation with the {name} model: '
+                               f'{p["validate_period"]:.0f} s of sinusoids over '
+                               f'{np.degrees(p["ranges"]).round(2).tolist()} deg')
+        t_end = self._now() + trajectory[-1][0] + 1.0
+        try:
+            while self._now() < t_end:
+                self._check_robot()
+                self.values[f'open_loop_error_{name}'] = run.max_error()
+                yield
+        finally:
+            self.run = None
+        self.values[f'open_loop_error_{name}'] = run.max_error()
+        self.get_logger().info(f'{name} model: {run.summary()}')
+        return run
 
     def _take_up_play(self, model: KinematicModel) -> Iterator:
         """Before an open-loop run: each stage pushed along the run's first motion by its drive

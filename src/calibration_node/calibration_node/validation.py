@@ -1,4 +1,12 @@
-"""Open-loop validation records (ROS-free): the object's drift during the sinusoidal rotation.
+"""The open-loop validation (ROS-free): the procedure, and the object's drift during the
+sinusoidal rotation.
+
+``open_loop_validation`` is the calibration paper's validation as a procedure of ``Step``s that
+the node carries out one at a time, each sending back its result: the object focused,
+referenced and centred; the revolute joints back to the centre of the ranges; then per model
+(the calibrated one first) the servo and the tracking off, the stages' play taken up, the
+sinusoids of every revolute joint over the ranges with the stages from that model's inverse
+kinematics (led by half the play where they reverse), measured, and tracking on again.
 
 A ``ValidationRun`` collects, from the start of the motion, the object's image position
 (tracking, converted to metres with the pixel size) and, in simulation, the true TCP position;
@@ -9,11 +17,17 @@ plots the runs like Fig. 6 of the calibration paper).
 from __future__ import annotations
 
 import math
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ['ValidationRun']
+from calibration_node.acquisition import compensate_backlash, sinusoid_trajectory
+from sem_core.kinematics import KinematicModel
+
+__all__ = ['Step', 'ValidationFailed', 'ValidationRun', 'ValidationSettings',
+           'open_loop_validation']
 
 
 @dataclass
@@ -72,3 +86,73 @@ class ValidationRun:
             parts.append(f'image drift max {di.max() * 1e6:.2f} µm over {len(di)} tracked '
                          f'frames ({ti[-1] - ti[0]:.1f} s)')
         return '; '.join(parts) or 'no samples'
+
+
+class ValidationFailed(Exception):
+    """The validation cannot go on; the message says why."""
+
+
+@dataclass
+class Step:
+    """One thing a procedure asks its node to carry out; the node sends back the result.
+
+    ``prepare`` (value: take a new reference): tracking on and settled, the servo's reference
+    (when asked, or when it has none), the object centred. ``move_to`` (value: revolute
+    angles, model, leg [rad], speed [rad/s]): the acquisition's legs and re-centring.
+    ``ensure_reference``: a new reference when the object was lost. ``recentre``. ``servo``
+    and ``track`` (value: on or off). ``wait_depths`` (value: how many). ``take_up_play``
+    (value: the model of the run): sends back the joints the run starts from. ``run``
+    (value: name, trajectory as (time, joints) points): sends back its ``ValidationRun``."""
+
+    kind: str
+    value: Any = None
+    what: str = ''
+
+
+@dataclass
+class ValidationSettings:
+    ranges: np.ndarray                  # peak-to-peak of the revolute joints [rad]
+    period: float                       # of the sinusoids [s]
+    play: np.ndarray                    # the drives' backlash [m, rad per joint]
+    max_leg: float                      # legs of the move to the centre, nominal model [rad]
+    leg_speed: float                    # … and their speed [rad/s]
+    leg_speed_refined: float            # speed of a calibrated model's legs [rad/s]
+    use_autofocus: bool = True
+
+
+def open_loop_validation(models: Sequence[tuple[str, KinematicModel]], q: np.ndarray,
+                         centre: np.ndarray, s: ValidationSettings
+                         ) -> Generator[Step, Any, list[ValidationRun]]:
+    """The steps of the validation of ``models`` (name, model; the first moves the joints
+    back to ``centre``, the revolute angles of the acquisition's start) from joints ``q``;
+    returns the runs. Raises ValidationFailed when the robot did not follow a run (its
+    revolute joints spanned less than half the largest range: a refused trajectory)."""
+    runs: list[ValidationRun] = []
+    yield Step('prepare', False)
+    if np.max(np.abs(np.asarray(q)[3:] - centre)) > 1e-4:
+        name, model = models[0]
+        good = name == 'calibrated'              # a calibrated model moves in long legs
+        yield Step('move_to', (centre, model, math.radians(10.0) if good else s.max_leg,
+                               s.leg_speed_refined if good else s.leg_speed),
+                   'the move to the centre')
+    for k, (name, model) in enumerate(models):
+        if k > 0:
+            yield Step('ensure_reference')
+        yield Step('recentre', what=f'the servo to re-centre before the {name} run')
+        yield Step('servo', False)
+        if s.use_autofocus:
+            yield Step('track', False, 'autofocus tracking off')
+        q0 = yield Step('take_up_play', model)
+        trajectory = compensate_backlash(sinusoid_trajectory(model, q0, s.ranges, s.period),
+                                         s.play)
+        run = yield Step('run', (name, trajectory))
+        moved = run.revolute_span()
+        if moved < 0.5 * float(np.max(s.ranges)):
+            raise ValidationFailed(f'the robot did not follow the {name} run (its revolute '
+                                   f'joints spanned {math.degrees(moved):.2f}°): refused? see '
+                                   'the robot log')
+        runs.append(run)
+        if s.use_autofocus:
+            yield Step('track', True, 'autofocus tracking')
+            yield Step('wait_depths', 5)
+    return runs
