@@ -368,3 +368,24 @@ def test_frame_clock_period_age_and_staleness():
     for k in range(5):                                     # stamps 0.1 s apart, arrivals 0.3 s
         slow.add(0.1 * k, 0.3 * k)
     assert slow.max_age(2.0) == pytest.approx(0.6)
+
+
+def test_setpoint_ramp_moves_at_its_speed_then_holds_and_never_jumps_after_a_stall():
+    from visual_servo_node.acquisition import SetpointRamp
+
+    r = SetpointRamp(np.zeros(6), 1e-3, now=0.0)
+    target = np.array([3e-4, 4e-4, 0.0, 0.0, 0.0, 0.1])      # 0.5 mm away on j1-j2
+    np.testing.assert_allclose(r.step(target, 0.1)[:2], [0.6e-4, 0.8e-4])   # 0.1 mm in 0.1 s
+    assert np.linalg.norm(r.step(target, 10.0)[:3]) == pytest.approx(0.3e-3)  # 0.2 s at most
+    for k in range(4):
+        r.step(target, 10.1 + 0.1 * k)
+    np.testing.assert_allclose(r.step(target, 11.0), target)    # there, and held
+
+
+def test_the_servo_state_gives_the_status_message():
+    from visual_servo_node.loop import ServoState
+
+    assert ServoState.CONVERGED.message() == 'converged'
+    assert ServoState.FAILED.message('control law: singular') == 'failed: control law: singular'
+    assert [s.value for s in ServoState] == ['idle', 'servoing', 'converged', 'lost', 'failed',
+                                             'cancelled', 'calibrating', 'calibrated']

@@ -11,6 +11,7 @@ import contextlib
 import math
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import yaml
@@ -26,9 +27,23 @@ from rclpy.parameter import Parameter
 
 from sem_ros.runner import StartupError
 
-__all__ = ['Parameters', 'numbers']
+__all__ = ['Param', 'Parameters', 'numbers']
 
 Validator = Callable[[Any], str | None]   # returns the reason for refusal, or None
+
+
+@dataclass(frozen=True)
+class Param:
+    """One row of a node's parameter table: what ``Parameters.declare`` takes."""
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: Sequence[str] | None = None
+    read_only: bool = False
+    validate: Validator | None = None
 
 
 class Parameters:
@@ -81,6 +96,12 @@ class Parameters:
                 raise StartupError(f'parameter {name}={value!r}: {reason}')
         self.values[name] = value
         return value
+
+    def declare_all(self, table: Sequence[Param]) -> None:
+        """Declare every parameter of a node's table, in its order."""
+        for r in table:
+            self.declare(r.name, r.default, r.description, lo=r.lo, hi=r.hi, choices=r.choices,
+                         read_only=r.read_only, validate=r.validate)
 
     def below(self, other: str) -> Validator:
         """Validator: the value stays below parameter ``other`` (once that is declared)."""

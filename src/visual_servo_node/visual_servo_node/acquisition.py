@@ -76,3 +76,23 @@ class StageWalk:
         self._i += 1
         self._arrived = None
         return True
+
+
+class SetpointRamp:
+    """A position set-point moved toward a target at ``speed`` [m/s, over j1–j3], so that the
+    trackers follow the motion, then held there; ``step(target, now)`` gives the set-point to
+    send (an interval longer than ``max_dt`` counts as ``max_dt``: no jump after a stall)."""
+
+    def __init__(self, start: np.ndarray, speed: float, now: float, max_dt: float = 0.2):
+        self.setpoint = np.array(start, dtype=float)
+        self.speed, self.max_dt, self._t = speed, max_dt, now
+
+    def step(self, target: np.ndarray, now: float) -> np.ndarray:
+        dt = min(max(now - self._t, 0.0), self.max_dt)
+        self._t = now
+        d = np.asarray(target, dtype=float) - self.setpoint
+        dist = float(np.linalg.norm(d[:3]))
+        step = self.speed * dt
+        self.setpoint = self.setpoint + d * (step / dist) if dist > step else \
+            np.array(target, dtype=float)
+        return self.setpoint.copy()

@@ -13,6 +13,9 @@ The node drives the walk (position set-points), feeds /joint_states and frames, 
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import numpy as np
 
 from sem_core.kinematics import KinematicModel
@@ -68,6 +71,16 @@ class AffineCalibrationJob:
             counts = ', '.join(str(len(d)) for d in dets)
             raise ValueError(f'{exc} (grid points per frame: {counts})') from None
 
+    @staticmethod
+    def save(result: AffineCamera, path: Path) -> tuple[str, dict]:
+        """The camera file written; (what to log, status values)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        result.save(path)
+        return (f'affine camera: pixel size {result.pixel_size * 1e6:.4f} µm, axis rotation '
+                f'{math.degrees(result.rotation):.3f}°, residual {result.residual_px:.3f} px '
+                f'({result.points} points × {result.frames} frames) -> {path}',
+                {'pixel_size': result.pixel_size, 'residual_px': result.residual_px})
+
 
 def stereo_path(n: int, half_range: float, seed: int = 0) -> list[np.ndarray]:
     """n points in a cube of ±half_range, ordered by nearest neighbour from the centre (short
@@ -101,3 +114,15 @@ class StereoCalibrationJob:
             raise ValueError(f'only {len(world)} stereo samples (need 6)')
         self.data = {'c1_xy': c1, 'c2_xy': c2, 'world': world}
         return StereoCalibration.fit(c1, c2, world, starts=self.starts)
+
+    def save(self, result: StereoCalibration, path: Path) -> tuple[str, dict]:
+        """The stereo file written, and its samples beside it (.npz); (what to log, status
+        values)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        n = len(self.walk.samples)
+        result.save(path, n)
+        np.savez(path.with_suffix('.npz'), c1_xy=self.data['c1_xy'], c2_xy=self.data['c2_xy'],
+                 world=self.data['world'])
+        return (f'stereo calibration: residuals {result.residual[0] * 1e6:.3f} / '
+                f'{result.residual[1] * 1e6:.3f} µm r.m.s. over {n} points -> {path}',
+                {'residual_m': max(result.residual)})

@@ -1,5 +1,8 @@
-"""The servo loop's bookkeeping, ROS-free: the joints at a frame's time, and each camera's
-frame timing and staleness.
+"""The servo loop's bookkeeping, ROS-free: its state, the joints at a frame's time, and each
+camera's frame timing and staleness.
+
+``ServoState`` is what the node is doing or how its last job ended; the status message is
+its value, ``failed: <reason>`` for a failure.
 
 ``JointBuffer`` keeps the last ``span`` seconds of joint_states (by their stamps) and gives the
 joints at any time inside it, interpolated, and the measured velocities nearest to it; a frame
@@ -13,10 +16,26 @@ camera slower than its nominal rate delivers each frame later).
 from __future__ import annotations
 
 from collections import deque
+from enum import Enum
 
 import numpy as np
 
-__all__ = ['FrameClock', 'JointBuffer']
+__all__ = ['FrameClock', 'JointBuffer', 'ServoState']
+
+
+class ServoState(Enum):
+    IDLE = 'idle'
+    SERVOING = 'servoing'
+    CONVERGED = 'converged'
+    LOST = 'lost'
+    FAILED = 'failed'
+    CANCELLED = 'cancelled'
+    CALIBRATING = 'calibrating'
+    CALIBRATED = 'calibrated'
+
+    def message(self, reason: str = '') -> str:
+        """The status message: the value, with the reason of a failure."""
+        return f'failed: {reason}' if self is ServoState.FAILED else self.value
 
 
 class JointBuffer:

@@ -19,13 +19,15 @@ by a servo law. The node clamps the result.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
 from sem_core.kinematics import KinematicModel
-from visual_servo_node.camera_calibration import StereoCalibration
+from visual_servo_node.camera_calibration import AffineCamera, StereoCalibration
 from visual_servo_node.control import (
     RlsJacobian,
     centering_velocity,
@@ -34,7 +36,7 @@ from visual_servo_node.control import (
 )
 
 __all__ = ['Command', 'HomographyCentering', 'Measurement', 'OptimalIbvs', 'ServoLaw',
-           'StereoPbvs', 'image_to_camera']
+           'StereoPbvs', 'build_law', 'image_to_camera']
 
 PRISMATIC = [0, 1, 2]
 
@@ -169,3 +171,33 @@ class StereoPbvs:
         v = pbvs_velocity(s, m.target_3d, self.gain, self.calib.c1_M_w, A)
         e = s - np.asarray(m.target_3d, dtype=float)
         return Command(_six(v), e, float(np.hypot(*e[:2]) / m.pixel_size))
+
+
+def build_law(mode: str, p: Mapping[str, Any], model: KinematicModel, camera_file: Path,
+              stereo_file: Path) -> ServoLaw:
+    """The law of ``mode`` from the node's parameters ``p``, the robot model and the camera
+    calibration files; raises ValueError (or OSError for a file) when it cannot be built."""
+    if mode == 'center_homography':
+        return HomographyCentering(model, model.R_base_cam(), p['gain'], p['depth_gain'],
+                                   p['max_step'])
+    if mode == 'pbvs_stereo':
+        return StereoPbvs(model, StereoCalibration.load(stereo_file), p['gain'])
+    joints = [int(j) for j in p['ibvs_joints']]
+    if not joints or any(j not in (0, 1, 2) for j in joints):
+        raise ValueError('ibvs_joints must be indices among 0, 1, 2')
+    L = np.diag(np.array(p['l_weights'], dtype=float)[:len(joints)])
+    if L.shape != (len(joints), len(joints)):
+        raise ValueError(f'l_weights needs {len(joints)} values')
+    Q = np.diag(np.array(p['q_weights'], dtype=float))
+    init = list(p['initial_jacobian'])
+    if mode == 'ibvs_uncalibrated' and any(init):
+        J0 = np.array(init, dtype=float)
+        if J0.size != 2 * len(joints) or not np.all(np.isfinite(J0)):
+            raise ValueError(f'initial_jacobian needs 2 × {len(joints)} finite values')
+        J0 = J0.reshape(2, len(joints))
+    else:
+        J0 = AffineCamera.load(camera_file).J[:, joints]
+    rls = None
+    if mode == 'ibvs_uncalibrated':
+        rls = RlsJacobian(J0, p['rls_forgetting'], p['rls_p0'], model.play[joints])
+    return OptimalIbvs(J0, joints, Q, L, p['step_unit'], rls)
