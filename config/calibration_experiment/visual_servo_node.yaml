@@ -12,3 +12,7 @@
     feed_forward: false           # the servo never runs while the revolute joints turn here; a
                                   # frame's state from the end of a 1 °/s leg fed 100 µm/s of
                                   # compensation into the first commands after it (object lost)
+    min_inliers: 8                # the sphere's region holds ~20 tracked features; a leg whose
+                                  # first frame moved the object 6 px (beyond the drift the last
+                                  # legs predicted) kept 11 inliers and was lost at 12 (2 of 7
+                                  # fresh-clone main jobs, both at configuration 38 of 50)
