@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests'))
 import cv2
 import numpy as np
 
-from autofocus_node.depth_control import DepthControl
+from autofocus_node.depth_control import DepthControl, still_estimate
 from autofocus_node.job import FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
@@ -222,8 +222,7 @@ class Tracker:
         return (self.law.estimate if peak is None else peak), acq.period
 
     def still(self, n: int = 8) -> float:
-        est = [self.step()[0] for _ in range(2 * n)]
-        return float(np.median(est[n:]))
+        return still_estimate([self.step()[0] for _ in range(2 * n)], n)
 
 
 def depth_run(k: int):

@@ -19,7 +19,16 @@ import math
 import statistics
 from dataclasses import dataclass
 
-__all__ = ['DepthApproach', 'DepthControl']
+__all__ = ['DepthApproach', 'DepthControl', 'still_estimate']
+
+
+def still_estimate(fits, settle: int) -> float:
+    """The depth of a still tracked object: the median of the ``settle`` depth fits that come
+    after the first ``settle`` (each fit spans 10 tracking samples; the median of their peaks
+    scatters by a fraction of a µm, one autofocus run by a few µm); NaN before there are
+    2 × ``settle``."""
+    later = list(fits)[settle:2 * settle]
+    return float(statistics.median(later)) if len(later) == settle else math.nan
 
 
 @dataclass
@@ -129,9 +138,9 @@ class DepthControl:
             self.cancel(f'no depth fit for {now - newest:.1f} s (is tracking on?)')
             return 0.0
         if self.phase == 'measure':
-            if len(self._fits) >= 2 * self.settle:
-                still = [d for _, d in self._fits[self.settle:2 * self.settle]]
-                self._measured(float(statistics.median(still)), now)
+            still = still_estimate([d for _, d in self._fits], self.settle)
+            if math.isfinite(still):
+                self._measured(still, now)
             return 0.0
         assert self.approach is not None
         if not self._fits or now - self._fits[-1][0] > self.stale:

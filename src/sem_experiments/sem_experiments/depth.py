@@ -39,6 +39,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState, Range
 from std_srvs.srv import SetBool
 
+from autofocus_node.depth_control import still_estimate
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_experiments import ExperimentFailed
@@ -242,15 +243,14 @@ def one_run(graph, k, height, dof, top, half_thickness, part_depth, args, truth,
 
 
 def still_depth(fit, what: str, samples: int = 8) -> float:
-    """Tracking on a still object: the median of ``samples`` depth fits after as many to
-    settle [m] (each fit spans 10 tracking samples; the median of their peaks scatters by a
-    fraction of a µm, one autofocus run by a few µm)."""
+    """Tracking on a still object: its depth [m] from the next 2 × ``samples`` depth fits
+    (``still_estimate``, as the depth_control node takes it)."""
     n0 = len(fit)
     try:
         fit.wait_count(n0 + 2 * samples, timeout=120)
     except WaitTimeout as exc:
         raise ExperimentFailed(f'{what}: no depth from tracking: {exc}') from None
-    return float(np.median([m.range for m in fit.messages[n0 + samples:n0 + 2 * samples]]))
+    return still_estimate([m.range for m in fit.messages[n0:]], samples)
 
 
 def write_report(out: Path, s: dict) -> Path:
