@@ -306,12 +306,10 @@ class CalibrationNode(Node):
     def _configuration(self, msg: JointState) -> None:
         if self.collected is None:               # not collecting (or our own, from robot)
             return
-        pos = dict(zip(msg.name, msg.position, strict=False))   # a short list: NaN below
-        q = np.array([pos.get(n, math.nan) for n in self.joint_names], dtype=float)
-        if not np.all(np.isfinite(q)):
-            self.get_logger().error(f'calibration/configuration without finite '
-                                    f'{self.joint_names}: '
-                                    f'ignored (names {list(msg.name)})')
+        try:
+            q, _ = joint_vectors(msg, self.joint_names)
+        except JointStateError as exc:
+            self.get_logger().error(f'calibration/configuration ignored: {exc}')
             return
         self.collected.append(q)
 
