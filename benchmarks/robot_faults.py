@@ -79,9 +79,10 @@ def stop_latency(graph: Graph) -> float:
 
 
 def gaps(joints, n0: int) -> float:
-    """The largest gap between /joint_states receptions (their stamps never show a stall:
-    the driver catches up on every missed period, each with its own stamp)."""
-    t = joints.times[n0:]
+    """The largest gap between /joint_states receptions by the middleware (their header
+    stamps never show a stall: the driver catches up on every missed period, each with its
+    own stamp; the probe's callback times would add the measuring process' own pauses)."""
+    t = np.asarray(joints.received_ns[n0:]) * 1e-9
     return float(max(np.diff(t))) if len(t) > 1 else float('nan')
 
 

@@ -252,22 +252,26 @@ def test_stop_service_halts(robot):
     assert late[-1].position[0] < 2e-3
 
 
-def long_trajectory(graph, target: float) -> JointTrajectory:
-    """The largest trajectory the driver takes (10 000 points, j1 to ``target`` in 5 s):
-    converting and checking it takes the driver ~0.2 s."""
+def long_trajectory(graph, target: float, *, irregular: bool = False) -> JointTrajectory:
+    """The largest trajectory the driver takes (10 000 points, j1 to ``target`` in 5 s).
+    Its points are read as arrays in ~3 ms; ``irregular``: the first point also carries
+    velocities (which are then ignored), so every point is read one by one (~0.1 s)."""
     n = 10_000
-    return make_trajectory(now_s(graph) + 0.3, [(5.0 * (k + 1) / n, [target * (k + 1) / n, 0, 0,
-                                                                     0, 0, 0])
-                                                for k in range(n)])
+    msg = make_trajectory(now_s(graph) + 0.3, [(5.0 * (k + 1) / n, [target * (k + 1) / n, 0, 0,
+                                                                    0, 0, 0])
+                                               for k in range(n)])
+    if irregular:
+        msg.points[0].velocities = [0.0] * 6
+    return msg
 
 
 def test_a_stop_while_a_large_trajectory_is_checked_wins(robot):
     """Stops that come after the trajectory was received but before its check ended: the
     trajectory is dropped, not started after them. The stops are called every 20 ms for
     0.6 s after the publish, so that some come after its arrival however long the transfer
-    takes, and before its conversion and check (~0.2 s) end."""
+    takes, and before its reading and check end (~0.1 s point by point)."""
     graph, proc, _, true, _, rosout = robot
-    msg = long_trajectory(graph, 1e-3)
+    msg = long_trajectory(graph, 1e-3, irregular=True)
     n = len(rosout)
     before = true.last.position[0]
     graph.probe.publish(TRAJ, msg)
@@ -284,15 +288,15 @@ def test_a_stop_while_a_large_trajectory_is_checked_wins(robot):
 
 
 def test_large_trajectories_stall_neither_joint_states_nor_the_stop(robot):
-    """Trajectories of 10 000 points back to back (each ~0.2 s of conversion and check in
-    the driver's main executor): /joint_states (reception stamps of the middleware) and
+    """Trajectories of 10 000 points back to back, read point by point (~0.1 s each in the
+    driver's main executor): /joint_states (reception stamps of the middleware) and
     /robot/stop keep their pace. With one executor for everything the largest gap was 337 ms
     and a stop took up to 397 ms (benchmarks/robot_faults.py)."""
     graph, proc, joints, *_ = robot
     n0 = len(joints)
     waits = []
     for k in range(6):
-        graph.probe.publish(TRAJ, long_trajectory(graph, 1e-4 * (k % 2)))
+        graph.probe.publish(TRAJ, long_trajectory(graph, 1e-4 * (k % 2), irregular=True))
         time.sleep(0.08)
         t0 = time.monotonic()
         assert graph.probe.call('/robot/stop', Trigger).success

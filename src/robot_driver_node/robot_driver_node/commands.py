@@ -70,6 +70,17 @@ def check_velocities(values, names, lim: JointLimits, what='velocity command') -
     return v
 
 
+def _rows(rows, n: int, names: Sequence[str], what: str) -> np.ndarray:
+    """k rows of n values as a (k, n) array; a row of another length is refused, naming it."""
+    if isinstance(rows, np.ndarray) and rows.ndim == 2 and rows.shape[1] == n:
+        return rows.astype(float, copy=False)
+    for k, row in enumerate(rows):
+        if len(row) != n:
+            raise CommandError(f'{what} {k}: {len(row)} values, expected {n} '
+                               f'({", ".join(names)})')
+    return np.array([list(r) for r in rows], dtype=float).reshape(len(rows), n)
+
+
 @dataclass
 class Trajectory:
     """Timed joint positions (absolute times, s), sampled by cubic Hermite interpolation
@@ -82,8 +93,22 @@ class Trajectory:
     @staticmethod
     def from_points(start: float, names_in: Sequence[str], names: Sequence[str], points,
                     lim: JointLimits, q_now: np.ndarray, t_now: float) -> Trajectory:
-        """``points``: (time_from_start, positions, velocities) tuples in ``names_in`` order.
+        """``points``: (time_from_start, positions, velocities) tuples in ``names_in`` order;
+        see ``from_arrays``."""
+        if not points:
+            raise CommandError('trajectory has no points')
+        return Trajectory.from_arrays(start, names_in, names, [p[0] for p in points],
+                                      [p[1] for p in points], [p[2] for p in points], lim,
+                                      q_now, t_now)
 
+    @staticmethod
+    def from_arrays(start: float, names_in: Sequence[str], names: Sequence[str], times,
+                    positions, velocities, lim: JointLimits, q_now: np.ndarray,
+                    t_now: float) -> Trajectory:
+        """k times from start [s], k rows of positions and k of velocities (a (k, n) array
+        or rows; velocities are used only if every point has them), in ``names_in`` order.
+
+        Checked as a whole, in arrays; the refusal names the first point that breaks a rule.
         The trajectory starts from where the robot is (q_now at t_now) and reaches the
         first point at its time, as a ros2_control trajectory controller does.
         """
@@ -91,30 +116,45 @@ class Trajectory:
         if sorted(names_in) != sorted(names):
             raise CommandError(f'trajectory joints {names_in} are not {list(names)}')
         order = [names_in.index(n) for n in names]
-        if not points:
+        tfs = np.asarray(times, dtype=float)
+        k = len(tfs)
+        if k == 0:
             raise CommandError('trajectory has no points')
-        times: list[float] = []
-        pos: list[np.ndarray] = []
-        vel: list[np.ndarray] = []
-        has_vel = all(len(p[2]) > 0 for p in points)
-        for k, (tfs, p, v) in enumerate(points):
-            if not math.isfinite(tfs):
-                raise CommandError(f'trajectory point {k}: time {tfs!r} is not finite')
-            if times and start + tfs <= times[-1]:
-                raise CommandError(f'trajectory point {k}: time_from_start {tfs!r} s is not '
-                                   f'after the previous point')
-            p_ord = [p[i] for i in order] if len(p) == len(names) else list(p)
-            times.append(start + tfs)
-            pos.append(check_positions(p_ord, names, lim, f'trajectory point {k}'))
-            if has_vel:
-                v_ord = [v[i] for i in order] if len(v) == len(names) else list(v)
-                vel.append(check_velocities(v_ord, names, lim, f'trajectory point {k}'))
-        if times[0] > t_now:
-            times = [t_now, *times]
-            pos = [np.asarray(q_now, dtype=float), *pos]
-            if has_vel:
-                vel = [np.zeros(len(names)), *vel]
-        return Trajectory(np.array(times), np.array(pos), np.array(vel) if has_vel else None)
+        n = len(names)
+        pos = _rows(positions, n, names, 'trajectory point')[:, order]
+        has_vel = velocities.shape[1] > 0 if isinstance(velocities, np.ndarray) and \
+            velocities.ndim == 2 else all(len(v) > 0 for v in velocities)
+        vel = _rows(velocities, n, names, 'trajectory point')[:, order] if has_vel else None
+        t = start + tfs
+
+        def first(mask: np.ndarray) -> int:
+            hits = np.flatnonzero(mask)
+            return int(hits[0]) if hits.size else k
+
+        with np.errstate(invalid='ignore'):
+            bad_time = first(~np.isfinite(tfs))
+            bad_order = first(np.concatenate([[False], np.diff(t) <= 0]))
+            lo = np.where(lim.continuous, -CONTINUOUS_BOUND, lim.lower)
+            hi = np.where(lim.continuous, CONTINUOUS_BOUND, lim.upper)
+            bad_pos = first(np.any(~np.isfinite(pos) | (pos < lo) | (pos > hi), axis=1))
+            bad_vel = k if vel is None else first(np.any(~np.isfinite(vel) |
+                                                       (np.abs(vel) > lim.max_velocity), axis=1))
+        j = min(bad_time, bad_order, bad_pos, bad_vel)
+        if j < k:                   # the scalar checks of that point say what is wrong
+            if j == bad_time:
+                raise CommandError(f'trajectory point {j}: time {tfs[j]!r} is not finite')
+            if j == bad_order:
+                raise CommandError(f'trajectory point {j}: time_from_start {tfs[j]!r} s is '
+                                   'not after the previous point')
+            check_positions(pos[j].tolist(), names, lim, f'trajectory point {j}')
+            if vel is not None:
+                check_velocities(vel[j].tolist(), names, lim, f'trajectory point {j}')
+        if t[0] > t_now:
+            t = np.concatenate([[t_now], t])
+            pos = np.vstack([np.asarray(q_now, dtype=float), pos])
+            if vel is not None:
+                vel = np.vstack([np.zeros(n), vel])
+        return Trajectory(t, pos, vel)
 
     @property
     def end(self) -> float:

@@ -27,7 +27,6 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -44,10 +43,11 @@ from robot_driver_node.commands import (
     check_velocities,
     play_step,
 )
+from robot_driver_node.trajectory_cdr import MalformedTrajectory, parse_joint_trajectory
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import find_root
 from sem_core.transforms import quat_from_matrix
-from sem_ros.conversions import stamp_ns, to_stamp
+from sem_ros.conversions import to_stamp
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import SideExecutor, StartupError, run_node
@@ -250,9 +250,10 @@ class RobotDriverNode(Node):
                     'a position command')
 
     def _on_trajectory(self, raw: bytes) -> None:
-        """Taken as CDR bytes: the time it came is known before its conversion, and one
-        too large for MAX_TRAJECTORY_POINTS is refused unconverted (100 000 points took rclpy
-        ~1 s, which no other thread of the process gets to use)."""
+        """Taken as CDR bytes: the time it came is known before it is read, one too large for
+        MAX_TRAJECTORY_POINTS is refused unread, and the rest is read into arrays by
+        ``trajectory_cdr`` (rclpy's conversion of 10 000 points took ~0.2 s of the process'
+        interpreter, which the control loop shares)."""
         received = time.time_ns()
         if not self._accepting():
             return
@@ -261,26 +262,30 @@ class RobotDriverNode(Node):
                 self._refuse(f'trajectory of {len(raw)} bytes: more than '
                              f'{MAX_TRAJECTORY_POINTS} points of six joints take')
             return
-        msg = deserialize_message(raw, JointTrajectory)
-        if len(msg.points) > MAX_TRAJECTORY_POINTS:
+        try:
+            msg = parse_joint_trajectory(raw)
+        except MalformedTrajectory as exc:
             with self._lock:
-                self._refuse(f'trajectory of {len(msg.points)} points: at most '
-                             f'{MAX_TRAJECTORY_POINTS}')
+                self._refuse(f'trajectory not readable: {exc}')
+            return
+        k = len(msg.times)
+        if k > MAX_TRAJECTORY_POINTS:
+            with self._lock:
+                self._refuse(f'trajectory of {k} points: at most {MAX_TRAJECTORY_POINTS}')
             return
         with self._lock:
             q_now = self.backend.read()[0]
         now = self._now()
-        start = stamp_ns(msg.header.stamp) * 1e-9 or now
+        start = msg.stamp_ns * 1e-9 or now
 
         def check():
-            points = [(pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
-                       list(pt.positions), list(pt.velocities)) for pt in msg.points]
-            return Trajectory.from_points(start, msg.joint_names, self.names, points, self.limits,
-                                          q_now, now)
+            return Trajectory.from_arrays(start, msg.joint_names, self.names, msg.times,
+                                          msg.positions, msg.velocities, self.limits, q_now,
+                                          now)
 
         def apply(traj):
             self.mode, self.traj = 'trajectory', traj
-        self._apply(received, check, apply, f'a trajectory of {len(msg.points)} points')
+        self._apply(received, check, apply, f'a trajectory of {k} points')
 
     def _on_stop(self, request, response):
         with self._lock:
