@@ -389,3 +389,18 @@ def test_the_servo_state_gives_the_status_message():
     assert ServoState.FAILED.message('control law: singular') == 'failed: control law: singular'
     assert [s.value for s in ServoState] == ['idle', 'servoing', 'converged', 'lost', 'failed',
                                              'cancelled', 'calibrating', 'calibrated']
+
+
+def test_a_status_message_parses_back_into_its_state():
+    """What the calibration node reads from the servo's status, and its own words."""
+    from calibration_node.state import CalibrationState
+    from visual_servo_node.loop import ServoState
+
+    assert ServoState.parse('failed: control law: singular') == (ServoState.FAILED,
+                                                                 'control law: singular')
+    assert ServoState.parse('lost') == (ServoState.LOST, '')
+    assert ServoState.LOST.message('ignored: only a failure says why') == 'lost'
+    assert ServoState.parse('tracking 3 objects') == (None, 'tracking 3 objects')
+    state = CalibrationState.ACQUIRED
+    assert state.message('50 of 50 configurations') == 'acquired: 50 of 50 configurations'
+    assert CalibrationState.parse(state.message('50 of 50')) == (state, '50 of 50')

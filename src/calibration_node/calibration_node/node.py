@@ -62,6 +62,7 @@ from calibration_node.point_link import (
     save_dataset,
 )
 from calibration_node.report import write_solve_report, write_validation
+from calibration_node.state import CalibrationState
 from calibration_node.validation import (
     Step,
     ValidationFailed,
@@ -78,6 +79,7 @@ from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.params import Parameters, numbers
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
+from visual_servo_node.loop import ServoState
 
 
 def _close_recorder(rec: ManagedProcess, bag: Path) -> int:
@@ -225,11 +227,12 @@ class CalibrationNode(Node):
             GetParameters, f'{self.params["servo_node"]}/get_parameters')
         self.solving = Background('solve')
         self.closing = Background('recorder')  # a recorder closing its bag (never in a callback)
-        self.state = 'idle'
+        self.state, self.state_detail = CalibrationState.IDLE, ''
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
         self.stage: np.ndarray | None = None      # the axes behind their play (estimated)
         self.pixel_size = math.nan
-        self.servo_state = ''
+        self.servo_state: ServoState | None = None     # the servo's last status word …
+        self.servo_detail = ''                            # … and what it said after it
         self.servo_status_t: float | None = None     # ROS time of its last status
         self.servo_reference = False
         self.robot_refused = 0                 # the robot's count of refused commands …
@@ -240,7 +243,7 @@ class CalibrationNode(Node):
         self.fit_ref: float | None = None                  # … at the servo reference
         self.collected: list[np.ndarray] | None = None     # acquire_from topic: received
         self.job: Iterator | None = None
-        self.job_name = ''
+        self.job_state = self.job_done = CalibrationState.IDLE
         self.acq: PointLinkAcquisition | None = None
         self.acquisition_start: np.ndarray | None = None
         self.convergence: Convergence | None = None
@@ -295,7 +298,7 @@ class CalibrationNode(Node):
 
     def _servo_status(self, msg: DiagnosticStatus) -> None:
         self.servo_status_t = self._now()
-        self.servo_state = msg.message
+        self.servo_state, self.servo_detail = ServoState.parse(msg.message)
         self.servo_reference = any(kv.key == 'reference' and kv.value == 'True'
                                    for kv in msg.values)
 
@@ -363,7 +366,8 @@ class CalibrationNode(Node):
     def _busy(self, response) -> bool:
         if self.job is not None or self.solving.busy:
             response.success = False
-            response.message = f'busy ({self.job_name or "solving"}); cancel first'
+            what = self.job_state.value if self.job is not None else 'solve'
+            response.message = f'busy ({what}); cancel first'
             return True
         return False
 
@@ -372,11 +376,12 @@ class CalibrationNode(Node):
         self.get_logger().error(f'{what} refused: {reason}')
         return response
 
-    def _launch(self, response, name: str, job: Iterator, message: str):
+    def _launch(self, response, working: CalibrationState, done: CalibrationState,
+                job: Iterator, message: str):
         if self.q is None:
             job.close()
-            return self._refuse(response, name, 'no joint_states yet')
-        self._start_job(name, job)
+            return self._refuse(response, working.value, 'no joint_states yet')
+        self._start_job(working, done, job)
         response.success, response.message = True, message
         self.get_logger().info(message)
         return response
@@ -393,12 +398,14 @@ class CalibrationNode(Node):
             self.values.update(configurations_total=n, configurations_done=0, skipped=0,
                                phase='prepare')
         if self.params['acquire_from'] == 'topic':
-            self._start_job('acquiring', self._collect_job())
+            self._start_job(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
+                            self._collect_job())
             response.success = True
             response.message = f'collecting {n} configurations from calibration/configuration'
             self.get_logger().info(response.message)
             return response
-        return self._launch(response, 'acquiring', self._acquire_job(),
+        return self._launch(response, CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
+                            self._acquire_job(),
                             f'acquiring {n} configurations')
 
     def _on_validate(self, request, response):
@@ -417,7 +424,8 @@ class CalibrationNode(Node):
                 models.append(('nominal', self.nominal))
         except ModelError as exc:
             return self._refuse(response, 'validate', str(exc))
-        return self._launch(response, 'validating', self._validate_job(models),
+        return self._launch(response, CalibrationState.VALIDATING,
+                            CalibrationState.VALIDATED, self._validate_job(models),
                             'validating ' + ' and '.join(n for n, _ in models))
 
     def _on_solve(self, request, response):
@@ -432,7 +440,7 @@ class CalibrationNode(Node):
         except (DatasetError, ModelError, ValueError, OSError) as exc:
             return self._refuse(response, 'solve', str(exc))
         self.values['configurations_total'] = len(q)
-        self.state = 'solving'
+        self._set_state(CalibrationState.SOLVING)
         self.solving.start(solver.solve, q, p['folds'])
         response.success = True
         response.message = f'solving {len(q)} configurations from {p["dataset_file"]}'
@@ -440,13 +448,13 @@ class CalibrationNode(Node):
         return response
 
     def _on_cancel(self, request, response):
-        what = self.job_name if self.job is not None else ('solve' if self.solving.busy
-                                                           else '')
+        what = self.job_state.value if self.job is not None else ('solve' if self.solving.busy
+                                                                else '')
         if self.job is not None:
-            self._end_job('cancelled')
+            self._end_job(CalibrationState.CANCELLED)
         self.solving.drop()                    # a running solve finishes unused
         if what == 'solve':
-            self.state = 'cancelled'
+            self._set_state(CalibrationState.CANCELLED)
         response.success = True
         response.message = f'{what} cancelled' if what else 'nothing to cancel'
         self.get_logger().info(response.message)
@@ -454,8 +462,14 @@ class CalibrationNode(Node):
 
     # -- jobs ------------------------------------------------------------------------------
 
-    def _start_job(self, name: str, job: Iterator) -> None:
-        self.job, self.job_name, self.state = job, name, name
+    def _set_state(self, state: CalibrationState, detail: str = '') -> None:
+        self.state, self.state_detail = state, detail
+
+    def _start_job(self, working: CalibrationState, done: CalibrationState,
+                   job: Iterator) -> None:
+        """``job`` runs in ``working``; it returns the detail of ``done`` (the outcome)."""
+        self.job, self.job_state, self.job_done = job, working, done
+        self._set_state(working)
 
     def _tick(self) -> None:
         done = self.solving.poll()
@@ -469,19 +483,20 @@ class CalibrationNode(Node):
         try:
             next(self.job)
         except StopIteration as stop:
-            self._end_job(stop.value or 'done')
+            self._end_job(self.job_done, stop.value or '')
         except JobFailed as exc:
-            self._end_job(f'failed: {exc}')
+            self._end_job(CalibrationState.FAILED, str(exc))
 
-    def _end_job(self, state: str) -> None:
+    def _end_job(self, state: CalibrationState, detail: str = '') -> None:
         job, self.job = self.job, None
         if job is not None:
             job.close()                        # its finally: robot held, files closed
-        self.state = state
-        if state.startswith('failed'):          # (rclpy: one severity per call site)
-            self.get_logger().error(f'{self.job_name}: {state}')
+        self._set_state(state, detail)
+        line = f'{self.job_state.value}: {state.message(detail)}'
+        if state is CalibrationState.FAILED:    # (rclpy: one severity per call site)
+            self.get_logger().error(line)
         else:
-            self.get_logger().info(f'{self.job_name}: {state}')
+            self.get_logger().info(line)
         self._report()
 
     def _call(self, client, request, what: str,
@@ -538,8 +553,8 @@ class CalibrationNode(Node):
             yield
 
     def _check_servo(self) -> None:
-        if self.servo_state == 'lost' or self.servo_state.startswith('failed'):
-            raise JobFailed(f'visual servo: {self.servo_state}')
+        if self.servo_state in (ServoState.LOST, ServoState.FAILED):
+            raise JobFailed(f'visual servo: {self.servo_state.message(self.servo_detail)}')
         # it reports at its `rate` (ROS time, held with the clock): silence is a servo gone
         silent = self._now() - self.servo_status_t if self.servo_status_t is not None else 0.0
         if silent > SERVO_SILENCE:
@@ -643,7 +658,7 @@ class CalibrationNode(Node):
                 t_next = self._now() + 1.0
                 while self._now() < t_next:
                     yield
-        self.servo_state, self.servo_reference = 'idle', True    # ahead of its next status
+        self.servo_state, self.servo_reference = ServoState.IDLE, True   # ahead of its status
         self.fit_ref = self.fit[0] if self.fit is not None else None
 
     def _prepare(self, reference: bool) -> Iterator:
@@ -729,10 +744,10 @@ class CalibrationNode(Node):
                     if not self.collected:
                         raise JobFailed(f'no configuration on calibration/configuration '
                                         f'within {timeout:.0f} s')
-                    return (f'acquired: {seen} of {n} configurations from '
-                            f'calibration/configuration (none for {timeout:.0f} s)')
+                    return (f'{seen} of {n} configurations from calibration/configuration '
+                            f'(none for {timeout:.0f} s)')
                 yield
-            return f'acquired: {n} of {n} configurations from calibration/configuration'
+            return f'{n} of {n} configurations from calibration/configuration'
         finally:
             if self.collected:
                 save_dataset(out, np.array(self.collected[:n]), self.joint_names)
@@ -782,7 +797,7 @@ class CalibrationNode(Node):
             if not acq.depth_axis:                  # held over the last configuration
                 yield from self._servo_depth(True)
                 acq.depth_axis = True
-            return f'acquired: {acq.reason}'
+            return acq.reason
         finally:
             self.acq = None
             self.values.pop('depth_axis', None)
@@ -811,8 +826,7 @@ class CalibrationNode(Node):
             self.values['max_open_loop_error'] = runs[0].max_error()
             if p['report_dir']:
                 write_validation(runs, repo_path(p['report_dir']))
-            return 'validated: ' + '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm'
-                                             for r in runs)
+            return '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm' for r in runs)
         except ValidationFailed as exc:
             raise JobFailed(str(exc)) from None
         finally:
@@ -843,7 +857,7 @@ class CalibrationNode(Node):
                      f'{np.degrees(theta).round(3).tolist()} deg')
             yield from self._move_to(theta, model, step.what, leg, speed)
         elif kind == 'ensure_reference':
-            if self.servo_state == 'lost' or not self.servo_reference:
+            if self.servo_state is ServoState.LOST or not self.servo_reference:
                 log.info('the object was lost during the last run; new reference')
                 yield from self._reference()
         elif kind == 'recentre':
@@ -905,14 +919,15 @@ class CalibrationNode(Node):
     # -- solve -----------------------------------------------------------------------------
 
     def _report(self) -> None:
-        self.status.publish(self.state, 'error' if self.state.startswith('failed') else 'ok',
+        self.status.publish(self.state.message(self.state_detail),
+                            'error' if self.state is CalibrationState.FAILED else 'ok',
                             **self.values)
 
     def _solved(self, res, error: BaseException | None) -> None:
         p = self.params
         if error is not None:
-            self.state = f'failed: {error}'
-            self.get_logger().error(self.state)
+            self._set_state(CalibrationState.FAILED, str(error))
+            self.get_logger().error(f'solve: {self.state.message(self.state_detail)}')
             return
         out = repo_path(p['model_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -926,7 +941,7 @@ class CalibrationNode(Node):
                            spread=res.spread, solve_seconds=res.seconds)
         for w in res.warnings:
             self.get_logger().warning(w)
-        self.state = 'solved'
+        self._set_state(CalibrationState.SOLVED)
         self.get_logger().info(
             f'solved: {int(res.identifiable.sum())} of {len(res.names)} parameters '
             f'identifiable, TCP spread {res.nominal_spread * 1e6:.2f} -> '
@@ -936,7 +951,7 @@ class CalibrationNode(Node):
 
     def shutdown(self) -> None:
         if self.job is not None:
-            self._end_job('stopped')
+            self._end_job(CalibrationState.STOPPED)
         closed = self.closing.wait(25.0)           # the bag closed before the node exits
         if closed is not None:
             self._bag_closed(*closed[1:])

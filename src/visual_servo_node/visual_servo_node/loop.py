@@ -16,14 +16,15 @@ camera slower than its nominal rate delivers each frame later).
 from __future__ import annotations
 
 from collections import deque
-from enum import Enum
 
 import numpy as np
+
+from sem_core.states import JobState
 
 __all__ = ['FrameClock', 'JointBuffer', 'ServoState']
 
 
-class ServoState(Enum):
+class ServoState(JobState):
     IDLE = 'idle'
     SERVOING = 'servoing'
     CONVERGED = 'converged'
@@ -33,9 +34,10 @@ class ServoState(Enum):
     CALIBRATING = 'calibrating'
     CALIBRATED = 'calibrated'
 
-    def message(self, reason: str = '') -> str:
-        """The status message: the value, with the reason of a failure."""
-        return f'failed: {reason}' if self is ServoState.FAILED else self.value
+    def message(self, detail: str = '') -> str:
+        """The status message: the value, with the reason of a failure (only a failure
+        carries one)."""
+        return super().message(detail if self is ServoState.FAILED else '')
 
 
 class JointBuffer:
