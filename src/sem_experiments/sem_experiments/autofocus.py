@@ -25,7 +25,12 @@ from std_msgs.msg import Float64
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_experiments import ExperimentFailed
-from sem_experiments.run_report import named, run_plot_sections
+from sem_experiments.run_report import (
+    named,
+    report_dir,
+    run_plot_sections,
+    write_experiment_report,
+)
 from sem_experiments.steps import (
     autofocus_job,
     number,
@@ -130,9 +135,8 @@ def one_run(graph, state, truth, af, wd_pub, law, start, best, dof, say) -> dict
 
 
 def write_report(out: Path, s: dict) -> Path:
-    rep = out / 'report'
-    lines = [f'# Autofocus experiment: {out.name}', '',
-             f'Particles at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; best focus '
+    rep = report_dir(out)
+    lines = [f'Particles at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; best focus '
              f'{s["best_focus_wd_m"] * 1e3:.4f} mm, DOF {s["dof_m"] * 1e6:.1f} µm.', '',
              '| law | start µm | result | frames | scan s | lens − best focus µm |',
              '|---|---|---|---|---|---|']
@@ -141,7 +145,5 @@ def write_report(out: Path, s: dict) -> Path:
                      f'{r["frames"]} | {r["seconds"]:.2f} | {r["error_m"] * 1e6:+.2f} |')
     lines.append('')
     lines += run_plot_sections(out / 'bag', rep)
-    path = rep / 'experiment.md'
-    path.write_text('\n'.join(lines))
-    return path
+    return write_experiment_report(out, 'Autofocus experiment', lines)
 

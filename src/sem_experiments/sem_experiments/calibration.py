@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from sem_core.bag import BagError
 from sem_experiments import ExperimentFailed
-from sem_experiments.run_report import run_plot_sections
+from sem_experiments.run_report import report_dir, run_plot_sections, write_experiment_report
 from sem_experiments.steps import autofocus_job, call, number, set_params, values, wait_state
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
@@ -229,7 +229,7 @@ def _print_summary(s: dict, say) -> None:
 def write_report(out: Path, s: dict) -> Path:
     """``report/experiment.md``: the summary's figures, the run's plots from the bag (focus,
     servo error, sample frames), then the solver's and the validation's own reports."""
-    rep = out / 'report'
+    rep = report_dir(out)
 
     def um(key):
         v = s.get(key)
@@ -256,8 +256,7 @@ def write_report(out: Path, s: dict) -> Path:
             ('wall time', f'{s.get("wall_s", 0.0):.0f} s', '≤ 600 s with the set-up'),
             ('of it, the clock held for the camera or tracker',
              f'{s.get("clock_held_s", 0.0):.0f} s', '')]
-    lines = [f'# Point-link calibration experiment: {out.name}', '',
-             '| figure | value | target |', '|---|---|---|']
+    lines = ['| figure | value | target |', '|---|---|---|']
     lines += [f'| {k} | {v} | {t} |' for k, v, t in rows]
     lines.append('')
     lines += run_plot_sections(out / 'bag', rep)
@@ -271,6 +270,4 @@ def write_report(out: Path, s: dict) -> Path:
                   'samples: open_loop_drift.csv.', '']
         if (rep / 'open_loop_drift.png').is_file():
             lines += ['![Open-loop drift, nominal vs calibrated](open_loop_drift.png)', '']
-    path = rep / 'experiment.md'
-    path.write_text('\n'.join(lines))
-    return path
+    return write_experiment_report(out, 'Point-link calibration experiment', lines)

@@ -43,7 +43,12 @@ from autofocus_node.depth_control import still_estimate
 from sem_core.bag import BagError
 from sem_core.optics import depth_of_field_of_pixel
 from sem_experiments import ExperimentFailed
-from sem_experiments.run_report import named, run_plot_sections
+from sem_experiments.run_report import (
+    named,
+    report_dir,
+    run_plot_sections,
+    write_experiment_report,
+)
 from sem_experiments.steps import (
     autofocus_job,
     call,
@@ -254,9 +259,8 @@ def still_depth(fit, what: str, samples: int = 8) -> float:
 
 
 def write_report(out: Path, s: dict) -> Path:
-    rep = out / 'report'
-    lines = [f'# Depth control experiment: {out.name}', '',
-             f'Cantilever above the micro-part at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; '
+    rep = report_dir(out)
+    lines = [f'Cantilever above the micro-part at ×{MAG:g}, {SIZE}² at {DWELL * 1e9:.0f} ns; '
              f'DOF {s["dof_m"] * 1e6:.1f} µm; the part\'s true top face at '
              f'{s["part_top_true_m"] * 1e3:.4f} mm. Target: the near edge of the part\'s depth '
              f'of field, {s["target_gap_m"] * 1e6:.1f} µm above it.', '',
@@ -272,6 +276,4 @@ def write_report(out: Path, s: dict) -> Path:
     lines += ['', f'Standard deviation of the final depth: {s["final_depth_std_m"] * 1e6:.2f} µm '
               f'over {len(s["runs"])} runs (paper: 1.18 µm over 5).', '']
     lines += run_plot_sections(out / 'bag', rep)
-    path = rep / 'experiment.md'
-    path.write_text('\n'.join(lines))
-    return path
+    return write_experiment_report(out, 'Depth control experiment', lines)

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from sem_experiments import ExperimentFailed
-from sem_experiments.run_report import header_seconds
+from sem_experiments.run_report import header_seconds, report_dir, write_experiment_report
 from sem_experiments.steps import (
     call,
     ramp_joints,
@@ -158,8 +158,7 @@ def write_report(out: Path, s: dict, rows: list) -> Path:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    rep = out / 'report'
-    rep.mkdir(parents=True, exist_ok=True)
+    rep = report_dir(out)
     series = np.array(rows)
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(series[:, 0], series[:, 1], lw=0.8)
@@ -170,14 +169,11 @@ def write_report(out: Path, s: dict, rows: list) -> Path:
     fig.savefig(rep / 'tracking.png', dpi=110)
     plt.close(fig)
     t = s['tracking']
-    lines = [f'# IBVS experiment: {out.name}', '',
-             '| | measured |', '|---|---|',
+    lines = ['| | measured |', '|---|---|',
              f'| micropositioning offset | {s["offset_px"]:.1f} px |',
              f'| time to within 1 px | {s["settle_s"]:.2f} s |',
              f'| final error | {s["final_error_px"]:.3f} px ({s["final_error_m"] * 1e6:.3f} µm) |',
              f'| tracking error r.m.s. / max (second lap) | {t["rms_px"]:.2f} / '
              f'{t["max_px"]:.2f} px over {t["frames"]} frames |', '',
              '![tracking error](tracking.png)', '']
-    path = rep / 'experiment.md'
-    path.write_text('\n'.join(lines))
-    return path
+    return write_experiment_report(out, 'IBVS experiment', lines)

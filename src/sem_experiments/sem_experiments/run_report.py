@@ -19,10 +19,26 @@ import numpy as np
 from sem_core.bag import BagReader, deserialize
 from sem_core.image import image_to_array
 
-__all__ = ['RunSeries', 'header_seconds', 'named', 'run_plot_sections', 'write_run_plots']
+__all__ = ['RunSeries', 'header_seconds', 'named', 'report_dir', 'run_plot_sections',
+           'write_experiment_report', 'write_run_plots']
 
 TOPICS = ('/clock', '/autofocus/status', '/sem/state', '/autofocus/depth',
           '/autofocus/depth_fit', '/sim/sem_truth', '/visual_servo/error', '/sem/image')
+
+
+def report_dir(out: Path) -> Path:
+    """An experiment's report directory, ``<out>/report`` (made)."""
+    rep = out / 'report'
+    rep.mkdir(parents=True, exist_ok=True)
+    return rep
+
+
+def write_experiment_report(out: Path, title: str, lines: list[str]) -> Path:
+    """Every experiment's ``report/experiment.md``: ``# <title>: <run name>``, then the
+    experiment's own Markdown ``lines`` (its tables, figures and plot sections)."""
+    path = report_dir(out) / 'experiment.md'
+    path.write_text('\n'.join([f'# {title}: {out.name}', '', *lines]))
+    return path
 
 
 def header_seconds(msg) -> float:

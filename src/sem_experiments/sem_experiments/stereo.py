@@ -23,7 +23,7 @@ from std_srvs.srv import SetBool
 
 from sem_experiments import ExperimentFailed
 from sem_experiments.ibvs import ok, uv
-from sem_experiments.run_report import header_seconds
+from sem_experiments.run_report import header_seconds, write_experiment_report
 from sem_experiments.steps import (
     ramp_joints,
     servo_ready,
@@ -111,14 +111,12 @@ def run(args, out: Path, say) -> dict:
     summary = {'calibration_residual_m': residual, 'move_m': list(args.move),
                'offset_px': offs, 'settle_s': settled, 'final_error_px': finals,
                'wall_s': round(time.monotonic() - t_start, 1), 'bag': str(out / 'bag')}
-    rep = out / 'report'
-    rep.mkdir(parents=True, exist_ok=True)
-    (rep / 'experiment.md').write_text('\n'.join([
-        f'# Stereo PBVS experiment: {out.name}', '', '| | camera 1 | camera 2 |',
+    report = write_experiment_report(out, 'Stereo PBVS experiment', [
+        '| | camera 1 | camera 2 |',
         '|---|---|---|',
         f'| calibration residual | {residual[0] * 1e6:.3f} µm | {residual[1] * 1e6:.3f} µm |',
         f'| offset before servoing | {offs[0]:.1f} px | {offs[1]:.1f} px |',
         f'| final error | {finals[0]:.3f} px | {finals[1]:.3f} px |', '',
-        f'Within 1 px in both cameras {settled:.2f} s after the servo was enabled.', '']))
-    summary['report'] = str(rep / 'experiment.md')
+        f'Within 1 px in both cameras {settled:.2f} s after the servo was enabled.', ''])
+    summary['report'] = str(report)
     return summary

@@ -24,7 +24,7 @@ from sensor_msgs.msg import Image
 from sem_core.bag import BagError
 from sem_core.image import image_to_array
 from sem_experiments import ExperimentFailed
-from sem_experiments.run_report import run_plot_sections
+from sem_experiments.run_report import report_dir, run_plot_sections, write_experiment_report
 from sem_experiments.steps import (
     autofocus_job,
     number,
@@ -137,10 +137,8 @@ def write_report(out: Path, s: dict, maps: dict) -> Path:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    rep = out / 'report'
-    rep.mkdir(parents=True, exist_ok=True)
-    lines = [f'# Topography experiment: {out.name}', '',
-             '| step | true µm | measured µm | error µm |', '|---|---|---|---|']
+    rep = report_dir(out)
+    lines = ['| step | true µm | measured µm | error µm |', '|---|---|---|---|']
     for k, st in enumerate(s['steps'], 1):
         lines.append(f'| {k} | {st["true_m"] * 1e6:.1f} | {st["measured_m"] * 1e6:.1f} | '
                      f'{st["error_m"] * 1e6:+.1f} |')
@@ -158,6 +156,4 @@ def write_report(out: Path, s: dict, maps: dict) -> Path:
             plt.close(fig)
             lines += [f'## Depth map: {name}', '', f'![{name}](depth_map_{name}.png)', '']
         lines += run_plot_sections(out / f'bag_{name}', rep, name)
-    path = rep / 'experiment.md'
-    path.write_text('\n'.join(lines))
-    return path
+    return write_experiment_report(out, 'Topography experiment', lines)
