@@ -51,6 +51,37 @@ def test_a_command_line_value_of_the_wrong_type_stops_the_start(graph):
     assert ok.running()
 
 
+def test_parameter_mistakes_stop_the_start_and_an_integer_is_a_double(graph, tmp_path):
+    """A misspelt name (``-p methd:=model`` ran with the default) or one in a parameter file
+    stops the start naming the valid ones; ``-p width:=256.0`` (rcl dropped it where the
+    file sets ``width``) is refused with the same line with and without the file; ``-p
+    timeout:=5`` (rcl: an integer; exit 2 before) is the double 5.0."""
+    from rcl_interfaces.srv import GetParameters
+
+    misspelt = graph.start_node('autofocus_node', '-p', 'methd:=model', name='misspelt')
+    assert misspelt.wait(30) == 2
+    line = misspelt.log_text()
+    assert 'unknown parameter methd (from a parameter file or -p); valid:' in line, line
+    assert ' method,' in line and ' timeout' in line
+    bad_file = tmp_path / 'autofocus.yaml'
+    bad_file.write_text('/**:\n  ros__parameters:\n    tmeout: 5.0\n    rois: [1]\n')
+    in_file = graph.start_node('autofocus_node', '--params-file', str(bad_file), name='file')
+    assert in_file.wait(30) == 2
+    assert 'unknown parameters rois, tmeout' in in_file.log_text(), in_file.log_text()
+    for label, env in (('with', None), ('without', {'SEM_PARAMS_FILE': ''})):
+        proc = graph.start_node('sem_camera_node', '-p', 'width:=256.0', name=f'width_{label}',
+                                env=env)
+        assert proc.wait(30) == 2, label
+        assert 'parameter width: -p width:=256.0 is not an integer' in proc.log_text(), \
+            (label, proc.log_text())
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    graph.start_node('autofocus_node', '-p', 'timeout:=5', name='integer')
+    status.wait(timeout=30, what='autofocus started with -p timeout:=5')
+    got = graph.probe.call('/autofocus_node/get_parameters', GetParameters,
+                           GetParameters.Request(names=['timeout'])).values[0]
+    assert got.double_value == 5.0
+
+
 def test_parameter_files_then_the_callers_overrides(graph):
     """run_node.sh: the node's defaults file, then the caller's files, then the caller's
     ``-p`` assignments, each winning over the one before — every parameter file in config/

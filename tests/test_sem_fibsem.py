@@ -16,7 +16,8 @@ def test_frames_and_working_distance_through_the_demo_microscope(graph):
     image = graph.probe.subscribe('/sem/image', Image)
     state = graph.probe.subscribe('/sem/state', JointState)
     graph.probe.publisher('/sem/working_distance_cmd', Float64)     # matched when it is used
-    proc = graph.start_node('sem_camera_node', '-p', 'backend:=fibsem', '-p', 'width:=128',
+    proc = graph.start_node('sem_camera_node', '-p', 'backend:=fibsem',
+                            '-p', 'fibsem_manufacturer:=Demo', '-p', 'width:=128',
                             '-p', 'height:=96', '-p', 'dwell_time:=1e-7',
                             '-p', 'magnification:=5000.0')
     image.wait_count(2, timeout=120)
@@ -35,3 +36,12 @@ def test_frames_and_working_distance_through_the_demo_microscope(graph):
                == pytest.approx(5.5e-3), timeout=60, what='a state at the new working distance')
     graph.probe.publish('/sem/working_distance_cmd', Float64(data=0.2))   # beyond wd_max
     assert proc.running()
+
+
+def test_the_demo_microscope_is_used_only_when_named(graph):
+    """``backend:=fibsem`` alone imaged fibsem's Demo microscope while /sem/status said
+    ``scene: sphere``: now it names the manufacturers it needs one of, exit 2."""
+    proc = graph.start_node('sem_camera_node', '-p', 'backend:=fibsem')
+    assert proc.wait(30) == 2
+    assert 'backend fibsem needs fibsem_manufacturer: Thermo, Tescan, Demo' in \
+        proc.log_text(), proc.log_text()

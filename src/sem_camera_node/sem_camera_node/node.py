@@ -26,6 +26,7 @@ from std_msgs.msg import Float64, Int32
 from std_srvs.srv import Trigger
 
 from sem_camera_node.backends import BackendError, backend_names, create_backend
+from sem_camera_node.backends.fibsem_backend import MANUFACTURERS as FIBSEM_MANUFACTURERS
 from sem_camera_node.backends.sim import SimClock, SimSettings
 from sem_camera_node.scene import SceneError, scene_names
 from sem_core.optics import SCREEN_WIDTH, FocusStepScale
@@ -196,8 +197,14 @@ class SemCameraNode(Node):
         self.publish_truth = p.declare('publish_truth', True, 'publish /sim/sem_truth (sim only)')
         self.frame_id = p.declare('frame_id', 'sem_image', 'header.frame_id of images',
                                   read_only=True)
-        manufacturer = p.declare('fibsem_manufacturer', 'Demo', 'fibsem backend: microscope '
-                                 '(Demo, Thermo, Tescan)', read_only=True)
+        manufacturer = p.declare('fibsem_manufacturer', '', 'fibsem backend: microscope '
+                                 '(Thermo: AutoScript; Tescan: Tescan Automation SDK; Demo: '
+                                 "fibsem's own simulated microscope)",
+                                 choices=['', *FIBSEM_MANUFACTURERS], read_only=True)
+        if backend == 'fibsem' and not manufacturer:
+            raise StartupError('backend fibsem needs fibsem_manufacturer: '
+                               + ', '.join(FIBSEM_MANUFACTURERS) + " (Demo is fibsem's "
+                               'simulated microscope, used only when named)')
         ip_address = p.declare('fibsem_ip', '', 'fibsem backend: microscope address',
                                read_only=True)
         self.focus_scale = FocusStepScale()
@@ -257,7 +264,10 @@ class SemCameraNode(Node):
         self.frames = 0
         self.tcp_poses = 0                  # /sim/tcp_pose messages taken (0: the scene's pose)
         self.refused = 0
-        self.status.publish('starting', backend=self.caps.name, scene=scene)
+        # the scene is the simulator's; another backend images what is in the chamber
+        self.status.publish('starting', backend=self.caps.name,
+                            **({'scene': scene} if backend == 'sim' else
+                               {'manufacturer': manufacturer}))
         self.get_logger().info(f'{self.caps.name} {instrument}: scene {scene}, '
                                f'×{p["magnification"]:g}, '
                                f'{p["width"]}×{p["height"]} px, WD {wd0 * 1e3:.3f} mm')

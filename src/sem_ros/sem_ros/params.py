@@ -27,7 +27,7 @@ from rclpy.parameter import Parameter
 
 from sem_ros.runner import StartupError
 
-__all__ = ['Param', 'Parameters', 'numbers']
+__all__ = ['Param', 'Parameters', 'check_overrides', 'numbers']
 
 Validator = Callable[[Any], str | None]   # returns the reason for refusal, or None
 
@@ -80,7 +80,8 @@ class Parameters:
             self._validators.setdefault(name, []).append(_choice_validator(name, choices))
         if validate is not None:
             self._validators.setdefault(name, []).append(validate)
-        wrong = _wrong_type_on_the_command_line(name, default, self._node.get_name())
+        wrong = _wrong_type_on_the_command_line(name, default, self._node.get_name()) or \
+            _override(self._node, name, default)
         if wrong is not None:
             raise StartupError(f'parameter {name}: {wrong}')
         self._declaring = True
@@ -194,10 +195,48 @@ def _command_line_values(argv: Sequence[str], node: str) -> dict[str, str]:
     return found
 
 
+def _wanted(default: Any) -> str:
+    if isinstance(default, bool):
+        return 'true or false'
+    if isinstance(default, int):
+        return 'an integer'
+    if isinstance(default, float):
+        return 'a number'
+    if isinstance(default, str):
+        return 'a string'
+    if isinstance(default, (list, tuple)) and default:
+        return {bool: 'a list of true/false values', int: 'a list of integers',
+                float: 'a list of numbers', str: 'a list of strings'}.get(type(default[0]),
+                                                                          'a list')
+    return 'a list'
+
+
+def _taken_as(value: Any, default: Any) -> tuple[bool, Any]:
+    """(fits, value as the parameter takes it): an integer where a double is declared is
+    that double (rcl reads ``-p timeout:=5`` as an integer), likewise in a list."""
+    def one(v, d) -> tuple[bool, Any]:
+        if isinstance(d, bool) or isinstance(v, bool):
+            return isinstance(v, bool) and isinstance(d, bool), v
+        if isinstance(d, int):
+            return isinstance(v, int), v
+        if isinstance(d, float):
+            return isinstance(v, (int, float)), float(v) if isinstance(v, int) else v
+        return isinstance(v, type(d)), v
+    if isinstance(default, (list, tuple)):
+        if not isinstance(value, (list, tuple)):
+            return False, value
+        if not default:
+            return True, value
+        taken = [one(v, default[0]) for v in value]
+        return all(ok for ok, _ in taken), [v for _, v in taken]
+    return one(value, default)
+
+
 def _wrong_type_on_the_command_line(name: str, default: Any, node: str) -> str | None:
     """Why a ``-p`` value of ``name`` cannot be its type, or None. rcl drops a command-line
-    value of the wrong type silently when a parameter file also sets the parameter
-    (``-p magnification:=abc`` then left ×8300 without a word); rclpy alone would refuse it."""
+    value of some wrong types silently when a parameter file also sets the parameter
+    (``-p magnification:=abc`` then left ×8300 and ``-p width:=256.0`` left 512 without a
+    word), so the command line itself is read: the same refusal with or without a file."""
     raw = _command_line_values(sys.argv, node).get(name)
     if raw is None:
         return None
@@ -205,20 +244,36 @@ def _wrong_type_on_the_command_line(name: str, default: Any, node: str) -> str |
         given = yaml.safe_load(raw)
     except yaml.YAMLError:
         given = raw
-    if isinstance(given, str):
+    if isinstance(given, str) and isinstance(default, float):
         with contextlib.suppress(ValueError):
             given = float(given)         # 60e-6: a number to rcl, a string to YAML 1.1
-    number = (int, float)
-    if isinstance(default, bool):
-        ok = isinstance(given, bool)
-    elif isinstance(default, number):
-        ok = isinstance(given, number) and not isinstance(given, bool)
-    elif isinstance(default, (list, tuple)):
-        ok = isinstance(given, list)
-    else:
+    if _taken_as(given, default)[0]:
         return None
-    if ok:
+    return f'-p {name}:={raw} is not {_wanted(default)}'
+
+
+def _override(node: Node, name: str, default: Any) -> str | None:
+    """The file's or command line's value of ``name`` as the parameter takes it (an integer
+    promoted to the declared double), or why it cannot be taken."""
+    overrides = getattr(node, '_parameter_overrides', {})   # rclpy keeps them there
+    given = overrides.get(name)
+    if given is None:
         return None
-    want = ('true or false' if isinstance(default, bool) else
-            'a number' if isinstance(default, number) else 'a list')
-    return f'-p {name}:={raw} is not {want}'
+    fits, value = _taken_as(given.value, default)
+    if not fits:
+        return f'{given.value!r} (from a parameter file) is not {_wanted(default)}'
+    if value is not given.value:
+        overrides[name] = Parameter(name, value=value)
+    return None
+
+
+def check_overrides(node: Node) -> None:
+    """StartupError for a parameter given (by a file or ``-p``) that the node does not
+    declare: a misspelt name would otherwise run with the default without a word."""
+    overrides = getattr(node, '_parameter_overrides', {})
+    declared = set(node._parameters)                        # (rclpy's own, too)
+    unknown = sorted(n for n in overrides if n not in declared)
+    if unknown:
+        valid = ', '.join(sorted(declared - {'use_sim_time', 'start_type_description_service'}))
+        raise StartupError(f'unknown parameter{"s" if len(unknown) > 1 else ""} '
+                           f'{", ".join(unknown)} (from a parameter file or -p); valid: {valid}')

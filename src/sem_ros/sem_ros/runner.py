@@ -62,11 +62,16 @@ def run_node(factory: Callable[[], rclpy.node.Node], args: list[str] | None = No
                signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
+        from sem_ros.params import check_overrides  # (params imports StartupError)
         try:
             node = factory()
+            check_overrides(node)
         except StartupError as exc:
             name = getattr(factory, '__name__', 'node')
             print(f'[{name}] cannot start: {exc}', file=sys.stderr, flush=True)
+            shutdown = getattr(node, 'shutdown', None)
+            if shutdown is not None:
+                shutdown()
             return 2
         executor = EventsExecutor()
         executor.add_node(node)

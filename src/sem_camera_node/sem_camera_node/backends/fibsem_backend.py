@@ -27,11 +27,15 @@ from sem_camera_node.backends.base import (
 )
 from sem_core.optics import SCREEN_WIDTH, FocusStepScale
 
-__all__ = ['FibsemBackend']
+__all__ = ['MANUFACTURERS', 'FibsemBackend']
+
+# OpenFIBSEM's manufacturers: Thermo Fisher's AutoScript and the TESCAN Automation SDK are
+# the vendors' own Python packages, installed from the vendor (not PyPI); Demo needs none
+MANUFACTURERS = ('Thermo', 'Tescan', 'Demo')
 
 
 class FibsemBackend(SemBackend):
-    def __init__(self, manufacturer: str = 'Demo', ip_address: str = '',
+    def __init__(self, manufacturer: str, ip_address: str = '',
                  screen_width: float = SCREEN_WIDTH, aperture: float = 100e-6,
                  magnification: float | None = None, **_ignored):
         try:
