@@ -45,15 +45,21 @@ quiet_pip() {
 if [ ! -x "$VENV/bin/python" ]; then
   PY=${PYTHON:-}
   if [ -z "$PY" ]; then
-    for cand in python3.11 python3; do
+    for cand in python3.11 python3.12 python3; do
       if command -v "$cand" >/dev/null 2>&1; then PY=$cand; break; fi
     done
   fi
-  ver=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
-  if [ "$ver" != "3.11" ]; then
-    echo "setup: Python 3.11 is needed (the ROS 2 Jazzy wheels are built for it); $PY is $ver" >&2
+  if [ -z "$PY" ] || ! command -v "$PY" >/dev/null 2>&1; then
+    echo "setup: no Python 3.11 or 3.12 found (set PYTHON=/path/to/python3.x)" >&2
     exit 2
   fi
+  ver=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  case "$ver" in
+    3.11|3.12) ;;
+    *) echo "setup: Python 3.11 or 3.12 is needed (the ROS 2 Jazzy wheels are built for them:" \
+            "3.12 is Ubuntu 24.04's, Jazzy's own platform); $PY is $ver" >&2
+       exit 2 ;;
+  esac
   echo "setup: creating $VENV with $PY"
   "$PY" -m venv "$VENV"
 fi
