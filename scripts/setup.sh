@@ -53,7 +53,10 @@ if [ ! -x "$VENV/bin/python" ]; then
     echo "setup: no Python 3.11 or 3.12 found (set PYTHON=/path/to/python3.x)" >&2
     exit 2
   fi
-  ver=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  if ! ver=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null); then
+    echo "setup: $PY does not run (set PYTHON=/path/to/python3.11 or 3.12)" >&2
+    exit 2
+  fi
   case "$ver" in
     3.11|3.12) ;;
     *) echo "setup: Python 3.11 or 3.12 is needed (the ROS 2 Jazzy wheels are built for them:" \
