@@ -81,3 +81,6 @@ def test_the_experiment_runs_to_its_summary(tmp_path, name):
     assert summary['ok'] is True and summary['experiment'] == name
     if name != 'calibration':                 # it records from the acquisition on
         assert list(out.rglob('metadata.yaml')), 'no bag written'
+    if name == 'stereo':                      # (the visual servo's only stereo test)
+        assert max(summary['calibration_residual_m']) < 1e-6, summary
+        assert max(summary['final_error_px']) < 1.0, summary      # by /sim/sem_truth

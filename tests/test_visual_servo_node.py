@@ -292,58 +292,8 @@ def test_uncalibrated_ibvs_converges_from_a_wrong_jacobian(graph):
                                                                          -23 * PX_1X))
 
 
-STEREO = [str(ROOT / 'config' / 'optical' / f'stereo_cam{c}.yaml') for c in (1, 2)]
-PX_STEREO = 2.2e-6
-
-
-def test_stereo_calibration_then_pbvs(graph, tmp_path):
-    trs = [graph.probe.subscribe(f'/cam{c}/sim/sem_truth', JointState) for c in (1, 2)]
-    joints = graph.probe.subscribe('/joint_states', JointState)
-    status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
-    graph.start_node('robot_driver_node')
-    for c in (1, 2):
-        graph.start_node('sem_camera_node', '--params-file', STEREO[c - 1], '-r',
-                         f'__ns:=/cam{c}', '-p', 'width:=320', '-p', 'height:=240',
-                         name=f'cam{c}')
-    stereo_file = tmp_path / 'stereo.yaml'
-    graph.start_node('visual_servo_node', '-p', 'mode:=pbvs_stereo',
-                     '-p', f'stereo_file:={stereo_file}', '-p', 'feature_radius:=70.0',
-                     '-p', 'stereo_points:=16', '-p', 'stereo_range:=60e-6',
-                     '-p', 'stereo_starts:=5', '-p', 'gain:=1.5',
-                     '-p', 'max_features:=150', '-p', 'min_inliers:=8', *LOADED)
-    for tr in trs:
-        tr.wait_count(40, timeout=60)
-    for c in (1, 2):
-        wait_tcp_poses(graph, f'/cam{c}/sem_camera_node')
-    wait_frames(trs[0], status)
-    # the servo's frame count is of either camera: a pair may come a little later (a loaded
-    # fresh-clone run was refused "no frame yet from both cameras")
-    call(graph, '/visual_servo/set_reference', retry_on='no frame yet')
-    call(graph, '/visual_servo/calibrate')
-    done = status.wait(lambda m: m.message == 'calibrated' or m.message.startswith('failed'),
-                       since=len(status) - 1, timeout=180, what='stereo calibration')
-    assert done.message == 'calibrated', done.message
-    from visual_servo_node.camera_calibration import StereoCalibration
-    calib = StereoCalibration.load(stereo_file)
-    print(f'stereo calibration residuals {calib.residual[0] * 1e6:.3f}, '
-          f'{calib.residual[1] * 1e6:.3f} µm')
-    assert max(calib.residual) < 1e-6
-    ramp_joints(graph, joints, np.zeros(6))
-    refs = [uv(tr.last) for tr in trs]
-    call(graph, '/visual_servo/set_reference')
-    q = np.zeros(6)
-    q[:3] = [45e-6, -50e-6, 40e-6]          # ~30 px in camera 1
-    ramp_joints(graph, joints, q, duration=1.0)
-    trs[0].wait(lambda m: np.hypot(*(uv(m) - refs[0])) > 29, since=len(trs[0]) - 1,
-                timeout=10, what='the object off in camera 1')
-    trs[1].wait_count(len(trs[1]) + 3, timeout=10)
-    offs = [np.hypot(*(uv(tr.last) - r)) for tr, r in zip(trs, refs, strict=True)]
-    call(graph, '/visual_servo/enable', SetBool, True)
-    for tr, r in zip(trs, refs, strict=True):
-        settle(tr, r, status)
-    finals = [np.hypot(*(uv(tr.last) - r)) for tr, r in zip(trs, refs, strict=True)]
-    print(f'pbvs_stereo: camera 1 {offs[0]:.1f} -> {finals[0]:.2f} px, camera 2 '
-          f'{offs[1]:.1f} -> {finals[1]:.2f} px')
+# Stereo calibration then PBVS: the stereo experiment, run by tests/test_experiments.py and
+# judged there by /sim/sem_truth (the same graph; its own test here ran it a second time).
 
 
 def test_lost_object_stops_the_robot(graph, tmp_path):

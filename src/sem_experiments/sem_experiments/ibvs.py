@@ -53,9 +53,11 @@ def uv(msg: JointState) -> np.ndarray:
 
 
 def ok(graph, name: str, srv=Trigger, data: bool | None = None, patience: float = 10.0) -> str:
-    """A service call that must succeed; a refusal for stale frames (set_reference before
-    the servo has a frame of a camera just started) is retried for ``patience`` seconds."""
-    return call(graph, name, retry_on='stale', patience=patience, srv=srv, data=data)
+    """A service call that must succeed; a refusal for stale frames or for a camera's first
+    frame not come yet (set_reference before the servo has a frame of a camera just
+    started; with two cameras a pair comes a little later) is retried for ``patience`` s."""
+    return call(graph, name, retry_on=('stale', 'no frame yet'), patience=patience, srv=srv,
+                data=data)
 
 
 def run(args, out: Path, say) -> dict:

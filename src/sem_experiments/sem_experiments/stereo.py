@@ -58,7 +58,11 @@ def run(args, out: Path, say) -> dict:
                          '-p', f'stereo_file:={stereo_file}', '-p', 'feature_radius:=70.0',
                          '-p', 'stereo_points:=16', '-p', 'stereo_range:=60e-6',
                          '-p', 'stereo_starts:=5', '-p', 'gain:=1.5',
-                         '-p', 'max_features:=150', '-p', 'min_inliers:=8')
+                         '-p', 'max_features:=150', '-p', 'min_inliers:=8',
+                         # the optical cameras run in wall time at 33 Hz: with the default 2
+                         # periods, frames 61 ms late are stale, and a loaded machine's servo
+                         # sent zero for lack of a fresh one (1.37 px off at the end)
+                         '-p', 'stale_periods:=4.0')
         servo_ready(trs, status)
         rec = start_recorder(graph, out / 'bag', [
             '/cam1/sem/image', '/cam2/sem/image', '/cam1/sim/sem_truth', '/cam2/sim/sem_truth',
