@@ -22,6 +22,7 @@ setup(
             'sem_record = sem_ros.recorder:main',
             'sem_replay = sem_ros.player:main',
             'sem_clock = sem_ros.clock:main',
+            'semros = sem_ros.cli:main',
         ],
     },
 )

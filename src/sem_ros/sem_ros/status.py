@@ -44,7 +44,7 @@ class StatusPublisher:
 
 def _fmt(value: Any) -> str:
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))          # a numpy float's repr is 'np.float64(…)'
     if isinstance(value, (list, tuple)):
         return ','.join(_fmt(v) for v in value)
     return str(value)
