@@ -8,11 +8,13 @@ does over several frames. The acquisition only sees the joints and those errors.
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.procedures import carry_out as answered_by
 from helpers.robot_sim import play, sim_robot
 
 from calibration_node.acquisition import (
@@ -28,6 +30,7 @@ from calibration_node.acquisition import (
     take_up_play,
 )
 from calibration_node.point_link import PAPER_RANGES, PointLinkSolver, open_loop_error
+from calibration_node.procedure import ProcedureFailed
 from sem_core.kinematics import KinematicModel
 from sem_core.transmission import follow_play
 
@@ -295,6 +298,57 @@ def test_a_configuration_that_never_converges_is_skipped_not_recorded(models):
     _run(acq, true, true.tcp_position(start) + np.array([5e-6, 0.0, 0.0]), stuck=True)
     assert acq.recorded == [] and acq.skipped == [0, 1, 2]
     assert acq.reason.startswith('0 of 3 configurations recorded, 3 skipped')
+
+
+def _carry_out(acq, procedure, true, p, stuck=False, dt=0.5):
+    """The node's part, on the ideal loop: every step of ``acq``'s procedure carried out (the
+    servo removes half the error per poll while on); returns the kinds seen and the value."""
+    state = {'q': np.zeros(6), 'servo': True, 't': 0.0}
+
+    def answer(step):
+        q = state['q']
+        if step.kind == 'servo':
+            state['servo'] = step.value
+        elif step.kind == 'trajectory':
+            assert not state['servo'], 'a leg sent while the servo was on'
+            state['q'] = np.array(step.value[-1][1], dtype=float)
+        elif step.kind == 'poll':
+            state['t'] += dt
+            seen = (state['t'], q.copy())
+            if state['servo']:
+                e_cam = R_CAM.T @ (true.tcp_position(q) - p)
+                acq.servo_frame(float(np.hypot(*e_cam[:2]) / PX), e_cam, q.copy())
+                if not stuck:
+                    q[:3] -= 0.5 * np.linalg.solve(true.prismatic_map(q)[1], R_CAM @ e_cam)
+            return seen
+        return None
+    return answered_by(procedure, answer, max_steps=200000)
+
+
+def test_the_acquisition_as_a_procedure_pauses_the_servo_for_every_leg(models):
+    nominal, true = models
+    start = np.zeros(6)
+    p = true.tcp_position(start)
+    s = AcquisitionSettings(n_configurations=6, converge_px=0.5, converge_frames=3,
+                            average_frames=5, timeout=1e4)
+    acq = PointLinkAcquisition(nominal, s, start, R_CAM)
+    kinds, reason = _carry_out(acq, acq.procedure(), true, p)
+    assert kinds.count('recorded') == 6 and len(acq.recorded) == 6 and not acq.skipped
+    assert reason == acq.reason
+    moves = [x for x in kinds if x in ('servo', 'trajectory')]
+    assert moves.count('trajectory') > 6
+    assert all(a == 'servo' for a, b in itertools.pairwise(moves) if b == 'trajectory')
+    # a move (the validation's): its configuration reached, nothing recorded …
+    far = np.array([np.radians([0.5, 0.5, 3.0])])
+    move = PointLinkAcquisition(nominal, s, start, R_CAM, design=far)
+    kinds, _ = _carry_out(move, move.procedure('the move', moves_only=True), true, p)
+    assert 'recorded' not in kinds and len(move.recorded) == 1
+    # … and a move that never converges fails the procedure, naming what it was for
+    s.timeout = 20.0
+    stuck = PointLinkAcquisition(nominal, s, start, R_CAM, design=far)
+    with pytest.raises(ProcedureFailed, match='the move: configuration 1 did not converge'):
+        _carry_out(stuck, stuck.procedure('the move', moves_only=True), true,
+                   p + np.array([5e-6, 0.0, 0.0]), stuck=True)
 
 
 def test_backlash_lead_puts_the_stage_on_its_target():

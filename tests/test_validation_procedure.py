@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.procedures import carry_out as answered_by
 
 from calibration_node.point_link import PAPER_RANGES
 from calibration_node.validation import (
@@ -28,21 +29,17 @@ SETTINGS = ValidationSettings(np.asarray(PAPER_RANGES), 60.0, NOMINAL.play, 0.01
 def carry_out(procedure, follow: bool = True):
     """Every step's kind, and the procedure's result; a run's joints follow its trajectory
     (or stand still when ``follow`` is false)."""
-    kinds, result = [], None
-    while True:
-        try:
-            step = procedure.send(result)
-        except StopIteration as stop:
-            return kinds, stop.value
-        kinds.append(step.kind)
-        result = None
+    def answer(step):
         if step.kind == 'take_up_play':
-            result = np.zeros(6)
-        elif step.kind == 'run':
+            return np.zeros(6)
+        if step.kind == 'run':
             name, trajectory = step.value
-            result = ValidationRun(name, 0.0)
+            run = ValidationRun(name, 0.0)
             for _, q in trajectory:
-                result.joints(q if follow else trajectory[0][1])
+                run.joints(q if follow else trajectory[0][1])
+            return run
+        return None
+    return answered_by(procedure, answer)
 
 
 def test_the_validation_runs_each_model_after_taking_up_the_play():

@@ -34,11 +34,14 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Generator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from calibration_node.point_link import PointLinkSolver
+from calibration_node.procedure import ProcedureFailed, Step
 from sem_core.kinematics import KinematicModel
 
 MAX_TOOL_CHANGE = 5e-3      # m: a refined tool farther than this from nominal is not trusted
@@ -210,16 +213,6 @@ class AcquisitionSettings:
     arrive_tol: float = 1e-5                # a leg has arrived when within [rad]
 
 
-@dataclass
-class Action:
-    """What the node must do now: ``kind`` is ``trajectory`` (servo off, then the timed
-    joints ``value``: list of (t, q)), ``servo`` (on), ``depth_axis`` (the servo's depth
-    axis driven if ``value``, held if not), ``recorded`` (``value`` the averaged joints) or
-    ``skipped`` (``value`` the reason)."""
-    kind: str
-    value: object = None
-
-
 class Convergence:
     """The convergence rule on servoed frames: the image error within ``converge_px`` on each
     of ``converge_frames`` consecutive frames and their mean depth error within
@@ -380,8 +373,10 @@ class PointLinkAcquisition:
         if self.phase == 'converge':
             self.convergence.frame(error_px, error_cam, q, depth)
 
-    def step(self, t: float, q: np.ndarray) -> Action | None:
-        """Advance at ROS time t with the measured joints q; the action to take, if any."""
+    def step(self, t: float, q: np.ndarray) -> Step | None:
+        """Advance at ROS time t with the measured joints q; the step to take, if any:
+        ``trajectory`` (a leg), ``servo`` (on, to re-centre), ``depth_axis``, ``recorded``
+        (the averaged joints) or ``skipped`` (the reason)."""
         s = self.settings
         if self.phase == 'done':
             return None
@@ -393,11 +388,11 @@ class PointLinkAcquisition:
                       f's (last error {self.error_px:.2f} px, depth '
                       f'{self.error_depth * 1e6:+.2f} µm): skipped')
             self._next()
-            return Action('skipped', reason)
+            return Step('skipped', reason)
         drive = not (s.hold_depth and self.phase == 'converge' and self.convergence.converged)
         if drive != self.depth_axis:
             self.depth_axis = drive
-            return Action('depth_axis', drive)
+            return Step('depth_axis', drive)
         q = np.asarray(q, dtype=float)
         if self.phase == 'move':
             th = self.target
@@ -410,14 +405,14 @@ class PointLinkAcquisition:
             self._leg_angle = float(np.max(np.abs(end - q[3:])))
             self._leg_start_xy, self._after_leg = self._last_xy, False
             self.phase = 'travel'
-            return Action('trajectory', traj)
+            return Step('trajectory', traj)
         if self.phase == 'travel':
             arrived = np.max(np.abs(q[3:] - self._leg_end)) <= s.arrive_tol
             if arrived or t > self._t_leg_end + 2.0:
                 self.phase = 'recentre'
                 self.error_px = math.nan
                 self._after_leg = True        # the next servo frame measures the drift
-                return Action('servo', True)
+                return Step('servo', True)
             return None
         if self.phase == 'recentre':
             last = np.max(np.abs(self.target - q[3:])) <= s.arrive_tol
@@ -437,8 +432,31 @@ class PointLinkAcquisition:
             self._refine()
             self.recentre_records()
             self._next()
-            return Action('recorded', self.recorded[-1])
+            return Step('recorded', self.recorded[-1])
         return None
+
+    def procedure(self, what: str = 'the acquisition', moves_only: bool = False
+                  ) -> Generator[Step, Any, str]:
+        """The acquisition as a procedure (``calibration_node.procedure``): polled every tick,
+        the servo paused before each leg and resumed by the acquisition's ``servo`` steps;
+        returns why it ended. ``moves_only`` (the validation's moves): nothing is recorded
+        and a configuration skipped fails the procedure."""
+        servo_on = True
+        while self.phase != 'done':
+            t, q = yield Step('poll')
+            step = self.step(t, q)
+            if step is None:
+                continue
+            if step.kind == 'trajectory' and servo_on:
+                yield Step('servo', False)
+            if step.kind in ('trajectory', 'servo'):
+                servo_on = step.kind == 'servo'
+            if moves_only and step.kind == 'skipped':
+                raise ProcedureFailed(f'{what}: {step.value}')
+            if moves_only and step.kind == 'recorded':
+                continue
+            yield step
+        return self.reason
 
     def recentre_records(self) -> None:
         """Every record centred again through the current ``stage_axes`` (from its averaged

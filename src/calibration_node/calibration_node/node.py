@@ -61,11 +61,10 @@ from calibration_node.point_link import (
     parse_known_length,
     save_dataset,
 )
+from calibration_node.procedure import ProcedureFailed, Step
 from calibration_node.report import write_solve_report, write_validation
 from calibration_node.state import CalibrationState
 from calibration_node.validation import (
-    Step,
-    ValidationFailed,
     ValidationRun,
     ValidationSettings,
     open_loop_validation,
@@ -245,6 +244,7 @@ class CalibrationNode(Node):
         self.job: Iterator | None = None
         self.job_state = self.job_done = CalibrationState.IDLE
         self.acq: PointLinkAcquisition | None = None
+        self.dataset_out: Path | None = None        # the acquisition's data set
         self.acquisition_start: np.ndarray | None = None
         self.convergence: Convergence | None = None
         self.run: ValidationRun | None = None
@@ -684,45 +684,9 @@ class CalibrationNode(Node):
         move.nominal, move.refined = model, 'given'       # long legs: the model is good
         self.acq = move
         try:
-            yield from self._follow(move, what)
+            yield from self._carry_out(move.procedure(what, moves_only=True))
         finally:
             self.acq = None
-
-    def _follow(self, acq: PointLinkAcquisition, what: str, record=None) -> Iterator:
-        """The one dispatcher of an acquisition's actions (``PointLinkAcquisition.step``),
-        for the acquisition itself (``record(action)`` for each configuration recorded) and
-        for the moves of the validation (a configuration skipped there fails the job)."""
-        servo_on = True
-        while acq.phase != 'done':
-            self._check_servo()
-            action = acq.step(self._now(), self.q)
-            if record is not None:
-                self.values.update(phase=acq.phase,
-                                   depth_axis='driven' if acq.depth_axis else 'held')
-            if action is None:
-                yield
-                continue
-            if action.kind == 'trajectory':
-                if servo_on:
-                    yield from self._servo(False)
-                    servo_on = False
-                self._send_trajectory(action.value)
-                self.values['leg_speed'] = acq.leg_speed()
-            elif action.kind == 'servo':
-                yield from self._servo(True)
-                servo_on = True
-            elif action.kind == 'depth_axis':
-                yield from self._servo_depth(action.value)
-            elif action.kind == 'recorded' and record is not None:
-                record(action)
-            elif action.kind == 'skipped':
-                if record is None:
-                    raise JobFailed(f'{what}: {action.value}')
-                self.get_logger().warning(action.value)
-            if record is not None:
-                self.values.update(configurations_done=len(acq.recorded),
-                                   skipped=len(acq.skipped))
-            yield
 
     def _collect_job(self) -> Iterator:
         """acquire_from topic: the data set from calibration/configuration, written as it
@@ -778,28 +742,14 @@ class CalibrationNode(Node):
             log.info(f'point-link acquisition: {acq.total} configurations over ranges '
                      f'{np.degrees(p["ranges"]).round(2).tolist()} deg -> {out}')
 
-            def recorded(action) -> None:
-                save_dataset(out, np.array(acq.recorded), self.joint_names)
-                msg = JointState(name=self.joint_names,
-                                 position=[float(v) for v in action.value])
-                msg.header.stamp = self.get_clock().now().to_msg()
-                self.pub_config.publish(msg)
-                e = acq.convergence_residual * 1e6
-                log.info(f'configuration {acq.index} of {acq.total} recorded '
-                         f'(θ = {np.degrees(action.value[3:]).round(3).tolist()} deg, '
-                         f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
-                         f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
-                         + (f'; legs now by the {acq.refined} at '
-                            f'{math.degrees(acq.leg_speed()):.2f} deg/s'
-                            if acq.refined else ''))
-
-            yield from self._follow(acq, 'the acquisition', recorded)
+            self.dataset_out = out
+            yield from self._carry_out(acq.procedure())
             if not acq.depth_axis:                  # held over the last configuration
                 yield from self._servo_depth(True)
                 acq.depth_axis = True
             return acq.reason
         finally:
-            self.acq = None
+            self.acq = self.dataset_out = None
             self.values.pop('depth_axis', None)
             if acq is not None and not acq.depth_axis and \
                     self.cli_servo_params.service_is_ready():     # fire and forget
@@ -827,8 +777,6 @@ class CalibrationNode(Node):
             if p['report_dir']:
                 write_validation(runs, repo_path(p['report_dir']))
             return '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm' for r in runs)
-        except ValidationFailed as exc:
-            raise JobFailed(str(exc)) from None
         finally:
             self.run = None
             self.destroy_subscription(self.sub_truth)
@@ -836,20 +784,44 @@ class CalibrationNode(Node):
             self._hold()
 
     def _carry_out(self, procedure) -> Iterator:
-        """The one dispatcher of a procedure's ``Step``s: each carried out by the node (over
-        ticks: never blocking), its result sent back; returns the procedure's value."""
+        """The one dispatcher of a procedure's ``Step``s (``calibration_node.procedure``):
+        each carried out by the node over ticks, never blocking, its result sent back;
+        returns the procedure's value, or fails the job with the procedure's reason."""
         result = None
         while True:
             try:
                 step = procedure.send(result)
             except StopIteration as stop:
                 return stop.value
+            except ProcedureFailed as exc:
+                raise JobFailed(str(exc)) from None
             result = yield from self._step(step)
 
     def _step(self, step: Step) -> Iterator:
         log = self.get_logger()
         kind, value = step.kind, step.value
-        if kind == 'prepare':
+        acquiring = self.acq is not None and self.dataset_out is not None
+        if acquiring:           # the acquisition's state as its last ``step`` left it
+            self.values.update(phase=self.acq.phase,
+                               depth_axis='driven' if self.acq.depth_axis else 'held')
+        if kind == 'poll':
+            yield
+            self._check_servo()
+            return self._now(), self.q
+        if kind == 'trajectory':
+            self._send_trajectory(value)
+            if acquiring:
+                self.values['leg_speed'] = self.acq.leg_speed()
+        elif kind == 'depth_axis':
+            yield from self._servo_depth(value)
+        elif kind in ('recorded', 'skipped'):
+            if kind == 'recorded':
+                self._recorded(value)
+            else:
+                log.warning(value)
+            self.values.update(configurations_done=len(self.acq.recorded),
+                               skipped=len(self.acq.skipped))
+        elif kind == 'prepare':
             yield from self._prepare(value)
         elif kind == 'move_to':
             theta, model, leg, speed = value
@@ -877,6 +849,21 @@ class CalibrationNode(Node):
         else:
             raise JobFailed(f'a procedure asked for an unknown step {kind!r}')
         return None
+
+    def _recorded(self, q) -> None:
+        """A configuration of the acquisition: the data set written, the joints published."""
+        acq, log = self.acq, self.get_logger()
+        save_dataset(self.dataset_out, np.array(acq.recorded), self.joint_names)
+        msg = JointState(name=self.joint_names, position=[float(v) for v in q])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_config.publish(msg)
+        e = acq.convergence_residual * 1e6
+        log.info(f'configuration {acq.index} of {acq.total} recorded '
+                 f'(θ = {np.degrees(q[3:]).round(3).tolist()} deg, '
+                 f'residual {e[0]:+.3f}, {e[1]:+.3f} µm, depth {e[2]:+.2f} µm); '
+                 f'{len(acq.recorded)} recorded, {len(acq.skipped)} skipped'
+                 + (f'; legs now by the {acq.refined} at '
+                    f'{math.degrees(acq.leg_speed()):.2f} deg/s' if acq.refined else ''))
 
     def _open_loop_run(self, name: str, trajectory) -> Iterator:
         """One open-loop run: the trajectory sent, measured until it ended (losing the object

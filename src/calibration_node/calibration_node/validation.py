@@ -24,9 +24,10 @@ from typing import Any
 import numpy as np
 
 from calibration_node.acquisition import compensate_backlash, sinusoid_trajectory
+from calibration_node.procedure import ProcedureFailed, Step
 from sem_core.kinematics import KinematicModel
 
-__all__ = ['Step', 'ValidationFailed', 'ValidationRun', 'ValidationSettings',
+__all__ = ['ValidationFailed', 'ValidationRun', 'ValidationSettings',
            'open_loop_validation']
 
 
@@ -88,25 +89,8 @@ class ValidationRun:
         return '; '.join(parts) or 'no samples'
 
 
-class ValidationFailed(Exception):
+class ValidationFailed(ProcedureFailed):
     """The validation cannot go on; the message says why."""
-
-
-@dataclass
-class Step:
-    """One thing a procedure asks its node to carry out; the node sends back the result.
-
-    ``prepare`` (value: take a new reference): tracking on and settled, the servo's reference
-    (when asked, or when it has none), the object centred. ``move_to`` (value: revolute
-    angles, model, leg [rad], speed [rad/s]): the acquisition's legs and re-centring.
-    ``ensure_reference``: a new reference when the object was lost. ``recentre``. ``servo``
-    and ``track`` (value: on or off). ``wait_depths`` (value: how many). ``take_up_play``
-    (value: the model of the run): sends back the joints the run starts from. ``run``
-    (value: name, trajectory as (time, joints) points): sends back its ``ValidationRun``."""
-
-    kind: str
-    value: Any = None
-    what: str = ''
 
 
 @dataclass
