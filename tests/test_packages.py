@@ -18,7 +18,7 @@ NODE_PACKAGES = {'sem_camera_node', 'robot_driver_node', 'autofocus_node', 'visu
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',
           'yaml': 'python3-yaml', 'pinocchio': 'pinocchio', 'matplotlib': 'python3-matplotlib',
           'rosbags': 'python3-rosbags-pip', 'fibsem': 'python3-fibsem-pip'}
-ROS = re.compile(r'^(rclpy|\w+_msgs|\w+_interfaces|std_srvs)$')
+ROS = re.compile(r'^(rclpy|ament_index_python|\w+_msgs|\w+_interfaces|std_srvs)$')
 
 
 def imports(package: str) -> dict[str, set[str]]:
@@ -69,7 +69,9 @@ def test_the_shared_layers_import_no_node_package_and_sem_core_no_ros():
         used = set(imports(pkg))
         assert not used & (NODE_PACKAGES | {'sem_experiments'}), (pkg, used & NODE_PACKAGES)
         assert not declared(pkg) & NODE_PACKAGES
-    assert not {m for m in imports('sem_core') if ROS.match(m)}
+    # sem_core: no rclpy, no messages; the ament index reader (pure Python, no middleware)
+    # finds the packages' share directories (sem_core.paths)
+    assert not {m for m in imports('sem_core') if ROS.match(m) and m != 'ament_index_python'}
     for pkg in NODE_PACKAGES:
         assert 'sem_experiments' not in imports(pkg), f'{pkg} imports the experiments'
 

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'sem_camera_node'
@@ -6,9 +8,13 @@ setup(
     name=package_name,
     version='0.2.0',
     packages=find_packages(exclude=['test']),
+    # the data the nodes read, from the workspace's config/ (sem_core.paths.shipped)
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', ['../../config/sem_camera_node.yaml']),
+        ('share/' + package_name + '/config/scenes', sorted(glob('../../config/scenes/*.yaml'))),
+        ('share/' + package_name + '/config/optical', sorted(glob('../../config/optical/*.yaml'))),
     ],
     install_requires=['setuptools'],
     extras_require={'fibsem': ['fibsem==0.5.3']},

@@ -6,9 +6,13 @@ setup(
     name=package_name,
     version='0.2.0',
     packages=find_packages(exclude=['test']),
+    # the data the nodes read, from the workspace's config/ (sem_core.paths.shipped)
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config',
+         ['../../config/robot_nominal.yaml',
+          '../../config/robot_true.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

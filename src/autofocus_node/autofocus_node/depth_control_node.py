@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 
 from autofocus_node.depth_control import DepthControl
 from sem_core.kinematics import KinematicModel, ModelError
-from sem_core.paths import repo_path
+from sem_core.paths import shipped
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
@@ -63,7 +63,7 @@ class DepthControlNode(Node):
         p.declare('rate', 10.0, 'velocity commands and status [1/s of ROS time]', lo=1.0,
                   hi=200.0, read_only=True)
         try:
-            self.model = KinematicModel.load(repo_path(p['model_file']))
+            self.model = KinematicModel.load(shipped(p['model_file'], 'sem_core'))
             self.R_base_cam = self.model.R_base_cam()
         except ModelError as exc:
             raise StartupError(f'model_file {p["model_file"]}: {exc}') from None

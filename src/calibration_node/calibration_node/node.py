@@ -7,7 +7,7 @@
   (``/joint_trajectory_controller/joint_trajectory``, servo off) and re-centring by the servo
   (``/visual_servo/enable``); converged configurations are averaged and written to
   ``dataset_file`` (the CSV of INTERFACES.md) as they come, and the whole acquisition is
-  recorded as a bag into ``bag_dir`` (``scripts/record.sh``); each recorded configuration is
+  recorded as a bag into ``bag_dir`` (``sem_ros.recorder``); each recorded configuration is
   also published on ``/calibration/configuration``. With ``acquire_from: topic`` the acquire
   collects those from others (a replayed acquisition) instead of driving the robot.
 - ``/calibration/solve`` calibrates from ``dataset_file`` with ``calibration_node.point_link``
@@ -70,7 +70,7 @@ from calibration_node.validation import (
     open_loop_validation,
 )
 from sem_core.kinematics import KinematicModel, ModelError
-from sem_core.paths import find_root, repo_path
+from sem_core.paths import output_path, shipped
 from sem_core.processes import ManagedProcess
 from sem_core.transmission import follow_play
 from sem_ros.background import Background
@@ -190,7 +190,7 @@ class CalibrationNode(Node):
                   'known from elsewhere [m] (e.g. tool.y=-6.3e-3), kept at that value; it '
                   'fixes the scale when the gains are free (empty: none)')
         try:
-            self.nominal = KinematicModel.load(repo_path(p['nominal_model']))
+            self.nominal = KinematicModel.load(shipped(p['nominal_model'], 'sem_core'))
             self.R_base_cam = self.nominal.R_base_cam()
         except ModelError as exc:
             raise StartupError(f'nominal_model {p["nominal_model"]}: {exc}') from None
@@ -415,7 +415,7 @@ class CalibrationNode(Node):
             # the calibrated model first: the nominal one loses the object in open loop
             # no calibrated model, no validation: the nominal model alone would swing the
             # object a millimetre off in open loop (0.83 mm in 20 s) for nothing to compare
-            path = repo_path(self.params['model_file'])
+            path = output_path(self.params['model_file'])
             if not path.exists():
                 return self._refuse(response, 'validate', f'no calibrated model {path}: '
                                     'run /calibration/solve first (or set model_file)')
@@ -433,7 +433,7 @@ class CalibrationNode(Node):
             return response
         p = self.params
         try:
-            q = load_dataset(repo_path(p['dataset_file']), self.joint_names)
+            q = load_dataset(output_path(p['dataset_file']), self.joint_names)
             solver = PointLinkSolver(self.nominal, weighting=p['weighting'],
                                      free_gains=p['free_gains'],
                                      known_length=parse_known_length(p['known_length']))
@@ -613,13 +613,12 @@ class CalibrationNode(Node):
         bag = self.params['bag_dir']
         if not bag:
             return
-        bag = repo_path(bag)
-        root = find_root()
-        argv = [root / 'scripts' / 'record.sh', bag]
+        bag = output_path(bag)
+        argv = [sys.executable, '-m', 'sem_ros.recorder', str(bag)]
         if self.get_parameter('use_sim_time').value:        # stamps in ROS time: replayable
             argv += ['--ros-args', '-p', 'use_sim_time:=true']
         self.recorder = ManagedProcess('recorder', argv,
-                                       bag.parent / f'{bag.name}.log', cwd=root).start()
+                                       bag.parent / f'{bag.name}.log').start()
         self.recorder_bag = bag
         self.values['bag'] = 'recording'
         self.get_logger().info(f'recording the acquisition into {bag}')
@@ -664,13 +663,16 @@ class CalibrationNode(Node):
     def _prepare(self, reference: bool) -> Iterator:
         """Autofocus tracking on (and settle_depths depths seen: it starts from the global
         focus, which may be a fraction of a DOF off the ROI's), the servo's reference taken when
-        asked (or when it has none), the object re-centred."""
+        asked (or when it has none, or has lost the object: a job cancelled in the middle of a
+        leg), the object re-centred."""
         if self.params['use_autofocus']:
             yield from self._call(self.cli_track, SetBool.Request(data=True),
                                   'autofocus tracking')
             n0, n = self.depths, self.params['settle_depths']
             yield from self._wait(lambda: self.depths >= n0 + n, f'{n} autofocus depths')
-        if reference or not self.servo_reference:
+        if reference or not self.servo_reference or self.servo_state is ServoState.LOST:
+            if self.servo_state is ServoState.LOST and not reference:
+                self.get_logger().info('the servo had lost the object; new reference')
             yield from self._reference()
         yield from self._recentre('the servo to converge on the reference')
 
@@ -693,7 +695,7 @@ class CalibrationNode(Node):
         comes; done at n_configurations, or when none came for configuration_timeout wall
         seconds (a replay that ended: ROS time stops with it)."""
         p = self.params
-        out = repo_path(p['dataset_file'])
+        out = output_path(p['dataset_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
         n, timeout = p['n_configurations'], p['configuration_timeout']
         self.collected, seen, t_last = [], 0, time.monotonic()
@@ -720,7 +722,7 @@ class CalibrationNode(Node):
 
     def _acquire_job(self) -> Iterator:
         p = self.params
-        out = repo_path(p['dataset_file'])
+        out = output_path(p['dataset_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
         log = self.get_logger()
         self._start_recorder()
@@ -775,7 +777,7 @@ class CalibrationNode(Node):
                                                                    settings))
             self.values['max_open_loop_error'] = runs[0].max_error()
             if p['report_dir']:
-                write_validation(runs, repo_path(p['report_dir']))
+                write_validation(runs, output_path(p['report_dir']))
             return '; '.join(f'{r.name} {r.max_error() * 1e6:.2f} µm' for r in runs)
         finally:
             self.run = None
@@ -916,11 +918,11 @@ class CalibrationNode(Node):
             self._set_state(CalibrationState.FAILED, str(error))
             self.get_logger().error(f'solve: {self.state.message(self.state_detail)}')
             return
-        out = repo_path(p['model_file'])
+        out = output_path(p['model_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
         calibrated_model(res).save(out, f'Calibrated by point-link from {p["dataset_file"]}')
         if p['report_dir']:
-            write_solve_report(res, repo_path(p['report_dir']), p['dataset_file'])
+            write_solve_report(res, output_path(p['report_dir']), p['dataset_file'])
         rms = float(math.sqrt((res.residuals[res.used] ** 2).mean()))
         self.values.update(configurations_done=int(res.used.sum()), rms_residual=rms,
                            model_file=str(out), identifiable=int(res.identifiable.sum()),

@@ -45,7 +45,7 @@ from robot_driver_node.commands import (
 )
 from robot_driver_node.trajectory_cdr import MalformedTrajectory, parse_joint_trajectory
 from sem_core.kinematics import KinematicModel, ModelError
-from sem_core.paths import find_root
+from sem_core.paths import shipped
 from sem_core.transforms import quat_from_matrix
 from sem_ros.conversions import to_stamp
 from sem_ros.log import RateLimitedLog
@@ -78,7 +78,6 @@ class RobotDriverNode(Node):
     def __init__(self):
         super().__init__('robot_driver_node')
         self.params = p = Parameters(self)
-        root = find_root()
         backend = p.declare('backend', 'sim', 'robot backend', choices=backend_names(),
                             read_only=True)
         model_file = p.declare('sim_model', '', 'kinematic model the simulated robot really '
@@ -122,7 +121,8 @@ class RobotDriverNode(Node):
             raise StartupError('position_min must be below position_max for every joint')
         try:
             if backend == 'sim':
-                self.model = KinematicModel.load(model_file or root / 'config' / 'robot_true.yaml')
+                self.model = KinematicModel.load(
+                    shipped(model_file or 'config/robot_true.yaml', 'sem_core'))
                 if self.model.nq != 6:
                     raise StartupError(f'sim_model has {self.model.nq} joints; the driver '
                                        'drives six')

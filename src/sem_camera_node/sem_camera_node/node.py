@@ -30,7 +30,7 @@ from sem_camera_node.backends.fibsem_backend import MANUFACTURERS as FIBSEM_MANU
 from sem_camera_node.backends.sim import SimClock, SimSettings
 from sem_camera_node.scene import SceneError, scene_names
 from sem_core.optics import SCREEN_WIDTH, FocusStepScale
-from sem_core.paths import find_root
+from sem_core.paths import shipped
 from sem_core.transforms import Pose
 from sem_ros.conversions import image_msg, stamp_ns
 from sem_ros.params import Parameters, numbers
@@ -130,12 +130,11 @@ class SemCameraNode(Node):
     def __init__(self):
         super().__init__('sem_camera_node')
         self.params = p = Parameters(self)
-        root = find_root()
         backend = p.declare('backend', 'sim', 'microscope backend', choices=backend_names(),
                             read_only=True)
         scenes_dir = Path(p.declare('scenes_dir', '', 'directory of scene files '
-                                    '(default: config/scenes of the repository)',
-                                    read_only=True) or root / 'config' / 'scenes')
+                                    '(default: config/scenes, shipped with the package)',
+                                    read_only=True) or shipped('config/scenes', 'sem_camera_node'))
         scenes = scene_names(scenes_dir)
         scene = p.declare('scene', 'sphere', 'simulated scene (config/scenes/<name>.yaml)',
                           choices=scenes, read_only=True)

@@ -16,12 +16,12 @@ from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_pe
 from autofocus_node.sharpness import sharpness
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.optics import depth_of_field
-from sem_core.paths import find_root
+from sem_core.paths import shipped
 
 
 def column(scene: str, magnification: float, seed: int = 0, scenes_dir: Path | None = None,
            **settings) -> SimBackend:
-    path = (scenes_dir or find_root() / 'config' / 'scenes') / f'{scene}.yaml'
+    path = (scenes_dir or shipped('config/scenes', 'sem_camera_node')) / f'{scene}.yaml'
     return SimBackend(SimSettings(path, magnification=magnification, seed=seed, **settings),
                       VirtualClock())
 

@@ -2,9 +2,7 @@
 
 ``Background`` runs one job at a time in a worker thread; the node polls it from a timer and
 gets the result or the exception there, so that frames, joints and services keep being served
-and a failing job never stops the node. ``repo_path`` resolves a relative parameter path
-against the repository ($SEM_ROOT, as set by scripts/run_node.sh) rather than the process's
-working directory.
+and a failing job never stops the node.
 """
 
 from __future__ import annotations

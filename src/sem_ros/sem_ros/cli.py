@@ -52,19 +52,25 @@ class Session:
         self.node = Node(f'semros_{os.getpid()}', start_parameter_services=False,
                          parameter_overrides=[Parameter('start_type_description_service',
                                                         value=False)])
+        self.t_joined = time.monotonic()
         self.spin(spin_time)
 
-    def settled(self, names: Callable[[], dict], quiet: float = 0.7, limit: float = 6.0):
-        """``names()`` once another node is known and neither has changed for ``quiet`` s, at
-        most ``limit`` s more: without a daemon, discovery trickles in, and right after many
-        short-lived participants it took seconds (a list of only our own topics 1 time in 4)."""
+    def settled(self, names: Callable[[], dict], quiet: float = 0.7, limit: float = 6.0,
+                least: float = 3.5):
+        """``names()`` once another node is known, ``least`` s have passed since this command
+        joined and nothing has changed for ``quiet`` s, at most ``limit`` s more. Without a
+        daemon, discovery trickles in: with one idle participant in the domain, a node list
+        after 1.0–1.5 s missed a node in 3 of 12 tries, after 3 s in none of 6 (the
+        participants answer a newcomer late; docs/INTERFACES.md), and right after many
+        short-lived participants a plain 1-s wait listed only our own topics 1 time in 4."""
         def seen():
             others = {n for n, _ in self.node.get_node_names_and_namespaces()}
             others.discard(self.node.get_name())
             return others, set(names())
         t_end = time.monotonic() + limit
         last, t_last = seen(), time.monotonic()
-        while time.monotonic() < t_end and (not last[0] or time.monotonic() - t_last < quiet):
+        while time.monotonic() < t_end and (not last[0] or time.monotonic() - t_last < quiet
+                                            or time.monotonic() - self.t_joined < least):
             self.spin(0.1)
             now = seen()
             if now != last:
@@ -428,9 +434,22 @@ def bag(a, rest: list[str]) -> int:
 
 
 def run(a, rest: list[str]) -> int:
-    from sem_core.paths import find_root
-    script = find_root() / 'scripts' / 'run_node.sh'
-    os.execv(str(script), [str(script), a.package, *rest])
+    """ros2 run's syntax: PACKAGE [EXECUTABLE] [--ros-args …]; our executables carry their
+    package's name or a name of their own, so one name is enough."""
+    from sem_ros.launch import LaunchError, find_executable, node_argv
+    names = [a.package]
+    if rest and not rest[0].startswith('-'):
+        names.append(rest.pop(0))
+    try:
+        if len(names) == 2 and find_executable(names[1])[1] != names[0]:
+            raise LaunchError(f'package {names[0]!r} has no executable {names[1]!r}')
+        argv = node_argv(names[-1], rest)
+    except LaunchError as exc:
+        print(f'semros run: {exc}', file=sys.stderr)
+        return 2
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.pop('SEM_PARAMS_FILE', None)          # this node's, not its children's
+    os.execv(argv[0], argv)
 
 
 # -- the parser ------------------------------------------------------------------------------
@@ -513,7 +532,8 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser('bag', help='record | play | info | check | recover (the project\'s '
                        'recorder, player and bag tool; their own options follow)')
     b.add_argument('verb', choices=['record', 'play', 'info', 'check', 'recover'])
-    r = sub.add_parser('run', help='start a node as scripts/run_node.sh does')
+    r = sub.add_parser('run', help='start a node with its package\'s parameter file '
+                       '(PACKAGE [EXECUTABLE] [--ros-args ...])')
     r.add_argument('package')
     return p
 

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from sem_core.kinematics import KinematicModel, ModelError
-from sem_core.paths import repo_path
+from sem_core.paths import output_path, shipped
 from sem_ros.background import Background
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.frames import Frame, FrameSync
@@ -51,7 +51,7 @@ class VisualServoNode(Node):
         self.mode = p['mode']
         p.add_validator('max_velocity', lambda v: self.robot.over(v))
         try:
-            self.model = KinematicModel.load(repo_path(p['model_file']))
+            self.model = KinematicModel.load(shipped(p['model_file'], 'sem_core'))
         except (OSError, ModelError, ValueError, KeyError) as exc:
             raise StartupError(f'model_file {p["model_file"]}: {exc}') from None
         self._warn = RateLimitedLog(self.get_logger().warning)
@@ -183,8 +183,8 @@ class VisualServoNode(Node):
             return response
         p = self.params
         try:
-            law = build_law(self.mode, p, self.model, repo_path(p['camera_file']),
-                            repo_path(p['stereo_file']))
+            law = build_law(self.mode, p, self.model, output_path(p['camera_file']),
+                            output_path(p['stereo_file']))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             response.success, response.message = False, f'cannot build the {self.mode} law: {exc}'
             self.get_logger().error(response.message)
@@ -280,7 +280,7 @@ class VisualServoNode(Node):
         if error is not None:
             loop.failed(f'calibration: {error}')
             return
-        path = repo_path(p['camera_file'] if isinstance(job, AffineCalibrationJob)
+        path = output_path(p['camera_file'] if isinstance(job, AffineCalibrationJob)
                          else p['stereo_file'])
         message, values = job.save(result, path)
         self.get_logger().info(message)
