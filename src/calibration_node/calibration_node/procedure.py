@@ -15,7 +15,7 @@ Kinds, and what the node does:
 - ``recorded`` (value: joints): a configuration of the data set, written and published.
 - ``skipped`` (value: the reason): a configuration left out, logged.
 - ``prepare`` (value: take a new reference): tracking on and settled, the servo's reference
-  (when asked, or when it has none), the object centred.
+  (when asked, when it has none or when it has lost the object), the object centred.
 - ``move_to`` (value: revolute angles [rad], model, leg [rad], speed [rad/s]): the revolute
   joints moved there by the acquisition's legs and re-centring (``procedure(moves_only)``).
 - ``ensure_reference``: a new servo reference when the object was lost.

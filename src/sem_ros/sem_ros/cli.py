@@ -60,8 +60,9 @@ class Session:
         """``names()`` once another node is known, ``least`` s have passed since this command
         joined and nothing has changed for ``quiet`` s, at most ``limit`` s more. Without a
         daemon, discovery trickles in: with one idle participant in the domain, a node list
-        after 1.0–1.5 s missed a node in 3 of 12 tries, after 3 s in none of 6 (the
-        participants answer a newcomer late; docs/INTERFACES.md), and right after many
+        with --spin-time 1.0 or 1.5 (and then at least 1.5 s in all) missed a node in 3 of 12
+        tries, with --spin-time 3 in none of 6 (the participants answer a newcomer late;
+        docs/INTERFACES.md), and right after many
         short-lived participants a plain 1-s wait listed only our own topics 1 time in 4."""
         def seen():
             others = {n for n, _ in self.node.get_node_names_and_namespaces()}
@@ -143,17 +144,28 @@ def _node_name(name: str) -> str:
 
 # -- topic -----------------------------------------------------------------------------------
 
-def topic_list(s: Session, a) -> int:
-    for name, types in sorted(s.settled(s.topics).items()):
-        print(f'{name} [{", ".join(types)}]' if a.show_types else name)
+def _print_list(s: Session, names: Callable[[], dict], show_types: bool) -> int:
+    """``topic list`` and ``service list``: the names once discovery settled."""
+    for name, types in sorted(s.settled(names).items()):
+        print(f'{name} [{", ".join(types)}]' if show_types else name)
     return 0
 
 
+def _known(s: Session, names: Callable[[], dict], name: str, what: str, timeout) -> dict:
+    """``names()`` once ``name`` is among them; CliError after ``timeout``."""
+    s.spin_until(lambda: name in names(), timeout)
+    known = names()
+    if name not in known:
+        raise CliError(f'unknown {what} {name}')
+    return known
+
+
+def topic_list(s: Session, a) -> int:
+    return _print_list(s, s.topics, a.show_types)
+
+
 def topic_info(s: Session, a) -> int:
-    s.spin_until(lambda: a.topic in s.topics(), a.timeout)
-    topics = s.topics()
-    if a.topic not in topics:
-        raise CliError(f'unknown topic {a.topic}')
+    topics = _known(s, s.topics, a.topic, 'topic', a.timeout)
     pubs = s.node.get_publishers_info_by_topic(a.topic)
     subs = s.node.get_subscriptions_info_by_topic(a.topic)
     print(f'Type: {", ".join(topics[a.topic])}\n')
@@ -257,16 +269,11 @@ def topic_pub(s: Session, a) -> int:
 # -- service ---------------------------------------------------------------------------------
 
 def service_list(s: Session, a) -> int:
-    for name, types in sorted(s.settled(s.services).items()):
-        print(f'{name} [{", ".join(types)}]' if a.show_types else name)
-    return 0
+    return _print_list(s, s.services, a.show_types)
 
 
 def service_type(s: Session, a) -> int:
-    s.spin_until(lambda: a.service in s.services(), a.timeout)
-    services = s.services()
-    if a.service not in services:
-        raise CliError(f'unknown service {a.service}')
+    services = _known(s, s.services, a.service, 'service', a.timeout)
     print('\n'.join(services[a.service]))
     return 0
 
