@@ -1,6 +1,8 @@
 """Benchmark: robot_driver_node under faults — watchdog stop, coast, floods, the stop service.
 
     .venv/bin/python benchmarks/robot_faults.py [--trials 6]
+    .venv/bin/python benchmarks/robot_faults.py --joiners 10
+
 
 Starts robot_driver_node (the shipped configuration) through scripts/run_node.sh and measures,
 from the simulator's truth (/sim/joint_states, /sim/tcp_pose, stamped in system time):
@@ -13,6 +15,11 @@ from the simulator's truth (/sim/joint_states, /sim/tcp_pose, stamped in system 
 - how long /robot/stop takes to answer, quiet and during both floods.
 
 Each figure is printed with the quiet run of the same process as its baseline.
+
+``--joiners N`` measures only what a new participant's arrival does: N times in a row a process
+that starts an rclpy node with a publisher on an unrelated topic, sends nothing and leaves
+after 3 s; the largest /joint_states gap (reception stamps) while it is there, against 3 s
+with no new process before each.
 """
 
 from __future__ import annotations
@@ -118,13 +125,47 @@ def flood(kind: str, seconds: float) -> None:
     rclpy.shutdown()
 
 
+def join(seconds: float) -> None:
+    """A participant that only arrives and leaves (--joiners)."""
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node('joiner')
+    node.create_publisher(Float64MultiArray, '/robot_faults/unrelated', 10)
+    time.sleep(seconds)
+    rclpy.shutdown()
+
+
+def joiners(graph: Graph, joints, rounds: int) -> None:
+    print('| round | largest /joint_states gap, 3 s alone | while a new participant is there |')
+    print('|---|---|---|')
+    paused = 0
+    for k in range(rounds):
+        n0 = len(joints)
+        time.sleep(3.0)
+        alone = gaps(joints, n0)
+        n1 = len(joints)
+        proc = graph.processes.start(f'joiner_{k}', [sys.executable, __file__, '--join', '3'])
+        proc.wait(30)
+        time.sleep(0.5)
+        joined = gaps(joints, n1)
+        paused += joined > 0.1
+        print(f'| {k + 1} | {alone * 1e3:.1f} ms | {joined * 1e3:.1f} ms |')
+    print(f'\n{paused} of {rounds} arrivals paused /joint_states for more than 0.1 s')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--trials', type=int, default=6)
     parser.add_argument('--flood', nargs=2, metavar=('KIND', 'SECONDS'), help=argparse.SUPPRESS)
+    parser.add_argument('--join', type=float, help=argparse.SUPPRESS)
+    parser.add_argument('--joiners', type=int, metavar='N',
+                        help='only the pauses that N arrivals of a new participant cause')
     args = parser.parse_args()
     if args.flood:
         flood(args.flood[0], float(args.flood[1]))
+        return
+    if args.join:
+        join(args.join)
         return
     with tempfile.TemporaryDirectory() as tmp, Graph(tmp) as graph:
         joints = graph.probe.subscribe('/joint_states', JointState)
@@ -134,6 +175,9 @@ def main() -> None:
         graph.probe.publisher(TRAJ, JointTrajectory)
         graph.start_node('robot_driver_node')
         joints.wait_count(50, timeout=30)
+        if args.joiners:
+            joiners(graph, joints, args.joiners)
+            return
         graph.probe.wait_for_subscriber(VEL)
         graph.probe.wait_for_subscriber(TRAJ)
         results = {}
