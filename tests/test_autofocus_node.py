@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 import signal
+import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import Log
@@ -17,7 +19,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from sem_experiments.run_report import named
 from sem_experiments.steps import autofocus_job, job_number, truth_at_wd
+from sem_interfaces.action import Autofocus
 from sem_ros.conversions import image_msg
 
 pytestmark = pytest.mark.graph
@@ -353,3 +357,87 @@ def test_sigterm_during_a_run_puts_the_working_distance_back(graph):
                        timeout=10, what='the lens back at the start')
     assert last.name[0] == 'working_distance'
     assert status.last.message == 'cancelled: the node was stopped', status.last.message
+
+
+def test_the_jobs_as_actions_with_semros(graph):
+    """autofocus/run and autofocus/topography as sem_interfaces actions, driven by ``semros
+    action`` as a ROS user drives them: listed with their types and server; a goal with
+    feedback every frame and a result whose working distance is in focus by truth; a goal
+    refused while another runs and one with an unknown method, each with its reason; Ctrl-C
+    on send_goal cancels the goal, and the lens is back where the run started (truth)."""
+    semros = str(ROOT / '.venv' / 'bin' / 'semros')
+
+    def cli(*args, code=0):
+        proc = subprocess.run([semros, '--spin-time', '0.2', *args], env=graph.env,
+                              capture_output=True, text=True, timeout=90)
+        assert proc.returncode == code, (args, proc.stdout, proc.stderr)
+        return proc.stdout
+
+    def result_of(out):
+        return yaml.safe_load(out.split('Result:\n')[1].split('\nGoal finished')[0])
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    start_camera(graph, '-p', 'scene:=particles', '-p', 'magnification:=9000.0',
+                 '-p', f'working_distance:={9.6e-3 + 250e-6!r}', '-p', 'hysteresis:=5e-6')
+    graph.start_node('autofocus_node')
+    tr.wait_count(3, timeout=60)
+    listed = cli('action', 'list', '-t').splitlines()
+    assert '/autofocus/run [sem_interfaces/action/Autofocus]' in listed, listed
+    assert '/autofocus/topography [sem_interfaces/action/Topography]' in listed, listed
+    info = cli('action', 'info', '/autofocus/run')
+    assert 'Action servers: 1' in info and '/autofocus_node' in info, info
+    assert cli('action', 'type', '/autofocus/topography').strip() == \
+        'sem_interfaces/action/Topography'
+
+    n = len(state)
+    out = cli('action', 'send_goal', '/autofocus/run', 'sem_interfaces/action/Autofocus',
+              '{method: model}', '-f')
+    assert 'Goal finished with status: SUCCEEDED' in out, out
+    result = result_of(out)
+    assert result['outcome'] == 'converged' and result['job'] == 1, result
+    feedback = out.count('Feedback:')
+    assert feedback >= result['frames'] - 1, out
+    t = truth(truth_at_wd(state, tr, result['working_distance'], since=n, timeout=10))
+    dof = 4 * (0.29 / (9000 * 256)) * 9.6e-3 / 100e-6
+    err = t['lens_wd'] - t['best_focus_wd']
+    print(f'action: {result["frames"]} frames, {feedback} feedback, lens {err * 1e6:+.2f} µm '
+          f'from best focus')
+    assert abs(err) <= dof / 4
+
+    refused = cli('action', 'send_goal', '/autofocus/run', 'sem_interfaces/action/Autofocus',
+                  '{method: sharpest}', code=1)
+    assert 'Goal finished with status: ABORTED' in refused
+    assert result_of(refused)['outcome'].startswith("refused: method 'sharpest' is not one "
+                                                    'of'), refused
+
+    # Ctrl-C on a long goal (the 100/20/1 search): cancelled, the WD restored
+    start_wd = float(named(state.last, 'working_distance'))
+    proc = subprocess.Popen([semros, 'action', 'send_goal', '/autofocus/run',
+                             'sem_interfaces/action/Autofocus', '{method: search}', '-f'],
+                            env=graph.env, stdout=subprocess.PIPE, text=True)
+    try:
+        lines = []
+        while sum(line.startswith('Feedback:') for line in lines) < 5:
+            line = proc.stdout.readline()
+            assert line, ''.join(lines)
+            lines.append(line)
+        other = graph.probe.send_goal('/autofocus/run', Autofocus, Autofocus.Goal())
+        word, res = other.result(timeout=20)
+        assert word == 'ABORTED' and res.outcome.startswith('refused: another'), res
+        proc.send_signal(signal.SIGINT)
+        out = ''.join(lines) + proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert 'Goal canceled.' in out and 'Goal finished with status: CANCELED' in out, out
+    assert result_of(out)['outcome'] == 'cancelled', out
+    n = len(state)
+    back = truth(truth_at_wd(state, tr, start_wd, since=n - 1, timeout=20))
+    # the column back at the start WD; the true lens within the simulated hysteresis' half
+    # play of it (5 µm play: approached from above, it stays 2.5 µm short)
+    assert abs(back['lens_wd'] - start_wd) <= 5e-6 / 2 + 1e-9, back
+
+    topo = cli('action', 'send_goal', '/autofocus/topography', 'sem_interfaces/action/Topography')
+    assert 'Goal finished with status: SUCCEEDED' in topo, topo
+    result = result_of(topo)
+    assert result['outcome'] == 'converged' and result['windows'] > 0, result

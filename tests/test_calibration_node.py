@@ -22,6 +22,7 @@ from calibration_node.point_link import (
 )
 from sem_core.kinematics import KinematicModel
 from sem_experiments.steps import values
+from sem_interfaces.action import OpenLoopValidation, PointLinkAcquisition, PointLinkSolve
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,6 +54,40 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     assert ok[0].successful
     bad = graph.probe.call('/calibration/solve', Trigger)
     assert not bad.success and 'No such file' in bad.message
+
+    # the same jobs as actions: a goal's result carries the status' figures, a refusal its
+    # reason, a cancel ends the job as CANCELED
+    word, res = graph.probe.send_goal('/calibration/solve', PointLinkSolve).result()
+    assert word == 'ABORTED' and res.outcome.startswith('refused: ') and \
+        'No such file' in res.outcome, res
+    graph.probe.set_parameters('/calibration_node', dataset_file=str(tmp_path / 'd.csv'))
+    n = len(status)
+    word, res = graph.probe.send_goal('/calibration/solve', PointLinkSolve).result()
+    last = {kv.key: kv.value for kv in status.wait(lambda m: m.message == 'solved', since=n,
+                                                    timeout=10).values}
+    assert word == 'SUCCEEDED' and res.outcome == 'solved', res
+    assert res.configurations_used == 40 and res.model_file == str(model_file)
+    assert res.rms_residual == float(last['rms_residual']) and res.solve_seconds > 0
+    word, res = graph.probe.send_goal('/calibration/validate', OpenLoopValidation).result()
+    assert (word, res.outcome) == ('ABORTED', 'refused: no joint_states yet'), res
+
+    out = tmp_path / 'collected.csv'
+    graph.probe.set_parameters('/calibration_node', acquire_from='topic', n_configurations=3,
+                               dataset_file=str(out))
+    run = graph.probe.send_goal('/calibration/acquire', PointLinkAcquisition)
+    configs = graph.probe.publisher('/calibration/configuration', JointState)
+    for k in range(3):
+        configs.publish(JointState(name=JOINTS, position=[1e-6 * k, 0.0, 0.0, 0.1, 0.0, 0.0]))
+        time.sleep(0.2)
+    word, res = run.result(timeout=30)
+    assert word == 'SUCCEEDED' and res.outcome.startswith('acquired: 3 of 3'), res
+    assert res.configurations_done == 3 and res.dataset_file == str(out) and out.is_file()
+    assert run.feedback and run.feedback[-1].configurations_total == 3
+    run = graph.probe.send_goal('/calibration/acquire', PointLinkAcquisition)
+    run.wait_feedback(1)
+    assert run.cancel().goals_canceling
+    word, res = run.result(timeout=30)
+    assert (word, res.outcome) == ('CANCELED', 'cancelled'), res
 
 
 def test_a_cancel_right_after_acquire_keeps_its_bag(graph, tmp_path):

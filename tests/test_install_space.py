@@ -57,10 +57,14 @@ def _sourced(install: Path, command: str) -> list[str]:
 def install(tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp('colcon')
     t0 = time.monotonic()
+    # sem_interfaces is an ament_cmake package: CMake finds ament and the rosidl generators
+    # in the venv's prefix (the wheels' ament index) and is given the venv's Python
+    env = {**os.environ, 'AMENT_PREFIX_PATH': sys.prefix, 'CMAKE_PREFIX_PATH': sys.prefix}
     build = subprocess.run(
         [str(COLCON), '--log-base', str(work / 'log'), 'build', '--base-paths', str(ROOT / 'src'),
-         '--build-base', str(work / 'build'), '--install-base', str(work / 'install')],
-        cwd=work, capture_output=True, text=True, timeout=600)
+         '--build-base', str(work / 'build'), '--install-base', str(work / 'install'),
+         '--cmake-args', f'-DPython3_EXECUTABLE={sys.executable}', '-DBUILD_TESTING=OFF'],
+        cwd=work, env=env, capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-4000:]
     print(f'colcon build: {time.monotonic() - t0:.1f} s')
     return work / 'install'
@@ -73,13 +77,15 @@ def test_the_install_space_holds_the_packages_data_and_imports_its_own_code(inst
         sorted(p.name for p in (ROOT / 'config' / 'scenes').glob('*.yaml'))
     assert (install / 'sem_core' / 'share' / 'sem_core' / 'config' / 'robot_nominal.yaml').is_file()
     probe = ('import sem_core.paths as p, sem_camera_node; print(sem_camera_node.__file__); '
-             'print(p.shipped("config/robot_true.yaml", "sem_core"))')
+             'print(p.shipped("config/robot_true.yaml", "sem_core")); '
+             'from sem_interfaces.action import Autofocus; import sem_interfaces; '
+             'print(sem_interfaces.__file__)')
     out = subprocess.run(_sourced(install, f'{sys.executable} -c \'{probe}\''),
                          cwd=tmp_path, env=_clean_env(), capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr
-    module, model = out.stdout.split()
-    assert module.startswith(str(install)) and model.startswith(str(install)), out.stdout
+    module, model, interfaces = out.stdout.split()
+    assert all(p.startswith(str(install)) for p in (module, model, interfaces)), out.stdout
 
 
 def test_every_node_starts_from_the_install_space_outside_the_repository(install, tmp_path,

@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = sorted(p.parent.name for p in (ROOT / 'src').glob('*/package.xml'))
 NODE_PACKAGES = {'sem_camera_node', 'robot_driver_node', 'autofocus_node', 'visual_servo_node',
                  'calibration_node'}
+CMAKE_PACKAGES = {'sem_interfaces'}     # rosidl, built by scripts/setup.sh with CMake
 # third-party Python modules -> their rosdep keys (what a package.xml names)
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',
           'yaml': 'python3-yaml', 'pinocchio': 'pinocchio', 'matplotlib': 'python3-matplotlib',
@@ -95,10 +96,12 @@ def test_one_version_for_the_workspace():
     versions = {}
     for pkg in PACKAGES:
         xml = ET.parse(ROOT / 'src' / pkg / 'package.xml').getroot().findtext('version')
+        versions[pkg] = xml
+        if pkg in CMAKE_PACKAGES:                  # ament_cmake: package.xml alone
+            continue
         setup = re.search(r"version='([^']+)'", (ROOT / 'src' / pkg / 'setup.py').read_text())
         assert setup is not None, pkg
         assert xml == setup.group(1), f'{pkg}: package.xml {xml}, setup.py {setup.group(1)}'
-        versions[pkg] = xml
     assert len(set(versions.values())) == 1, versions
     assert f'## {versions["sem_core"]} ' in (ROOT / 'CHANGELOG.md').read_text()
-    assert len(PACKAGES) == 8, PACKAGES
+    assert len(PACKAGES) == 9, PACKAGES

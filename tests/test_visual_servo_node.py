@@ -20,6 +20,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from sem_experiments.steps import call as steps_call
 from sem_experiments.steps import ramp_joints
+from sem_interfaces.action import CameraCalibration
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -254,12 +255,28 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
                      *LOADED)
     wait_frames(tr, status)
     wait_tcp_poses(graph)
-    call(graph, '/visual_servo/calibrate')
-    done = status.wait(lambda m: m.message in ('calibrated',) or m.message.startswith('failed'),
-                       since=len(status) - 1, timeout=120, what='calibration')
-    assert done.message == 'calibrated', done.message
+    # the calibration as an action: a first goal cancelled after two set-points (the robot
+    # goes back to where it started), then one to the end
+    q0 = np.array(joints.last.position)
+    run = graph.probe.send_goal('/visual_servo/calibrate', CameraCalibration)
+    t_end = time.monotonic() + 60
+    while not (run.feedback and run.feedback[-1].done >= 2):
+        assert time.monotonic() < t_end, run.feedback[-1:]
+        time.sleep(0.05)
+    assert run.cancel().goals_canceling
+    word, res = run.result(timeout=20)
+    assert (word, res.outcome, res.file) == ('CANCELED', 'cancelled', ''), res
+    joints.wait(lambda m: np.max(np.abs(np.array(m.position) - q0)[:3]) < 50e-9,
+                since=len(joints) - 1, timeout=20, what='the stages back at the start')
+    run = graph.probe.send_goal('/visual_servo/calibrate', CameraCalibration)
+    word, res = run.result(timeout=120)
+    assert (word, res.outcome, res.file) == ('SUCCEEDED', 'calibrated', str(cam_file)), res
+    done = [f.done for f in run.feedback if f.phase == 'walking']
+    assert done == sorted(done) and done[-1] >= run.feedback[0].total - 1 > 10, done
+    assert res.pixel_size == pytest.approx(PX_1X, rel=0.01)
     from visual_servo_node.camera_calibration import AffineCamera
     cam = AffineCamera.load(cam_file)
+    assert res.residual_px == pytest.approx(cam.residual_px)
     print(f'affine camera: {cam.pixel_size * 1e6:.4f} µm/px (truth {PX_1X * 1e6:.4f}), '
           f'residual {cam.residual_px:.3f} px, J = {cam.J.tolist()}')
     assert cam.pixel_size == pytest.approx(PX_1X, rel=0.01)

@@ -9,6 +9,7 @@
 
   <exec_depend>sem_core</exec_depend>
   <exec_depend>sem_ros</exec_depend>
+  <exec_depend>sem_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -39,6 +39,8 @@ from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
+from sem_interfaces.action import Autofocus, Topography
+from sem_ros.actions import JobAction, Refused, fill, serve_trigger
 from sem_ros.conversions import image_msg
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog
@@ -140,6 +142,19 @@ class AutofocusNode(Node):
         self.create_service(SetBool, 'autofocus/track', self._on_track)
         self.create_service(Trigger, 'autofocus/cancel', self._on_cancel)
         self.create_service(Trigger, 'autofocus/topography', self._on_topography)
+        # the same jobs as actions (goal, feedback every frame, result, cancel)
+        cancel = lambda: self._cancel('cancelled')                       # noqa: E731
+        self.actions = [
+            JobAction(self, Autofocus, 'autofocus/run', self.status,
+                      start=lambda goal: self._start_run(goal.method), cancel=cancel,
+                      running=('running',), succeeded=('converged',),
+                      result=lambda outcome, v: fill(Autofocus.Result,
+                                                     {**v, 'outcome': outcome},
+                                                     working_distance='result')),
+            JobAction(self, Topography, 'autofocus/topography', self.status,
+                      start=lambda goal: self._start_topography(), cancel=cancel,
+                      running=('running',), succeeded=('converged',)),
+        ]
 
         self.wd: float | None = None                 # working distance of the last frame
         self.mode = 'idle'                           # idle, run, track, topography
@@ -157,6 +172,7 @@ class AutofocusNode(Node):
         self.last_sharpness = math.nan
         self.frames = 0
         self.jobs = 0                                # jobs started (the status' `job`)
+        self.method = p['method']                    # the law of the running (or last) run
         self.last_state: dict = {}
         self.status.publish('idle', method=p['method'], phase='', frames=0, job=0,
                             sharpness=math.nan, working_distance=math.nan, result=math.nan)
@@ -337,7 +353,7 @@ class AutofocusNode(Node):
                 self.init_law = job.law
             self._publish_depth(job.result, img)
             if self.phase == 'initialization' and self.roi and \
-                    self.params['method'] == 'servo':
+                    self.method == 'servo':
                 self.get_logger().info(f'initialization converged at {job.result * 1e3:.4f} '
                                        f'mm in {job.frames} frames; execution phase in the ROI')
                 self._restart_execution()
@@ -349,7 +365,7 @@ class AutofocusNode(Node):
         self._abort(job.status, state, restore=False)
 
     def _make_first_job(self, ctx: FocusContext, sample: Sample, t: float) -> FocusJob:
-        method = self.params['method']
+        method = self.method
         if self.phase == 'execution' and self.init_law is not None:
             start = self.init_law.kappa_step()
             cost = _cost_at(self.init_law, start)
@@ -484,15 +500,13 @@ class AutofocusNode(Node):
 
     # -- services ------------------------------------------------------------------------
 
-    def _busy(self, response):
-        response.success = False
-        response.message = f'refused: a {self.mode} job is running (call autofocus/cancel first)'
-        self.get_logger().error(response.message)
-        return response
+    def _refuse_busy(self) -> None:
+        raise Refused(f'a {self.mode} job is running (call autofocus/cancel first)')
 
-    def _begin(self, mode: str, phase: str) -> None:
+    def _begin(self, mode: str, phase: str, method: str | None = None) -> None:
         """A new job: the previous outcome's values are cleared, the limits start now."""
         p = self.params
+        self.method = method or p['method']
         self.mode, self.phase, self.job, self.start_wd = mode, phase, None, None
         self.gate.clear()
         self.limits = None if mode == 'track' else RunLimits(self._now(), p['timeout'],
@@ -502,31 +516,46 @@ class AutofocusNode(Node):
                     'inclination', 'azimuth', 'plane_rmse', 'total'):
             self.status.values.pop(key, None)
         self.status.publish('tracking' if mode == 'track' else 'running', 'ok',
-                            method=p['method'], phase=phase, frames=0, result=math.nan,
+                            method=self.method, phase=phase, frames=0, result=math.nan,
                             job=self.jobs)
 
-    def _on_run(self, request, response):
+    def _start_run(self, method: str = '') -> str:
+        """One autofocus with ``method`` (empty: the parameter); what started, or Refused."""
         if self.mode != 'idle':
-            return self._busy(response)
+            self._refuse_busy()
+        if method and method not in LAWS:
+            raise Refused(f'method {method!r} is not one of {", ".join(LAWS)}')
+        method = method or self.params['method']
         if self.roi is not None and self.frame_size is not None:
             try:
                 check_roi(self.roi, *self.frame_size)
             except RoiError as exc:
-                response.success, response.message = False, f'refused: {exc}'
-                return response
-        two_phase = self.params['method'] == 'servo' and self.roi is not None
+                raise Refused(str(exc)) from None
+        two_phase = method == 'servo' and self.roi is not None
         phase = 'initialization' if (not self.roi or two_phase) else 'single'
         if two_phase and self.init_law is not None:
             phase = 'execution'
-        self._begin('run', phase)
-        response.success = True
-        response.message = f'{self.params["method"]} started (job {self.jobs})'
-        return response
+        self._begin('run', phase, method)
+        return f'{method} started (job {self.jobs})'
+
+    def _start_topography(self) -> str:
+        if self.mode != 'idle':
+            self._refuse_busy()
+        self._begin('topography', 'sweep')
+        self.sweep = None
+        return f'topography sweep started (job {self.jobs})'
+
+    def _on_run(self, request, response):
+        return serve_trigger(self._start_run, response, self, 'autofocus/run')
 
     def _on_track(self, request, response):
         if request.data:
             if self.mode not in ('idle', 'track'):
-                return self._busy(response)
+                response.success = False
+                response.message = (f'refused: a {self.mode} job is running (call '
+                                    'autofocus/cancel first)')
+                self.get_logger().error(response.message)
+                return response
             self._begin('track', 'tracking')
             self.tracker = None
             response.success, response.message = True, f'tracking focus (job {self.jobs})'
@@ -550,13 +579,7 @@ class AutofocusNode(Node):
         return response
 
     def _on_topography(self, request, response):
-        if self.mode != 'idle':
-            return self._busy(response)
-        self._begin('topography', 'sweep')
-        self.sweep = None
-        response.success = True
-        response.message = f'topography sweep started (job {self.jobs})'
-        return response
+        return serve_trigger(self._start_topography, response, self, 'autofocus/topography')
 
     # -- outputs -------------------------------------------------------------------------
 
@@ -575,7 +598,7 @@ class AutofocusNode(Node):
             values['frames'] = frames
         if self.limits is not None and self.mode != 'idle':
             values['frames_seen'] = self.limits.frames
-        self.status.publish(message, level, method=self.params['method'], phase=self.phase,
+        self.status.publish(message, level, method=self.method, phase=self.phase,
                             sharpness=self.last_sharpness,
                             working_distance=state.get('working_distance', math.nan),
                             **values)

@@ -73,6 +73,9 @@ from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import output_path, shipped
 from sem_core.processes import ManagedProcess
 from sem_core.transmission import follow_play
+from sem_interfaces.action import OpenLoopValidation, PointLinkSolve
+from sem_interfaces.action import PointLinkAcquisition as Acquisition
+from sem_ros.actions import JobAction, Refused, fill, serve_trigger
 from sem_ros.background import Background
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.params import Parameters, numbers
@@ -200,6 +203,27 @@ class CalibrationNode(Node):
         self.create_service(Trigger, 'calibration/acquire', self._on_acquire)
         self.create_service(Trigger, 'calibration/validate', self._on_validate)
         self.create_service(Trigger, 'calibration/cancel', self._on_cancel)
+        # the same jobs as actions (goal, feedback with each status, result, cancel)
+        self.solve_started = time.monotonic()
+        self.actions = [
+            JobAction(self, Acquisition, 'calibration/acquire', self.status,
+                      start=lambda goal: self._start_acquire(), cancel=self._cancel_job,
+                      running=('acquiring',), succeeded=('acquired',),
+                      result=lambda outcome, v: fill(
+                          Acquisition.Result, {**v, 'outcome': outcome, 'dataset_file': str(
+                              output_path(self.params['dataset_file']))})),
+            JobAction(self, PointLinkSolve, 'calibration/solve', self.status,
+                      start=lambda goal: self._start_solve(), cancel=self._cancel_job,
+                      running=('solving',), succeeded=('solved',),
+                      feedback=lambda v: PointLinkSolve.Feedback(
+                          elapsed=time.monotonic() - self.solve_started),
+                      result=lambda outcome, v: fill(PointLinkSolve.Result,
+                                                     {**v, 'outcome': outcome},
+                                                     configurations_used='configurations_done')),
+            JobAction(self, OpenLoopValidation, 'calibration/validate', self.status,
+                      start=lambda goal: self._start_validate(), cancel=self._cancel_job,
+                      running=('validating',), succeeded=('validated',)),
+        ]
         self.create_subscription(JointState, 'joint_states', self._joints, 50)
         self.create_subscription(JointState, 'sem/state', self._sem_state, 10)
         self.create_subscription(Vector3Stamped, 'visual_servo/error', self._servo_error, 50)
@@ -363,74 +387,60 @@ class CalibrationNode(Node):
 
     # -- services --------------------------------------------------------------------------
 
-    def _busy(self, response) -> bool:
+    def _refuse_busy(self) -> None:
         if self.job is not None or self.solving.busy:
-            response.success = False
-            what = self.job_state.value if self.job is not None else 'solve'
-            response.message = f'busy ({what}); cancel first'
-            return True
-        return False
+            what = self.job_state.value if self.job is not None else 'solving'
+            raise Refused(f'busy ({what}); cancel first')
 
-    def _refuse(self, response, what: str, reason: str):
-        response.success, response.message = False, reason
-        self.get_logger().error(f'{what} refused: {reason}')
-        return response
-
-    def _launch(self, response, working: CalibrationState, done: CalibrationState,
-                job: Iterator, message: str):
-        if self.q is None:
+    def _launch(self, working: CalibrationState, done: CalibrationState, job: Iterator,
+                message: str, need_joints: bool = True) -> str:
+        if need_joints and self.q is None:
             job.close()
-            return self._refuse(response, working.value, 'no joint_states yet')
+            raise Refused('no joint_states yet')
         self._start_job(working, done, job)
-        response.success, response.message = True, message
         self.get_logger().info(message)
-        return response
+        return message
 
-    def _on_acquire(self, request, response):
-        if self._busy(response):
-            return response
+    def _start_acquire(self) -> str:
+        self._refuse_busy()
         if self.closing.busy:
-            return self._refuse(response, 'acquire', 'the last acquisition\'s bag is still '
-                                'closing')
+            raise Refused('the last acquisition\'s bag is still closing')
         n = self.params['n_configurations']
         if self.params['acquire_from'] == 'topic' or self.q is not None:
             # the status counts this acquisition from its start, not the last job's figures
             self.values.update(configurations_total=n, configurations_done=0, skipped=0,
-                               phase='prepare')
+                               phase='prepare', bag='')
         if self.params['acquire_from'] == 'topic':
-            self._start_job(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
-                            self._collect_job())
-            response.success = True
-            response.message = f'collecting {n} configurations from calibration/configuration'
-            self.get_logger().info(response.message)
-            return response
-        return self._launch(response, CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
-                            self._acquire_job(),
-                            f'acquiring {n} configurations')
+            return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
+                                self._collect_job(), f'collecting {n} configurations from '
+                                'calibration/configuration', need_joints=False)
+        return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
+                            self._acquire_job(), f'acquiring {n} configurations')
 
-    def _on_validate(self, request, response):
-        if self._busy(response):
-            return response
+    def _start_validate(self) -> str:
+        self._refuse_busy()
         try:
             # the calibrated model first: the nominal one loses the object in open loop
             # no calibrated model, no validation: the nominal model alone would swing the
             # object a millimetre off in open loop (0.83 mm in 20 s) for nothing to compare
             path = output_path(self.params['model_file'])
             if not path.exists():
-                return self._refuse(response, 'validate', f'no calibrated model {path}: '
-                                    'run /calibration/solve first (or set model_file)')
+                raise Refused(f'no calibrated model {path}: run /calibration/solve first (or '
+                              'set model_file)')
             models = [('calibrated', KinematicModel.load(path))]
             if self.params['validate_nominal']:
                 models.append(('nominal', self.nominal))
         except ModelError as exc:
-            return self._refuse(response, 'validate', str(exc))
-        return self._launch(response, CalibrationState.VALIDATING,
-                            CalibrationState.VALIDATED, self._validate_job(models),
+            raise Refused(str(exc)) from None
+        for key in ('open_loop_error_calibrated', 'open_loop_error_nominal',
+                    'max_open_loop_error'):
+            self.values[key] = math.nan
+        return self._launch(CalibrationState.VALIDATING, CalibrationState.VALIDATED,
+                            self._validate_job(models),
                             'validating ' + ' and '.join(n for n, _ in models))
 
-    def _on_solve(self, request, response):
-        if self._busy(response):
-            return response
+    def _start_solve(self) -> str:
+        self._refuse_busy()
         p = self.params
         try:
             q = load_dataset(output_path(p['dataset_file']), self.joint_names)
@@ -438,16 +448,17 @@ class CalibrationNode(Node):
                                      free_gains=p['free_gains'],
                                      known_length=parse_known_length(p['known_length']))
         except (DatasetError, ModelError, ValueError, OSError) as exc:
-            return self._refuse(response, 'solve', str(exc))
+            raise Refused(str(exc)) from None
         self.values['configurations_total'] = len(q)
+        self.solve_started = time.monotonic()
         self._set_state(CalibrationState.SOLVING)
         self.solving.start(solver.solve, q, p['folds'])
-        response.success = True
-        response.message = f'solving {len(q)} configurations from {p["dataset_file"]}'
-        self.get_logger().info(response.message)
-        return response
+        self._report()
+        message = f'solving {len(q)} configurations from {p["dataset_file"]}'
+        self.get_logger().info(message)
+        return message
 
-    def _on_cancel(self, request, response):
+    def _cancel_job(self) -> str:
         what = self.job_state.value if self.job is not None else ('solve' if self.solving.busy
                                                                 else '')
         if self.job is not None:
@@ -455,9 +466,22 @@ class CalibrationNode(Node):
         self.solving.drop()                    # a running solve finishes unused
         if what == 'solve':
             self._set_state(CalibrationState.CANCELLED)
-        response.success = True
-        response.message = f'{what} cancelled' if what else 'nothing to cancel'
-        self.get_logger().info(response.message)
+            self._report()
+        message = f'{what} cancelled' if what else 'nothing to cancel'
+        self.get_logger().info(message)
+        return message
+
+    def _on_acquire(self, request, response):
+        return serve_trigger(self._start_acquire, response, self, 'calibration/acquire')
+
+    def _on_validate(self, request, response):
+        return serve_trigger(self._start_validate, response, self, 'calibration/validate')
+
+    def _on_solve(self, request, response):
+        return serve_trigger(self._start_solve, response, self, 'calibration/solve')
+
+    def _on_cancel(self, request, response):
+        response.success, response.message = True, self._cancel_job()
         return response
 
     # -- jobs ------------------------------------------------------------------------------
@@ -470,6 +494,7 @@ class CalibrationNode(Node):
         """``job`` runs in ``working``; it returns the detail of ``done`` (the outcome)."""
         self.job, self.job_state, self.job_done = job, working, done
         self._set_state(working)
+        self._report()
 
     def _tick(self) -> None:
         done = self.solving.poll()

@@ -5,6 +5,8 @@ no ros2cli). Where ROS 2 is installed from binaries, ``ros2`` takes the same arg
                  [--field F] [--timeout S] | hz TOPIC [--window N] [-n N] | pub TOPIC TYPE
                  [YAML] [--once | --rate HZ | -t TIMES]
     semros service list [-t] | type SERVICE | call SERVICE TYPE [YAML]
+    semros action list [-t] | info ACTION [-t] | type ACTION
+                 | send_goal ACTION TYPE [YAML] [-f] [--timeout S]
     semros param list NODE | get NODE NAME | set NODE NAME VALUE | describe NODE NAME
                  | dump NODE
     semros node list | info NODE
@@ -12,8 +14,9 @@ no ros2cli). Where ROS 2 is installed from binaries, ``ros2`` takes the same arg
     semros run PACKAGE [ros arguments]
 
 Without a daemon, each command waits ``--spin-time`` (1 s) for the graph to be discovered.
-Output is YAML as ros2 prints it; exit 1 when what was asked for did not come, 2 for a
-command that cannot be carried out (an unknown type, a service that refuses its request).
+Output is YAML as ros2 prints it; exit 1 when what was asked for did not come (a goal that
+did not succeed), 2 for a command that cannot be carried out (an unknown type, a service that
+refuses its request). Ctrl-C during ``send_goal`` cancels the goal, as ros2 does.
 """
 
 from __future__ import annotations
@@ -46,8 +49,10 @@ class Session:
     def __init__(self, spin_time: float):
         import rclpy
         from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
         self.rclpy = rclpy
-        rclpy.init(args=['semros'])
+        # Ctrl-C is a KeyboardInterrupt here, not a shut-down context: send_goal cancels
+        rclpy.init(args=['semros'], signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
         self.node = Node(f'semros_{os.getpid()}', start_parameter_services=False,
                          parameter_overrides=[Parameter('start_type_description_service',
@@ -278,16 +283,27 @@ def service_type(s: Session, a) -> int:
     return 0
 
 
-def service_call(s: Session, a) -> int:
-    srv = interface(a.type, 'srv')
+def _filled(msg, text: str | None):
+    """``msg`` filled from the command line's YAML; CliError naming what does not fit."""
     try:
-        request = fill(srv.Request(), _values(a.values))
+        return fill(msg, _values(text))
     except ValueError as exc:
         raise CliError(str(exc)) from None
+
+
+def _ready(s: Session, ready: Callable[[], bool], what: str, timeout: float) -> bool:
+    """Spin until ``ready()``; False (said on stderr) after ``timeout``."""
+    if s.spin_until(ready, timeout):
+        return True
+    print(f'semros: {what} is not available within {timeout:g} s', file=sys.stderr)
+    return False
+
+
+def service_call(s: Session, a) -> int:
+    srv = interface(a.type, 'srv')
+    request = _filled(srv.Request(), a.values)
     client = s.node.create_client(srv, a.service)
-    if not s.spin_until(client.service_is_ready, a.timeout):
-        print(f'semros: service {a.service} is not available within {a.timeout:g} s',
-              file=sys.stderr)
+    if not _ready(s, client.service_is_ready, f'service {a.service}', a.timeout):
         return 1
     print(f'requester: making request: {to_data(request)}\n')
     future = client.call_async(request)
@@ -297,6 +313,106 @@ def service_call(s: Session, a) -> int:
     print('response:')
     sys.stdout.write(to_yaml(to_data(future.result())))
     return 0
+
+
+# -- action ----------------------------------------------------------------------------------
+
+def _actions(s: Session) -> dict[str, list[str]]:
+    from rclpy.action import get_action_names_and_types
+    return dict(get_action_names_and_types(s.node))
+
+
+def _by_node(s: Session, action: str, servers: bool) -> list[str]:
+    from rclpy.action.graph import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+    get = get_action_server_names_and_types_by_node if servers else \
+        get_action_client_names_and_types_by_node
+    found = []
+    for name, ns in s.node.get_node_names_and_namespaces():
+        try:
+            names = get(s.node, name, ns)
+        except Exception:             # a node that left meanwhile
+            continue
+        for n, types in names:
+            if n == action:
+                found.append((f'{ns.rstrip("/")}/{name}', types))
+    return sorted(found)
+
+
+def action_list(s: Session, a) -> int:
+    return _print_list(s, lambda: _actions(s), a.show_types)
+
+
+def action_type(s: Session, a) -> int:
+    actions = _known(s, lambda: _actions(s), a.action, 'action', a.timeout)
+    print('\n'.join(actions[a.action]))
+    return 0
+
+
+def action_info(s: Session, a) -> int:
+    _known(s, lambda: _actions(s), a.action, 'action', a.timeout)
+    s.spin(0.3)                      # the other side's endpoints too
+    print(f'Action: {a.action}')
+    for title, servers in (('Action clients', False), ('Action servers', True)):
+        nodes = _by_node(s, a.action, servers)
+        print(f'{title}: {len(nodes)}')
+        for node, types in nodes:
+            print(f'    {node}' + (f' [{", ".join(types)}]' if a.show_types else ''))
+    return 0
+
+
+def action_send_goal(s: Session, a) -> int:
+    from rclpy.action import ActionClient
+
+    from sem_ros.actions import GOAL_STATUS
+    act = interface(a.type, 'action')
+    goal = _filled(act.Goal(), a.values)
+    client = ActionClient(s.node, act, a.action)
+    print('Waiting for an action server to become available...')
+    if not _ready(s, client.server_is_ready, f'action {a.action}', a.timeout):
+        return 1
+    print('Sending goal:')
+    sys.stdout.write(_indent(to_yaml(to_data(goal))))
+
+    def feedback(msg):
+        print('Feedback:')
+        sys.stdout.write(_indent(to_yaml(to_data(msg.feedback))))
+    sent = client.send_goal_async(goal, feedback_callback=feedback if a.feedback else None)
+    if not s.spin_until(sent.done, a.timeout):
+        print(f'semros: {a.action} did not answer the goal within {a.timeout:g} s',
+              file=sys.stderr)
+        return 1
+    handle = sent.result()
+    if not handle.accepted:
+        print('Goal was rejected.')
+        return 1
+    print(f'\nGoal accepted with ID: {bytes(handle.goal_id.uuid).hex()}\n')
+    result = handle.get_result_async()
+    try:
+        s.spin_until(result.done, None)
+    except KeyboardInterrupt:
+        print('Canceling goal...')
+        cancel = handle.cancel_goal_async()
+        s.spin_until(cancel.done, 10.0)
+        if cancel.done() and cancel.result().goals_canceling:
+            print('Goal canceled.')
+        else:
+            print('Failed to cancel goal')
+        s.spin_until(result.done, 10.0)
+        if not result.done():
+            return 1
+    res = result.result()
+    print('Result:')
+    sys.stdout.write(_indent(to_yaml(to_data(res.result))))
+    status = GOAL_STATUS.get(res.status, str(res.status))
+    print(f'\nGoal finished with status: {status}')
+    return 0 if status == 'SUCCEEDED' else 1
+
+
+def _indent(text: str) -> str:
+    return ''.join(f'    {line}\n' for line in text.splitlines())
 
 
 # -- param -----------------------------------------------------------------------------------
@@ -517,6 +633,28 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument('values', nargs='?', default='')
     t.add_argument('--timeout', type=float, default=30.0)
     t.set_defaults(fn=service_call)
+
+    action = sub.add_parser('action').add_subparsers(dest='verb', required=True)
+    t = action.add_parser('list')
+    t.add_argument('-t', '--show-types', action='store_true')
+    t.set_defaults(fn=action_list)
+    t = action.add_parser('info')
+    t.add_argument('action')
+    t.add_argument('-t', '--show-types', action='store_true')
+    t.add_argument('--timeout', type=float, default=5.0, help='wait for it this long')
+    t.set_defaults(fn=action_info)
+    t = action.add_parser('type')
+    t.add_argument('action')
+    t.add_argument('--timeout', type=float, default=5.0, help='wait for it this long')
+    t.set_defaults(fn=action_type)
+    t = action.add_parser('send_goal')
+    t.add_argument('action')
+    t.add_argument('type')
+    t.add_argument('values', nargs='?', default='')
+    t.add_argument('-f', '--feedback', action='store_true', help='print the feedback')
+    t.add_argument('--timeout', type=float, default=30.0,
+                   help='wait this long for the server and its answer to the goal')
+    t.set_defaults(fn=action_send_goal)
 
     param = sub.add_parser('param').add_subparsers(dest='verb', required=True)
     for verb, fn, extra in (('list', param_list, ()), ('get', param_get, ('name',)),

@@ -26,8 +26,9 @@ from rclpy.signals import SignalHandlerOptions
 from sem_core.domain import reserve_domain_id
 from sem_core.paths import find_root
 from sem_core.processes import ManagedProcess, ProcessGroup, StopResult
+from sem_ros.actions import GOAL_STATUS
 
-__all__ = ['Graph', 'GraphProbe', 'Inbox', 'WaitTimeout', 'graph_env']
+__all__ = ['GoalRun', 'Graph', 'GraphProbe', 'Inbox', 'WaitTimeout', 'graph_env']
 
 
 class WaitTimeout(AssertionError):
@@ -104,6 +105,55 @@ class Inbox:
                 self._cond.wait(left)
 
 
+def _wait_future(future, timeout: float, what: str):
+    t_end = time.monotonic() + timeout
+    while not future.done():
+        if time.monotonic() > t_end:
+            raise WaitTimeout(f'{what} within {timeout:.1f} s')
+        time.sleep(0.005)
+    return future.result()
+
+
+class GoalRun:
+    """A goal sent by ``GraphProbe.send_goal``: its feedback as it comes, its result."""
+
+    def __init__(self, name: str, lock: threading.Lock):
+        self.name = name
+        self._lock = lock                  # the probe's: its executor spins in another thread
+        self.handle = None
+        self.feedback: list[Any] = []
+
+    def _feedback(self, msg) -> None:
+        self.feedback.append(msg.feedback)
+
+    @property
+    def accepted(self) -> bool:
+        return bool(self.handle is not None and self.handle.accepted)
+
+    def wait_feedback(self, count: int, timeout: float = 30.0) -> None:
+        t_end = time.monotonic() + timeout
+        while len(self.feedback) < count:
+            if time.monotonic() > t_end:
+                raise WaitTimeout(f'action {self.name}: {len(self.feedback)} of {count} '
+                                  f'feedback messages within {timeout:.1f} s')
+            time.sleep(0.01)
+
+    def cancel(self, timeout: float = 10.0):
+        """Request the cancel; the cancel response."""
+        with self._lock:
+            future = self.handle.cancel_goal_async()
+        return _wait_future(future, timeout,
+                            f'action {self.name}: no answer to the cancel')
+
+    def result(self, timeout: float = 60.0) -> tuple[str, Any]:
+        """(final status word, result message) once the goal has ended."""
+        with self._lock:
+            future = self.handle.get_result_async()
+        res = _wait_future(future, timeout,
+                           f'action {self.name}: no result')
+        return GOAL_STATUS.get(res.status, str(res.status)), res.result
+
+
 class GraphProbe:
     """An rclpy node in its own context, spun in a background thread."""
 
@@ -116,6 +166,7 @@ class GraphProbe:
         self._executor.add_node(self.node)
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
+        self._actions: dict[str, Any] = {}
         self.errors: list[str] = []
         self._running = True
         self._thread = threading.Thread(target=self._spin, name=f'{name}-spin', daemon=True)
@@ -201,6 +252,22 @@ class GraphProbe:
                 raise WaitTimeout(f'service {name} did not answer within {timeout:.1f} s')
             time.sleep(0.005)
         return future.result()
+
+    def send_goal(self, name: str, action_type, goal=None, timeout: float = 10.0) -> GoalRun:
+        """Send a goal to the action ``name`` and return it once accepted (or rejected)."""
+        from rclpy.action import ActionClient
+        with self._lock:
+            client = self._actions.get(name)
+            if client is None:
+                client = self._actions[name] = ActionClient(self.node, action_type, name)
+        if not client.wait_for_server(timeout_sec=timeout):
+            raise WaitTimeout(f'action {name} not available within {timeout:.1f} s')
+        run = GoalRun(name, self._lock)
+        with self._lock:
+            sent = client.send_goal_async(goal if goal is not None else action_type.Goal(),
+                                          feedback_callback=run._feedback)
+        run.handle = _wait_future(sent, timeout, f'action {name}: no answer to the goal')
+        return run
 
     def set_parameters(self, node: str, timeout: float = 10.0, **values):
         """Set parameters of ``node`` (its fully qualified name); returns the results."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -28,6 +29,8 @@ class StatusPublisher:
         self.message = 'idle'
         self.level = 'ok'
         self.values: dict[str, Any] = {}
+        # called with (message, level, values) after every publish (sem_ros.actions)
+        self.listeners: list[Callable[[str, str, dict[str, Any]], None]] = []
 
     def publish(self, message: str | None = None, level: str | None = None,
                 **values: Any) -> None:
@@ -40,6 +43,8 @@ class StatusPublisher:
                                message=self.message, hardware_id=self._hardware_id)
         msg.values = [KeyValue(key=k, value=_fmt(v)) for k, v in self.values.items()]
         self._pub.publish(msg)
+        for listener in self.listeners:
+            listener(self.message, self.level, dict(self.values))
 
 
 def _fmt(value: Any) -> str:

@@ -27,6 +27,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import output_path, shipped
+from sem_interfaces.action import CameraCalibration
+from sem_ros.actions import JobAction, Refused, fill, serve_trigger
 from sem_ros.background import Background
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.frames import Frame, FrameSync
@@ -94,6 +96,13 @@ class VisualServoNode(Node):
         self.ramp: SetpointRamp | None = None          # a calibration job's set-point
         self.job_q0 = np.zeros(6)
         self.fitting = Background('fit')               # the fit of a finished walk
+        self.calibration_result: tuple[str, dict] = ('', {})    # (file, figures) of the last
+        # the calibration as an action (goal, feedback with each status, result, cancel)
+        self.action = JobAction(self, CameraCalibration, 'visual_servo/calibrate', self.status,
+                                start=lambda goal: self._start_calibrate(),
+                                cancel=self._cancel, running=('calibrating',),
+                                succeeded=('calibrated',), feedback=self._calibration_feedback,
+                                result=self._calibration_result)
         self.create_timer(1.0 / p['rate'], self._tick)
         self._report()
 
@@ -193,29 +202,36 @@ class VisualServoNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def _on_cancel(self, request, response):
-        what = 'calibration' if self.loop.job is not None or self.fitting.busy else 'servoing'
+    def _cancel(self) -> str:
+        """Stop servoing or a calibration (zero velocity once); a calibration's walk also
+        sends the robot back to where it started."""
+        calibrating = self.loop.job is not None or self.fitting.busy
+        what = 'calibration' if calibrating else 'servoing'
         self.fitting.drop()                      # a running fit finishes unused
         self.loop.cancel()
-        response.success, response.message = True, f'{what} cancelled'
-        self.get_logger().info(response.message)
+        if calibrating:
+            self.pub_pos.publish(Float64MultiArray(data=[float(v) for v in self.job_q0]))
+        self._report()
+        message = f'{what} cancelled' + ('; the robot sent back to where it started'
+                                         if calibrating else '')
+        self.get_logger().info(message)
+        return message
+
+    def _on_cancel(self, request, response):
+        response.success, response.message = True, self._cancel()
         return response
 
-    def _on_calibrate(self, request, response):
+    def _start_calibrate(self) -> str:
         p, loop = self.params, self.loop
         if loop.enabled or loop.job is not None or self.fitting.busy:
-            response.success, response.message = False, 'busy: disable or cancel first'
-            return response
+            raise Refused('busy: disable or cancel first')
         newest = loop.joint_buffer.newest
         if newest is None or loop.last[0] is None:
-            response.success, response.message = False, 'no joint_states or frames yet'
-            return response
+            raise Refused('no joint_states or frames yet')
         q = newest[1]
         if self.mode == 'pbvs_stereo':
             if any(t is None for t in loop.trackers):
-                response.success = False
-                response.message = 'set_reference first: both cameras must track the object'
-                return response
+                raise Refused('set_reference first: both cameras must track the object')
             loop.job = StereoCalibrationJob(q, self.model, p['stereo_points'], p['stereo_range'],
                                             p['calibration_approach'], starts=p['stereo_starts'],
                                             settle=p['calibration_settle'])
@@ -225,13 +241,31 @@ class VisualServoNode(Node):
                                             p['calibration_pattern'],
                                             settle=p['calibration_settle'])
         self.job_q0 = q
+        self.calibration_result = ('', {})
         self.ramp = SetpointRamp(q, p['calibration_speed'], self._now())
         loop.state = ServoState.CALIBRATING
-        response.success = True
-        response.message = f'calibration started: {loop.job.walk.progress[1]} set-points'
-        self.get_logger().info(response.message)
+        total = loop.job.walk.progress[1]
+        loop.detail['calibration'] = f'0/{total}'
+        message = f'calibration started: {total} set-points'
+        self.get_logger().info(message)
         self._drive_job()
-        return response
+        self._report()
+        return message
+
+    def _on_calibrate(self, request, response):
+        return serve_trigger(self._start_calibrate, response, self, 'visual_servo/calibrate')
+
+    def _calibration_feedback(self, values: dict):
+        progress = str(values.get('calibration', ''))
+        done, _, total = progress.partition('/')
+        fb = CameraCalibration.Feedback(phase='walking' if total else progress)
+        if total:
+            fb.done, fb.total = int(done), int(total)
+        return fb
+
+    def _calibration_result(self, outcome: str, values: dict):
+        path, figures = self.calibration_result if outcome == 'calibrated' else ('', {})
+        return fill(CameraCalibration.Result, {**figures, 'outcome': outcome, 'file': path})
 
     # -- calibration -------------------------------------------------------------------------
 
@@ -283,6 +317,7 @@ class VisualServoNode(Node):
         path = output_path(p['camera_file'] if isinstance(job, AffineCalibrationJob)
                          else p['stereo_file'])
         message, values = job.save(result, path)
+        self.calibration_result = (str(path), values)
         self.get_logger().info(message)
         loop.detail.update(values, calibration='done')
         loop.state = ServoState.CALIBRATED
