@@ -412,9 +412,12 @@ def test_the_jobs_as_actions_with_semros(graph):
 
     # Ctrl-C on a long goal (the 100/20/1 search): cancelled, the WD restored
     start_wd = float(named(state.last, 'working_distance'))
+    # (SIGINT as in a terminal's foreground: a shell that started the suite in the background
+    # leaves it ignored, and so it is in the children)
     proc = subprocess.Popen([semros, 'action', 'send_goal', '/autofocus/run',
                              'sem_interfaces/action/Autofocus', '{method: search}', '-f'],
-                            env=graph.env, stdout=subprocess.PIPE, text=True)
+                            env=graph.env, stdout=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         lines = []
         while sum(line.startswith('Feedback:') for line in lines) < 5:

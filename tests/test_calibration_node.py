@@ -38,6 +38,9 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     graph.start_node('calibration_node', '-p', f'dataset_file:={tmp_path / "d.csv"}',
                      '-p', f'model_file:={model_file}', '-p', f'report_dir:={tmp_path / "r"}')
     status.wait(timeout=30)
+    # (created early: a message published right after a publisher is created may be lost
+    # before the node's subscription has matched it)
+    configs = graph.probe.publisher('/calibration/configuration', JointState)
     res = graph.probe.call('/calibration/solve', Trigger)
     assert res.success, res.message
     done = status.wait(lambda m: m.message in ('solved',) or m.message.startswith('failed'),
@@ -75,7 +78,6 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     graph.probe.set_parameters('/calibration_node', acquire_from='topic', n_configurations=3,
                                dataset_file=str(out))
     run = graph.probe.send_goal('/calibration/acquire', PointLinkAcquisition)
-    configs = graph.probe.publisher('/calibration/configuration', JointState)
     for k in range(3):
         configs.publish(JointState(name=JOINTS, position=[1e-6 * k, 0.0, 0.0, 0.1, 0.0, 0.0]))
         time.sleep(0.2)

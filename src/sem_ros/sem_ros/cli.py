@@ -16,7 +16,8 @@ no ros2cli). Where ROS 2 is installed from binaries, ``ros2`` takes the same arg
 Without a daemon, each command waits ``--spin-time`` (1 s) for the graph to be discovered.
 Output is YAML as ros2 prints it; exit 1 when what was asked for did not come (a goal that
 did not succeed), 2 for a command that cannot be carried out (an unknown type, a service that
-refuses its request). Ctrl-C during ``send_goal`` cancels the goal, as ros2 does.
+refuses its request). Ctrl-C (or SIGTERM) during ``send_goal`` cancels the goal, as Ctrl-C
+does with ros2.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import statistics
 import sys
 import time
@@ -353,7 +355,10 @@ def action_type(s: Session, a) -> int:
 
 def action_info(s: Session, a) -> int:
     _known(s, lambda: _actions(s), a.action, 'action', a.timeout)
-    s.spin(0.3)                      # the other side's endpoints too
+    # the name comes from the endpoints; the nodes behind them are discovered on their own
+    s.spin_until(lambda: _by_node(s, a.action, True) or _by_node(s, a.action, False),
+                 a.timeout)
+    s.spin(0.5)                      # the other side's endpoints too
     print(f'Action: {a.action}')
     for title, servers in (('Action clients', False), ('Action servers', True)):
         nodes = _by_node(s, a.action, servers)
@@ -390,6 +395,10 @@ def action_send_goal(s: Session, a) -> int:
         return 1
     print(f'\nGoal accepted with ID: {bytes(handle.goal_id.uuid).hex()}\n')
     result = handle.get_result_async()
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)     # `timeout 60 semros action send_goal …` cancels too
     try:
         s.spin_until(result.done, None)
     except KeyboardInterrupt:
