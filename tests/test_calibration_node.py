@@ -78,6 +78,7 @@ def test_solve_service_calibrates_from_a_dataset_file(graph, tmp_path):
     graph.probe.set_parameters('/calibration_node', acquire_from='topic', n_configurations=3,
                                dataset_file=str(out))
     run = graph.probe.send_goal('/calibration/acquire', PointLinkAcquisition)
+    run.wait_feedback(1)          # the job started (the goal is answered just before)
     for k in range(3):
         configs.publish(JointState(name=JOINTS, position=[1e-6 * k, 0.0, 0.0, 0.1, 0.0, 0.0]))
         time.sleep(0.2)

@@ -411,6 +411,7 @@ class CalibrationNode(Node):
             self.values.update(configurations_total=n, configurations_done=0, skipped=0,
                                phase='prepare', bag='')
         if self.params['acquire_from'] == 'topic':
+            self.collected = []         # from now on: the job's first tick is 50 ms away
             return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
                                 self._collect_job(), f'collecting {n} configurations from '
                                 'calibration/configuration', need_joints=False)
@@ -516,6 +517,7 @@ class CalibrationNode(Node):
         job, self.job = self.job, None
         if job is not None:
             job.close()                        # its finally: robot held, files closed
+        self.collected = None                  # (also when the job never ran its first tick)
         self._set_state(state, detail)
         line = f'{self.job_state.value}: {state.message(detail)}'
         if state is CalibrationState.FAILED:    # (rclpy: one severity per call site)
@@ -723,7 +725,9 @@ class CalibrationNode(Node):
         out = output_path(p['dataset_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
         n, timeout = p['n_configurations'], p['configuration_timeout']
-        self.collected, seen, t_last = [], 0, time.monotonic()
+        if self.collected is None:
+            self.collected = []
+        seen, t_last = 0, time.monotonic()
         try:
             while len(self.collected) < n:
                 if len(self.collected) > seen:
