@@ -40,7 +40,7 @@ from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, t
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
 from sem_interfaces.action import Autofocus, Topography
-from sem_ros.actions import JobAction, Refused, fill, serve_trigger
+from sem_ros.actions import JobAction, Refused, serve_trigger
 from sem_ros.conversions import image_msg
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog
@@ -148,9 +148,7 @@ class AutofocusNode(Node):
             JobAction(self, Autofocus, 'autofocus/run', self.status,
                       start=lambda goal: self._start_run(goal.method), cancel=cancel,
                       running=('running',), succeeded=('converged',),
-                      result=lambda outcome, v: fill(Autofocus.Result,
-                                                     {**v, 'outcome': outcome},
-                                                     working_distance='result')),
+                      result_renames={'working_distance': 'result'}),
             JobAction(self, Topography, 'autofocus/topography', self.status,
                       start=lambda goal: self._start_topography(), cancel=cancel,
                       running=('running',), succeeded=('converged',)),
@@ -501,7 +499,10 @@ class AutofocusNode(Node):
     # -- services ------------------------------------------------------------------------
 
     def _refuse_busy(self) -> None:
-        raise Refused(f'a {self.mode} job is running (call autofocus/cancel first)')
+        raise Refused(self._busy_reason())
+
+    def _busy_reason(self) -> str:
+        return f'a {self.mode} job is running (call autofocus/cancel first)'
 
     def _begin(self, mode: str, phase: str, method: str | None = None) -> None:
         """A new job: the previous outcome's values are cleared, the limits start now."""
@@ -552,8 +553,7 @@ class AutofocusNode(Node):
         if request.data:
             if self.mode not in ('idle', 'track'):
                 response.success = False
-                response.message = (f'refused: a {self.mode} job is running (call '
-                                    'autofocus/cancel first)')
+                response.message = f'refused: {self._busy_reason()}'
                 self.get_logger().error(response.message)
                 return response
             self._begin('track', 'tracking')

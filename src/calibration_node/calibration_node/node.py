@@ -75,7 +75,7 @@ from sem_core.processes import ManagedProcess
 from sem_core.transmission import follow_play
 from sem_interfaces.action import OpenLoopValidation, PointLinkSolve
 from sem_interfaces.action import PointLinkAcquisition as Acquisition
-from sem_ros.actions import JobAction, Refused, fill, serve_trigger
+from sem_ros.actions import JobAction, Refused, serve_trigger
 from sem_ros.background import Background
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.params import Parameters, numbers
@@ -208,18 +208,13 @@ class CalibrationNode(Node):
         self.actions = [
             JobAction(self, Acquisition, 'calibration/acquire', self.status,
                       start=lambda goal: self._start_acquire(), cancel=self._cancel_job,
-                      running=('acquiring',), succeeded=('acquired',),
-                      result=lambda outcome, v: fill(
-                          Acquisition.Result, {**v, 'outcome': outcome, 'dataset_file': str(
-                              output_path(self.params['dataset_file']))})),
+                      running=('acquiring',), succeeded=('acquired',)),
             JobAction(self, PointLinkSolve, 'calibration/solve', self.status,
                       start=lambda goal: self._start_solve(), cancel=self._cancel_job,
                       running=('solving',), succeeded=('solved',),
                       feedback=lambda v: PointLinkSolve.Feedback(
                           elapsed=time.monotonic() - self.solve_started),
-                      result=lambda outcome, v: fill(PointLinkSolve.Result,
-                                                     {**v, 'outcome': outcome},
-                                                     configurations_used='configurations_done')),
+                      result_renames={'configurations_used': 'configurations_done'}),
             JobAction(self, OpenLoopValidation, 'calibration/validate', self.status,
                       start=lambda goal: self._start_validate(), cancel=self._cancel_job,
                       running=('validating',), succeeded=('validated',)),
@@ -409,7 +404,8 @@ class CalibrationNode(Node):
         if self.params['acquire_from'] == 'topic' or self.q is not None:
             # the status counts this acquisition from its start, not the last job's figures
             self.values.update(configurations_total=n, configurations_done=0, skipped=0,
-                               phase='prepare', bag='')
+                               phase='prepare', bag='',
+                               dataset_file=str(output_path(self.params['dataset_file'])))
         if self.params['acquire_from'] == 'topic':
             self.collected = []         # from now on: the job's first tick is 50 ms away
             return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,

@@ -34,7 +34,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from sem_ros.status import StatusPublisher
 
-__all__ = ['GOAL_STATUS', 'JobAction', 'Refused', 'fill', 'serve_trigger']
+__all__ = ['GOAL_STATUS', 'JobAction', 'Refused', 'from_status', 'serve_trigger']
 
 # action_msgs/msg/GoalStatus's values, as ros2 action prints them
 GOAL_STATUS = {0: 'UNKNOWN', 1: 'ACCEPTED', 2: 'EXECUTING', 3: 'CANCELING', 4: 'SUCCEEDED',
@@ -58,7 +58,7 @@ def serve_trigger(start: Callable[[], str], response, node, what: str):
     return response
 
 
-def fill(msg_type, values: Mapping[str, Any], **renames: str):
+def from_status(msg_type, values: Mapping[str, Any], **renames: str):
     """A message of ``msg_type`` whose fields take the status ``values`` of the same name
     (``renames``: field = the values' key), converted to the field's type; a float that the
     values lack is NaN, other missing fields keep their defaults."""
@@ -102,7 +102,8 @@ class JobAction:
     ``Refused``; ``cancel()`` ends it as the node's cancel service does; ``running(message)``
     tells a status of the running job from an outcome; ``succeeded(message)`` a successful
     outcome; ``feedback(values)`` and ``result(outcome, values)`` build the messages (by
-    default ``fill`` of the status values, the result with ``outcome``).
+    default ``from_status`` of the status values, the result with ``outcome`` and its fields
+    named as ``result_renames`` says: field = the status' key).
     """
 
     def __init__(self, node, action_type, name: str, status: StatusPublisher, *,
@@ -110,13 +111,16 @@ class JobAction:
                  running: Iterable[str] | Callable[[str], bool],
                  succeeded: Iterable[str] | Callable[[str], bool],
                  feedback: Callable[[dict], Any] | None = None,
-                 result: Callable[[str, dict], Any] | None = None):
+                 result: Callable[[str, dict], Any] | None = None,
+                 result_renames: Mapping[str, str] | None = None):
         self.node, self.type, self.name = node, action_type, name
         self._start, self._cancel = start, cancel
         self._running = _predicate(running)
         self._succeeded = _predicate(succeeded)
-        self._feedback = feedback or (lambda v: fill(action_type.Feedback, v))
-        self._result = result or (lambda o, v: fill(action_type.Result, {**v, 'outcome': o}))
+        renames = dict(result_renames or {})
+        self._feedback = feedback or (lambda v: from_status(action_type.Feedback, v))
+        self._result = result or (lambda o, v: from_status(action_type.Result,
+                                                           {**v, 'outcome': o}, **renames))
         self.status = status
         self.goal = None                     # the goal whose job runs
         status.listeners.append(self._status)
@@ -145,7 +149,7 @@ class JobAction:
             self._end(goal, 'failed: the job did not start (see the node\'s log)', {})
             raise
         pub = self.status                   # the job may have ended at once
-        self._status(pub.message, pub.level, dict(pub.values))
+        self._status(pub.message, pub.level, pub.values)
 
     def _cancel_request(self, goal) -> CancelResponse:
         if self.goal is None or goal != self.goal:
@@ -156,7 +160,7 @@ class JobAction:
 
     # -- the node's status ---------------------------------------------------------------
 
-    def _status(self, message: str, level: str, values: dict) -> None:
+    def _status(self, message: str, level: str, values: Mapping[str, Any]) -> None:
         goal = self.goal
         if goal is None:
             return

@@ -246,12 +246,7 @@ class GraphProbe:
     def call(self, name: str, srv_type, request=None, timeout: float = 10.0):
         client = self.client(name, srv_type, timeout)
         future = client.call_async(request if request is not None else srv_type.Request())
-        t_end = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > t_end:
-                raise WaitTimeout(f'service {name} did not answer within {timeout:.1f} s')
-            time.sleep(0.005)
-        return future.result()
+        return _wait_future(future, timeout, f'service {name} did not answer')
 
     def send_goal(self, name: str, action_type, goal=None, timeout: float = 10.0) -> GoalRun:
         """Send a goal to the action ``name`` and return it once accepted (or rejected)."""

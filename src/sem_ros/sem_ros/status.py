@@ -29,7 +29,8 @@ class StatusPublisher:
         self.message = 'idle'
         self.level = 'ok'
         self.values: dict[str, Any] = {}
-        # called with (message, level, values) after every publish (sem_ros.actions)
+        # called with (message, level, values) after every publish (sem_ros.actions); the
+        # values are this publisher's own, to be read, not kept or changed
         self.listeners: list[Callable[[str, str, dict[str, Any]], None]] = []
 
     def publish(self, message: str | None = None, level: str | None = None,
@@ -44,7 +45,7 @@ class StatusPublisher:
         msg.values = [KeyValue(key=k, value=_fmt(v)) for k, v in self.values.items()]
         self._pub.publish(msg)
         for listener in self.listeners:
-            listener(self.message, self.level, dict(self.values))
+            listener(self.message, self.level, self.values)
 
 
 def _fmt(value: Any) -> str:

@@ -28,7 +28,7 @@ from std_srvs.srv import SetBool, Trigger
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import output_path, shipped
 from sem_interfaces.action import CameraCalibration
-from sem_ros.actions import JobAction, Refused, fill, serve_trigger
+from sem_ros.actions import JobAction, Refused, from_status, serve_trigger
 from sem_ros.background import Background
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.frames import Frame, FrameSync
@@ -265,7 +265,7 @@ class VisualServoNode(Node):
 
     def _calibration_result(self, outcome: str, values: dict):
         path, figures = self.calibration_result if outcome == 'calibrated' else ('', {})
-        return fill(CameraCalibration.Result, {**figures, 'outcome': outcome, 'file': path})
+        return from_status(CameraCalibration.Result, {**figures, 'outcome': outcome, 'file': path})
 
     # -- calibration -------------------------------------------------------------------------
 
