@@ -18,8 +18,9 @@ virtual clock), with the simulator's truth as the reference, all in one run:
    estimate pulled towards the fit (``track_fit_pull`` 0.2);
 6. (with 5) that fit for the sphere held at one point in 12 orientations of the robot: the
    bias that changes with the orientation, for two ROI sizes;
-7. (with 5) the noise-free sharpness curve of the centred sphere in the experiment's 36-px
-   ROI: where it peaks and its largest steps between neighbouring working distances;
+7. (with 5) the smoothness of noise-free sharpness curves over ±3 DOF: the centred sphere in
+   the experiment's 36-px ROI and the particle sample, the largest departure of a step from
+   what the curve's slope gives;
 8. (``--only other_sem``) every law on another column written apart from the simulator
    (``sem_experiments.other_sem``: its own sample, blur law, noise, lens play and WD rounding),
    20 seeds from ±5 DOF, the laws working on the WD the column reports; beside them the
@@ -50,7 +51,7 @@ from sem_core.image import array_to_fields, image_to_array
 from sem_core.optics import depth_of_field_of_pixel
 from sem_core.transforms import Pose
 from sem_experiments.calibration import sphere_roi
-from sem_experiments.focus_sim import column, run_law, sweep, track_still
+from sem_experiments.focus_sim import column, focus_curve, run_law, sweep, track_still
 from sem_experiments.other_sem import OtherColumn
 
 SIZE, DWELL = 512, 180e-9
@@ -393,31 +394,27 @@ def depth_fit_orientation(quick: bool) -> None:
 
 
 def focus_curve_steps(quick: bool) -> None:
-    """The still sphere's noise-free Brenner curve in the calibration experiment's 36-px ROI
-    (×4000, 256², 7.5 µs), over ±1 DOF in steps of DOF/100: a real column's curve is smooth;
-    steps in it move the parabola the tracking fits through its probes with their pattern."""
-    sem = column('sphere', 4000.0, drift_rate=0.0, hysteresis=0.0, scan_jitter=0.0,
-                 noise=False)
-    first = sem.acquire(256, 256, 7.5e-6)
-    best = first.truth['best_focus_wd']
-    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
-    roi = sphere_roi(256, 256)
-    offsets = np.linspace(-1.0, 1.0, 51 if quick else 201) * dof
-    curve = []
-    for off in offsets:
-        sem.set_working_distance(best + off)
-        curve.append(sharpness(sem.acquire(256, 256, 7.5e-6).image, 'brenner', roi))
-    curve = np.array(curve)
-    change = np.diff(curve) / curve[:-1]
-    print(f'\n### 7. Noise-free sharpness of the centred sphere, 36-px ROI, WD steps of '
-          f'{(offsets[1] - offsets[0]) * 1e6:.2f} µm (DOF {dof * 1e6:.1f} µm)\n')
-    print(f'largest at {offsets[np.argmax(curve)] * 1e6:+.1f} µm from best focus (the top of '
-          'the sphere; its limb is 5 µm deeper)\n')
-    print('| between [µm from best focus] | change |')
-    print('|---|---|')
-    for i in np.argsort(-np.abs(change))[:5]:
-        print(f'| {offsets[i] * 1e6:+.1f} and {offsets[i + 1] * 1e6:+.1f} | '
-              f'{change[i] * 100:+.1f} % |')
+    """Noise-free sharpness curves over ±3 DOF (``focus_sim.focus_curve``): the still sphere
+    in the calibration experiment's 36-px ROI (×4000, 256², 7.5 µs) and the particle sample
+    (×25000, 512², 180 ns). A real column's curve is smooth: each step between neighbouring
+    working distances should be what the curve's own slope gives (the mean of the two
+    neighbouring steps); the table gives the largest departure from that."""
+    n = 121 if quick else 601
+    print(f'\n### 7. Smoothness of noise-free sharpness curves, ±3 DOF in {n - 1} steps\n')
+    print('| sample | measure | WD step [µm] | peak [DOF] | max/min | largest departure | '
+          'at [DOF] | step | slope gives |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    cases = [('sphere, 36-px ROI', 'sphere', 4000.0, 256, 7.5e-6, sphere_roi(256, 256)),
+             ('particles, frame', 'particles', 25000.0, 512, 180e-9, None)]
+    for label, scene, mag, size, dwell, roi in cases:
+        for measure in ('normalized_variance', 'brenner'):
+            c = focus_curve(scene, mag, size, dwell, roi, 3.0, n, measure)
+            i, excess, step, slope = c.largest_step()
+            print(f'| {label} | {measure} | {(c.offsets[1] - c.offsets[0]) * 1e6:.2f} | '
+                  f'{c.offsets[np.argmax(c.values)] / c.dof:+.3f} | '
+                  f'{c.values.max() / c.values.min():.2f} | {excess * 100:.2f} % | '
+                  f'{c.offsets[i] / c.dof:+.2f} | {step * 100:+.2f} % | {slope * 100:+.2f} % |',
+                  flush=True)
 
 
 def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
@@ -473,16 +470,19 @@ def other_sem(quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
-    parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control'],
+    parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control',
+                                               'focus_curve'],
                         help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    if args.only in ('accuracy', 'other_sem', 'depth_control'):
+    if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve'):
         if args.only == 'accuracy':
             verdict(tables23(args.quick))
         elif args.only == 'depth_control':
             depth_control(args.quick)
+        elif args.only == 'focus_curve':
+            focus_curve_steps(args.quick)
         else:
             other_sem(args.quick)
         print(f'\n(benchmark took {time.time() - t0:.0f} s)')

@@ -18,6 +18,8 @@ from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_camera_node.scene import SceneError, load_scene
 from sem_core.optics import FocusStepScale, depth_of_field
 from sem_core.transforms import Pose, rpy_matrix
+from sem_experiments.calibration import sphere_roi
+from sem_experiments.focus_sim import focus_curve
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / 'config' / 'scenes'
@@ -140,6 +142,23 @@ def test_sharpness_peaks_at_best_focus():
     print(f'sharpness peak {(peak - best) * 1e6:+.2f} µm from best focus (DOF {dof * 1e6:.1f} µm)')
     assert abs(peak - best) <= dof / 4
     assert s[0] < 0.8 * s.max() and s[-1] < 0.8 * s.max()   # a real peak, not a plateau
+
+
+@pytest.mark.parametrize('scene, magnification, size, dwell, roi', [
+    ('sphere', 4000.0, 256, 7.5e-6, sphere_roi(256, 256)),   # the calibration's ROI
+    ('particles', 25000.0, 512, 180e-9, None),
+])
+def test_the_sharpness_curve_has_no_steps(scene, magnification, size, dwell, roi):
+    """Noise-free, over ±3 DOF: every step of the normalized variance between neighbouring
+    working distances is what the curve's own slope gives, within 2 % (the layered blur of
+    the first release had −23 % steps where a thin bright limb crossed a blur level)."""
+    c = focus_curve(scene, magnification, size, dwell, roi, span_dof=3.0, samples=121)
+    i, excess, step, slope = c.largest_step()
+    print(f'{scene}: largest departure {excess * 100:.2f} % at {c.offsets[i] / c.dof:+.2f} DOF '
+          f'(step {step * 100:+.2f} %, slope gives {slope * 100:+.2f} %); peak at '
+          f'{c.offsets[np.argmax(c.values)] / c.dof:+.3f} DOF')
+    assert excess <= 0.02
+    assert abs(c.offsets[np.argmax(c.values)]) <= 0.1 * c.dof
 
 
 def test_hysteresis_depends_on_approach_and_degauss_clears_it():

@@ -5,8 +5,10 @@
 2. Signal: detected-electron yield per primary = material yield × sec(tilt)^n (secant law)
    × (1 + texture) × (1 + edge gain where the interaction volume meets an edge).
 3. Defocus: every pixel is blurred by a Gaussian beam spot whose σ follows its own depth,
-   σ² = (probe/4)² + (θ|z − focal plane| / 2)², θ = A / 2W. The per-pixel blur is a blend of a
-   stack of uniformly blurred images at σ levels √2 apart (large σ on a downsampled image).
+   σ² = (probe/4)² + (θ|z − focal plane| / 2)², θ = A / 2W: each pixel spreads as the sum of
+   the two blur levels (σ √2 apart) around its own σ, in the proportion that keeps σ², so
+   the image changes continuously with the focus; depth bands fixed by the geometry occlude
+   one another (large σ on blocks of pixels).
 4. Noise: detected electrons are Poisson with mean n · collection · signal, n = I τ / e
    (exact draws where the mean is below 20, the matching normal law above).
 5. Detector: grey = full scale × (brightness + contrast × detected / (n · collection)),
@@ -32,6 +34,10 @@ __all__ = ['Frame', 'Renderer', 'View']
 
 BACKGROUND_YIELD = 0.02       # nothing hit: the chamber far below
 BACKGROUND_DEPTH = 0.05       # m: depth given to rays that hit nothing (far below)
+NO_LEVEL = np.int8(-2)        # blur level of pixels outside a depth band's coverage
+GAUSSIAN_FULL = 3.0           # px: Gaussians up to this σ at full resolution (the blur
+                              # levels 2 and 2.8 px too: a block level's kernel is not quite
+                              # Gaussian, a kink in the Brenner curve of 2.7 % at σ = 2 px)
 SECANT_CAP = 3.0             # largest sec(tilt) of the yield (grazing incidence)
 EXACT_POISSON_BELOW = 20.0    # mean detected electrons under which draws are exact
 # Standard-normal quantiles of 65536 equiprobable bins: a normal draw from two random bytes.
@@ -98,6 +104,7 @@ class Renderer:
         self.scene = scene
         self.rng = np.random.default_rng(seed)
         self._static: _GBuffer | None = None
+        self._held: tuple | None = None       # (static buffer, held poses, their buffer)
         # One material table for the scene; id 0 is the chamber background.
         rows = [[BACKGROUND_YIELD, 1.0, 0.0, 0.0]]
         self._offsets = []
@@ -160,7 +167,16 @@ class Renderer:
         dynamic = [o for o in self.scene.objects if o.attach != 'sem']
         if not dynamic:
             return st
-        return self._cast(v, st.margin, dynamic, st, key)
+        # The robot-held objects are cast again only when they moved (or the view changed).
+        poses = tuple(np.concatenate([v.frames[a].R.ravel(), v.frames[a].p])
+                      for a in sorted({o.attach for o in dynamic}))
+        last = self._held
+        if last is not None and last[0] is st and all(
+                np.array_equal(a, b) for a, b in zip(last[1], poses, strict=True)):
+            return last[2]
+        g = self._cast(v, st.margin, dynamic, st, key)
+        self._held = (st, poses, g)
+        return g
 
     def _cast(self, v: View, margin: int, objects, base: _GBuffer | None, key) -> _GBuffer:
         px = v.pixel_size
@@ -286,14 +302,19 @@ class Renderer:
     def _defocus(self, yld: np.ndarray, dz: np.ndarray, v: View, z_ref: float) -> np.ndarray:
         """Each surface spreads by the beam spot at its own depth; nearer surfaces occlude.
 
-        Pixels are split between depth layers whose spot σ are 0, 0.5, 0.71, 1, 1.41 … px
-        (separately in front of and behind the focal plane), in the proportion that keeps
-        their own σ² (second moment). Far to near, a layer's colour is hole-filled where
-        nearer layers hide it, blurred with its σ together with its coverage (the layer and
-        everything nearer), and laid over what lies behind it with that blurred coverage as
-        alpha. So an
-        in-focus edge stays sharp over a blurred background, and a defocused edge spreads
-        over what lies behind it, as the converging beam does.
+        Occlusion: the pixels are grouped in depth bands (absolute depth, fixed for the
+        geometry: a band is ``px/θ`` deep, rounded to a power of two metres, so the spot σ
+        changes by at most about half a pixel across it). Far to near, a band's colour is
+        hole-filled where nearer bands hide it, spread with its coverage (the band and
+        everything nearer), and laid over what lies behind it with that spread coverage as
+        alpha: an in-focus edge stays sharp over a blurred background, and a defocused edge
+        spreads over what lies behind it, as the converging beam does.
+
+        Blur, inside a band: each pixel spreads its colour and coverage (premultiplied) by
+        its own spot, as the sum of the two blur levels around its σ (σ_0 = 0, σ_k² =
+        0.25·2^(k−1) px²) in the proportion that keeps its second moment, σ². The shares
+        are continuous in the working distance and the bands do not depend on it, so the
+        image changes continuously as the focus moves (no level steps).
         """
         h, w = yld.shape
         theta = v.semi_angle if v.semi_angle is not None else \
@@ -304,112 +325,116 @@ class Renderer:
         s4 = off * off
         s4 *= b4
         s4 += a4                                  # (2σ)² in px²
-        # Levels: σ_0 = 0, σ_k² = 0.25·2^(k−1) px². A pixel between two levels takes them in
-        # the proportion that gives its own σ² (the blend keeps the spot's second moment).
-        lo = (np.log2(np.maximum(s4, np.float32(1.0))) + np.float32(1.0)).astype(np.int8)
-        lo[s4 < 1.0] = 0
-        frac = s4 / np.exp2(np.maximum(lo - 1, 0).astype(np.float32)) - np.float32(1.0)
-        small = s4 < 1.0
-        frac[small] = s4[small]
-        np.clip(frac, 0.0, 1.0, out=frac)
-        # Snap shares under 5 % to the nearer level (σ² off by at most 5 % of a level step):
-        # an in-focus plane then makes one layer, not two.
-        frac[frac < 0.05] = 0.0
-        up = frac > 0.95
-        if up.any():
-            lo[up] += 1
-            frac[up] = 0.0
-        sgn = (off >= 0).astype(np.int8) * 2 - 1
-        k_lo = lo * sgn                           # signed layer keys: < 0 nearer the lens
-        k_hi = (lo + 1) * sgn
-        w_lo = np.float32(1.0) - frac
-        # Which layers exist and where: from a 4× subsampled key map (exact weights in boxes).
-        st = 4
-        sub_lo = k_lo[::st, ::st]
-        sub_hi = np.where(frac[::st, ::st] > 0, k_hi[::st, ::st], np.int8(127))
-        keys = sorted((set(np.unique(sub_lo).tolist()) | set(np.unique(sub_hi).tolist()))
-                      - {127}, reverse=True)
+        lo, frac = _levels(s4)
+        band = self._bands(dz, z_ref, v.pixel_size / max(theta, 1e-12))
+        bmin, bmax = _block_extremes(band.astype(np.float32), 8)
         one = np.float32(1.0)
         out = None
-        for key in keys:
-            s = 0.0 if key == 0 else 0.5 * 2 ** ((abs(key) - 1) / 2)
+        for b in _present(band, bmin, bmax, 8):
+            m = (bmin <= b) & (bmax >= b)                # blocks that may hold the band
+            rows = np.flatnonzero(m.any(axis=1))
+            cols = np.flatnonzero(m.any(axis=0))
+            r0, r1 = rows[0] * 8, min(rows[-1] * 8 + 8, h)
+            c0, c1 = cols[0] * 8, min(cols[-1] * 8 + 8, w)
+            mine = band[r0:r1, c0:c1] == b
+            n_own = int(np.count_nonzero(mine))
+            top = int((lo[r0:r1, c0:c1] * mine).max()) + 1
+            pad = int(math.ceil(3 * _level_sigma(top))) + 2
+            rs = slice(max(r0 - pad, 0), min(r1 + pad, h))
+            cs = slice(max(c0 - pad, 0), min(c1 + pad, w))
             if out is None:
-                rs, cs = slice(0, h), slice(0, w)        # the farthest layer fills the frame
+                # The farthest band lies behind everything: beyond its spot's reach from
+                # its own pixels it is its mean colour (what its hole-fill tends to).
+                mean_far = float((yld[r0:r1, c0:c1] * mine).sum()) / n_own
+                out = np.full((h, w), mean_far, np.float32)
+                first = True
             else:
-                m = (sub_lo == key) | (sub_hi == key)
-                rows = np.flatnonzero(m.any(axis=1))
-                cols = np.flatnonzero(m.any(axis=0))
-                pad = int(math.ceil(3 * s)) + st + 1
-                rs = slice(max(rows[0] * st - pad, 0), min(rows[-1] * st + pad + 1, h))
-                cs = slice(max(cols[0] * st - pad, 0), min(cols[-1] * st + pad + 1, w))
+                first = False
+            bb = band[rs, cs]
             y = yld[rs, cs]
-            # A layer blurred by σ >= 2 px is built on blocks of f × f pixels (f <= σ/2·2):
-            # its weights and colour are smooth at that scale once blurred.
-            f = 1 if s < 2.0 else min(2 ** int(math.log2(s)), 16)
-            if f > 1:
-                bh, bw = y.shape
-                ri = np.minimum(np.arange(-(-bh // f)) * f + f // 2, bh - 1)[:, None]
-                ci = np.minimum(np.arange(-(-bw // f)) * f + f // 2, bw - 1)[None, :]
-                klo, khi = k_lo[rs, cs][ri, ci], k_hi[rs, cs][ri, ci]
-                fr, wl = frac[rs, cs][ri, ci], w_lo[rs, cs][ri, ci]
-                y = _block_mean(y, f)
-            else:
-                klo, khi, fr, wl = k_lo[rs, cs], k_hi[rs, cs], frac[rs, cs], w_lo[rs, cs]
-            own = wl * (klo == key)
-            own += fr * (khi == key)
-            cover = wl * (klo <= key)
-            cover += fr * (khi <= key)
-            if float(own.min()) < 0.999:
-                # Hidden or other-depth parts: regularised normalised convolution, which
-                # tends to the layer's mean colour far from any of its pixels (a sharp layer
-                # fills its holes from 2 px around).
-                sf = s / f if s > 0.0 else 2.0
-                colour = y * own
-                total = float(own.sum())
-                mean = np.float32(float(colour.sum()) / total if total > 0 else 0.0)
+            klo, fr = lo[rs, cs], frac[rs, cs]
+            own = bb == b
+            cover = bb <= b
+            n_cover = int(np.count_nonzero(cover))
+            if n_cover > n_own:
+                # Hidden parts take the band's mean spot and a colour filled in from around
+                # them (regularised normalised convolution at 2 px: it tends to the band's
+                # mean colour far from any of its pixels).
+                ownf = own.astype(np.float32)
+                hid = cover & ~own
+                mlo, mfr = _level_of(float((s4[rs, cs] * ownf).sum()) / n_own)
+                klo = klo * own + np.int8(mlo) * hid
+                fr = fr * ownf + np.float32(mfr) * hid
+                colour = y * ownf
+                mean = np.float32(float(colour.sum()) / n_own)
                 eps = np.float32(1e-3)
-                fill = (self._gaussian(colour, sf) + eps * mean) / (self._gaussian(own, sf) + eps)
-                fill += (y - fill) * (own > 0)
-                fill *= cover
+                fill = self._gaussian(colour, 2.0)
+                fill += eps * mean
+                fill /= self._gaussian(ownf, 2.0) + eps
+                fill += ownf * (y - fill)
             else:
-                fill = y * cover
-            if s == 0.0:
-                if out is None:
-                    out = fill / np.maximum(cover, np.float32(1e-6))
+                fill = y
+            if n_cover < own.size:
+                klo = klo * cover + NO_LEVEL * ~cover       # farther bands: no share here
+            w_lo = one - fr
+            # levels in use: from the lowest in the coverage (NO_LEVEL + 64 is above all)
+            k0 = int((klo + np.int8(64) * ~cover).min())
+            k1 = int(klo.max()) + 1
+            shape = own.shape
+            blurred = alpha = None
+            below = None
+            tmp = np.empty_like(w_lo)
+            for k in range(k0, k1 + 1):
+                eq = klo == k
+                if not (eq.any() or (below is not None and below.any())):
+                    below = eq
+                    continue
+                wk = np.multiply(eq, w_lo)
+                if below is not None:
+                    wk += np.multiply(below, fr, out=tmp)
+                below = eq
+                col = fill * wk
+                s = _level_sigma(k)
+                if s == 0.0:
+                    bc, ba = col, wk
+                elif s <= GAUSSIAN_FULL:
+                    bc, ba = self._gaussian(col, s), self._gaussian(wk, s)
                 else:
-                    out[rs, cs] = fill + (one - cover) * out[rs, cs]
-                continue
-            if f > 1:
-                # Blur at block scale; bilinear upsampling adds about (f/2)² px² of variance.
-                sc = math.sqrt(max(s * s - (f / 2.0) ** 2, 0.25 * f * f)) / f
-                shape = (rs.stop - rs.start, cs.stop - cs.start)
-                blurred = _upsample(self._gaussian(fill, sc), f, shape)
-                alpha = _upsample(self._gaussian(cover, sc), f, shape)
-            else:
-                blurred = self._gaussian(fill, s)
-                alpha = self._gaussian(cover, s)
-            if out is None:
-                out = blurred / np.maximum(alpha, np.float32(1e-6))
+                    # Blocks of f × f pixels (f <= σ/2): area means, blur at block scale,
+                    # bilinear upsampling (which adds about (f/2)² px² of variance).
+                    f = min(2 ** math.ceil(math.log2(s / 2.0)), 16)
+                    sc = math.sqrt(max(s * s - (f / 2.0) ** 2, 0.25 * f * f)) / f
+                    bc = _upsample(self._gaussian(_block_mean(col, f), sc), f, shape)
+                    ba = _upsample(self._gaussian(_block_mean(wk, f), sc), f, shape)
+                if blurred is None:
+                    blurred, alpha = bc, ba
+                else:
+                    blurred += bc
+                    alpha += ba
+            assert blurred is not None and alpha is not None
+            if first:
+                out[rs, cs] = blurred / np.maximum(alpha, np.float32(1e-6))
             else:
                 np.minimum(alpha, one, out=alpha)
                 out[rs, cs] = blurred + (one - alpha) * out[rs, cs]
-        assert out is not None                      # there is always a first layer
+        assert out is not None                      # there is always a farthest band
         return out
 
     @staticmethod
+    def _bands(dz: np.ndarray, z_ref: float, depth: float) -> np.ndarray:
+        """Depth band of every pixel (int32, 0 nearest): bands ``depth`` deep rounded to a
+        power of two metres, on a grid of absolute depth (so fixed for the geometry)."""
+        step = 2.0 ** round(math.log2(depth))
+        base = math.floor((z_ref + float(dz.min())) / step)
+        rel = np.float32(z_ref - base * step)          # < a few steps: float32 is exact enough
+        return np.floor((dz + rel) * np.float32(1.0 / step)).astype(np.int32)
+
+    @staticmethod
     def _gaussian(img: np.ndarray, sigma: float) -> np.ndarray:
+        """Gaussian blur of σ pixels of ``img`` (the caller blurs large σ on blocks)."""
         if sigma <= 0.0:
             return img
-        if sigma <= 2.0:
-            return cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-        # Blur a downsampled copy: area downsampling by f and bilinear upsampling add about
-        # (f/2)² px² of variance, taken off the blur done at the coarse level.
-        f = 2 ** max(0, math.ceil(math.log2(sigma / 2.0)))
-        h, w = img.shape[:2]
-        small = cv2.resize(img, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
-        sc = math.sqrt(max(sigma ** 2 - (f / 2.0) ** 2, 0.25)) / f
-        small = cv2.GaussianBlur(small, (0, 0), sc, borderType=cv2.BORDER_REFLECT)
-        return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+        return cv2.GaussianBlur(img, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
 
     # -- 4 and 5: shot noise and detector ----------------------------------------------
 
@@ -444,8 +469,8 @@ def _block_mean(img: np.ndarray, f: int) -> np.ndarray:
     h, w = img.shape
     hb, wb = -(-h // f), -(-w // f)
     if hb * f != h or wb * f != w:
-        img = np.pad(img, ((0, hb * f - h), (0, wb * f - w)), mode='edge')
-    return img.reshape(hb, f, wb, f).mean(axis=(1, 3), dtype=np.float32)
+        img = cv2.copyMakeBorder(img, 0, hb * f - h, 0, wb * f - w, cv2.BORDER_REPLICATE)
+    return cv2.resize(img, (wb, hb), interpolation=cv2.INTER_AREA)
 
 
 def _upsample(img: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
@@ -453,3 +478,52 @@ def _upsample(img: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
     h, w = img.shape
     up = cv2.resize(img, (w * f, h * f), interpolation=cv2.INTER_LINEAR)
     return up[:shape[0], :shape[1]]
+
+
+def _levels(s4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel, the blur level below (2σ)² = ``s4`` px² (levels (2σ_k)² = 0, 1, 2, 4 …)
+    and the share of the level above: s4 = (1 − frac)·L_lo + frac·L_lo+1. From the float's
+    own exponent and mantissa (no logarithms)."""
+    bits = s4.view(np.int32)
+    big = s4 >= np.float32(1.0)
+    lo = ((bits >> 23) - 126).astype(np.int8)            # exponent + 1
+    lo *= big
+    mant = ((bits & 0x7FFFFF) | 0x3F800000).view(np.float32) - np.float32(1.0)
+    frac = mant * big
+    frac += s4 * ~big
+    np.clip(frac, 0.0, 1.0, out=frac)
+    return lo, frac
+
+
+def _level_sigma(k: int) -> float:
+    """σ [px] of blur level k: 0, then σ_k² = 0.25·2^(k−1) px²."""
+    return 0.0 if k <= 0 else 0.5 * 2 ** ((k - 1) / 2)
+
+
+def _level_of(s4: float) -> tuple[int, float]:
+    """The level below (2σ)² = ``s4`` px² and the share of the level above."""
+    if s4 < 1.0:
+        return 0, max(s4, 0.0)
+    k = int(math.log2(s4)) + 1
+    return k, min(max(s4 / 2.0 ** (k - 1) - 1.0, 0.0), 1.0)
+
+
+def _block_extremes(a: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum and maximum of a float32 map over f × f blocks (edges replicated)."""
+    kernel = np.ones((f, f), np.uint8)
+    lo = cv2.erode(a, kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::f, ::f]
+    hi = cv2.dilate(a, kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[::f, ::f]
+    return lo, hi
+
+
+def _present(band: np.ndarray, bmin: np.ndarray, bmax: np.ndarray, f: int) -> list[int]:
+    """The bands that have pixels, far to near: every block's extremes, and the values in
+    between inside the blocks that span more than two bands."""
+    found = set(np.unique(bmin).tolist()) | set(np.unique(bmax).tolist())
+    rows, cols = np.nonzero(bmax - bmin >= 2)
+    if rows.size:
+        h, w = band.shape
+        for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
+            found.update(np.unique(band[r * f:min(r * f + f, h), c * f:min(c * f + f, w)]
+                                   ).tolist())
+    return sorted((int(b) for b in found), reverse=True)

@@ -10,12 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import sharpness
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
-from sem_core.optics import depth_of_field
+from sem_core.optics import depth_of_field, depth_of_field_of_pixel
 from sem_core.paths import shipped
 
 
@@ -101,3 +103,44 @@ def track_still(sem: SimBackend, frames: int, offset: float = 0.0, pull: float =
         if fit is not None:
             law.recentre(fit, pull)
     return law, best, dof
+
+
+@dataclass
+class FocusCurve:
+    """A noise-free sharpness curve of a still scene against the defocus from best focus."""
+
+    offsets: np.ndarray        # m from the truth's best focus
+    values: np.ndarray
+    dof: float                 # m
+
+    def largest_step(self) -> tuple[int, float, float, float]:
+        """The interval whose step departs most from what the curve's own slope gives
+        (the mean of its two neighbouring steps): (index, excess, step, slope's step), the
+        last three as fractions of the value at the interval's start."""
+        d = np.diff(self.values)
+        slope = np.empty_like(d)
+        slope[1:-1] = (d[:-2] + d[2:]) / 2
+        slope[0], slope[-1] = d[1], d[-2]
+        base = self.values[:-1]
+        excess = np.abs(d - slope) / base
+        i = int(np.argmax(excess))
+        return i, float(excess[i]), float(d[i] / base[i]), float(slope[i] / base[i])
+
+
+def focus_curve(scene: str, magnification: float, size: int, dwell: float, roi,
+                span_dof: float = 3.0, samples: int = 301,
+                measure: str = 'normalized_variance') -> FocusCurve:
+    """``measure`` in ``roi`` over ±``span_dof`` DOF about the truth's best focus, rendered
+    without noise, drift, scan jitter or lens play (16-bit frames)."""
+    sem = column(scene, magnification, drift_rate=0.0, hysteresis=0.0, scan_jitter=0.0,
+                 noise=False, bits=16)
+    first = sem.acquire(size, size, dwell)
+    assert first.truth is not None                 # the simulator always has it
+    best = first.truth['best_focus_wd']
+    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
+    offsets = np.linspace(-span_dof, span_dof, samples) * dof
+    values = []
+    for off in offsets:
+        sem.set_working_distance(best + off)
+        values.append(sharpness(sem.acquire(size, size, dwell).image, measure, roi))
+    return FocusCurve(offsets, np.array(values), dof)
