@@ -385,7 +385,7 @@ def depth_fit_orientation(quick: bool) -> None:
         for i, pose in enumerate(poses):
             for j in range(2):
                 sem = column('sphere', 4000.0, seed=200 + 7 * i + j, drift_rate=0.0,
-                             robot_base=robot_base)
+                             stage_drift=0.0, robot_base=robot_base)
                 sem.tcp_pose = lambda t, pose=pose: pose
                 law, best, dof = track_still(sem, 60, pull=0.2, roi=roi)
                 e[i, j] = (tracking_peak(law.samples, 20, dof) - best) * 1e6

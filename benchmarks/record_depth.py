@@ -97,12 +97,14 @@ def main() -> int:
         best = float(np.mean([data['truth'][t]['best_focus_wd'] for t in window]))
         pose = data['poses'][max(int(np.searchsorted(pose_t, t_rec)) - 1, 0)][1]
         sem = column(exp['scene'], float(exp['magnification']), seed=1000 + k,
-                     drift_rate=0.0, hysteresis=0.0, noise=args.noise,
+                     drift_rate=0.0, stage_drift=0.0, hysteresis=0.0, noise=args.noise,
                      scan_jitter=5e-9 if args.noise else 0.0, robot_base=robot_base)
         sem.tcp_pose = lambda _t, pose=pose: pose
         samples = []
         for t in window:
-            sem._drift = np.array([data['truth'][t]['drift_x'], data['truth'][t]['drift_y']])
+            tr = data['truth'][t]                 # the image's shift: beam and stage drift
+            sem._drift.value = np.array([tr['drift_x'] + tr.get('stage_x', 0.0),
+                                         tr['drift_y'] + tr.get('stage_y', 0.0)])
             sem.set_working_distance(data['wd'][t])
             acq = sem.acquire(w, h, dwell)
             samples.append(Sample(data['wd'][t], sharpness(acq.image, 'brenner', roi)))

@@ -69,6 +69,7 @@ def camera(cfg: dict, clock, tcp, scene=None, args=None, **over) -> SimBackend:
                     magnification=c['magnification'], working_distance=c['working_distance'],
                     brightness=c.get('brightness', 0.1), contrast=c.get('contrast', 0.2),
                     hysteresis=c.get('hysteresis', 5e-6), drift_rate=c.get('drift_rate', 1e-9),
+                    stage_drift=c.get('stage_drift', 2e-9),
                     scan_jitter=c.get('scan_jitter', 5e-9), seed=c.get('seed', 0),
                     robot_base=Pose.from_xyz_rpy(base[:3], base[3:]),
                     camera_pose=Pose.from_xyz_rpy(pose[:3], pose[3:]),

@@ -18,7 +18,11 @@
     wd_max: 5.0e-2
     hysteresis: 5.0e-6
     drift_rate: 1.0e-9
+    stage_drift: 2.0e-9           # the stage (sample and robot) in the image plane, r.m.s.
     scan_jitter: 5.0e-9
+    astigmatism: [0.0, 0.0]       # the column's own [m of focal difference], hidden: a
+    astigmatism_drift: 0.0        # stigmated column by default (e.g. [3.0e-6, -2.0e-6] and
+    stigmator_limit: 5.0e-5       # 1.0e-9 m/s to develop stigmation; see docs/simulator.md)
     # The robot base in the SEM frame (x, y, z, roll, pitch, yaw): the robot hangs beside the
     # column with its rotation stage (j6) horizontal, along the image x axis, and the true
     # TCP at its home joints on the optical axis at 9.6 mm (config/robot_true.yaml).

@@ -214,7 +214,8 @@ def test_pulling_the_estimate_onto_the_fit_removes_its_wander():
     the probes straddle the peak and the fit scatters several times less over the runs."""
     def final_fit(pull: float, k: int) -> float:
         rng = np.random.default_rng(k)
-        law, best, dof = track_still(column('sphere', 4000.0, seed=300 + k, drift_rate=0.0),
+        law, best, dof = track_still(column('sphere', 4000.0, seed=300 + k, drift_rate=0.0,
+                                            stage_drift=0.0),
                                      45, rng.uniform(-0.2, 0.2), pull)
         return tracking_peak(law.samples, 20, dof) - best
     plain = np.array([final_fit(0.0, k) for k in range(6)])

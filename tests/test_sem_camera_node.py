@@ -13,7 +13,7 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import Log
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import Float64, Int32
+from std_msgs.msg import Float64, Float64MultiArray, Int32
 from std_srvs.srv import Trigger
 
 from sem_core.image import image_to_array
@@ -109,9 +109,25 @@ def test_states_pair_with_images_and_bad_input_changes_nothing(graph):
         n = len(rosout)
         step_pub.publish(Int32(data=step))
         rosout.wait(lambda m, s=step: f'refused focus step {s}' in m.msg, since=n, timeout=10)
+    stig_pub = graph.probe.publisher('/sem/stigmator_cmd', Float64MultiArray)
+    graph.probe.wait_for_subscriber('/sem/stigmator_cmd')
+    for values, words in (([math.nan, 0.0], 'stigmator_x nan'),
+                          ([0.0, math.inf], 'stigmator_y inf'),
+                          ([6e-5, 0.0], 'stigmator_x 6e-05'), ([1e-6], '1 values, expected 2'),
+                          ([0.0, 0.0, 0.0], '3 values, expected 2')):
+        n = len(rosout)
+        stig_pub.publish(Float64MultiArray(data=values))
+        line = rosout.wait(lambda m: 'refused stigmator' in m.msg, since=n, timeout=10,
+                           what=f'refusal of {values}')
+        assert words in line.msg and line.level == Log.ERROR, line.msg
     n = len(state)
     state.wait_count(n + 3, timeout=30)
     assert all(state_of(m)['working_distance'] == 9.6e-3 for m in state.messages)
+    assert all(state_of(m)['stigmator_x'] == 0.0 == state_of(m)['stigmator_y']
+               for m in state.messages)
+    stig_pub.publish(Float64MultiArray(data=[2e-6, -3e-6]))
+    state.wait(lambda m: (state_of(m)['stigmator_x'], state_of(m)['stigmator_y'])
+               == (2e-6, -3e-6), timeout=20)
 
     bad = graph.probe.set_parameters(NODE, magnification=-5.0)
     assert not bad[0].successful
@@ -158,6 +174,7 @@ def test_held_object_follows_tcp_pose_topic(graph):
     truth = graph.probe.subscribe('/sim/sem_truth', JointState)
     graph.start_node('sem_camera_node', '-p', 'scene:=grid', '-p', 'magnification:=4850.0',
                      '-p', 'noise:=false', '-p', 'scan_jitter:=0.0', '-p', 'drift_rate:=0.0',
+                     '-p', 'stage_drift:=0.0',
                      '-p', 'robot_base_pose:=[0.0,0.0,0.0,0.0,0.0,0.0]')
     image.wait_count(2, timeout=60)
     home = Pose.from_xyz_rpy([0.0, 0.0, 9.6e-3], [0.0, -math.pi / 2, math.pi])

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
+from sem_camera_node.backends.base import BackendError
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_camera_node.scene import SceneError, load_scene
 from sem_core.optics import FocusStepScale, depth_of_field
@@ -29,6 +30,7 @@ TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
 
 def backend(scene: Path, **kw) -> SimBackend:
     kw.setdefault('drift_rate', 0.0)
+    kw.setdefault('stage_drift', 0.0)
     kw.setdefault('scan_jitter', 0.0)
     return SimBackend(SimSettings(scene_file=scene, **kw), VirtualClock())
 
@@ -159,6 +161,103 @@ def test_the_sharpness_curve_has_no_steps(scene, magnification, size, dwell, roi
           f'{c.offsets[np.argmax(c.values)] / c.dof:+.3f} DOF')
     assert excess <= 0.02
     assert abs(c.offsets[np.argmax(c.values)]) <= 0.1 * c.dof
+
+
+def axis_sigma(defocused: np.ndarray, focused_power: np.ndarray, axis: int) -> float:
+    """Spot σ [px] along image x (axis 1) or y (axis 0): the power-spectrum ratio along
+    that frequency axis only (the other frequency near 0)."""
+    h, w = defocused.shape
+    ky = np.fft.fftfreq(h)[:, None] + 0 * np.fft.fftfreq(w)[None, :]
+    kx = np.fft.fftfreq(w)[None, :] + 0 * ky
+    along, other = (kx, ky) if axis == 1 else (ky, kx)
+    band = (np.abs(along) > 0.03) & (np.abs(along) < 0.22) & (np.abs(other) < 0.02)
+    ratio = spectrum(defocused)[band] / focused_power[band]
+    ok = ratio > 1e-6
+    slope = np.polyfit(along[band][ok] ** 2, np.log(ratio[ok]), 1)[0]
+    return math.sqrt(max(-slope, 0.0) / (4 * math.pi ** 2))
+
+
+def astigmatic_column(a0: float, a1: float) -> SimBackend:
+    return backend(TEST_SCENES / 'texture.yaml', magnification=8300.0, noise=False,
+                   hysteresis=0.0, bits=16, astigmatism=(a0, a1))
+
+
+def test_astigmatism_blurs_the_two_axes_apart_and_stigmators_cancel_it():
+    """An astigmatic column (a0 = 0.75 DOF): at its two line foci, a WD a0 above and below
+    the round focus, the spot is sharp along one image axis and σ = θa0/px along the other;
+    halfway, round with σ = θa0/2px. Stigmators set to −a0 restore the round in-focus spot
+    and the very frame of a column without astigmatism."""
+    size, surface = 256, 9.6e-3
+    plain = astigmatic_column(0.0, 0.0)
+    focused = spectrum(plain.acquire(size, size, 1e-6).image)
+    px = plain.pixel_size(size)
+    dof = depth_of_field(plain.s.aperture, surface, 8300.0, size, plain.s.screen_width)
+    a0 = 0.75 * dof
+    theta = plain.s.aperture / (2 * surface)
+    sem = astigmatic_column(a0, 0.0)
+    measured = {}
+    for name, wd in (('below', surface - a0), ('round', surface), ('above', surface + a0)):
+        sem.set_working_distance(wd)
+        acq = sem.acquire(size, size, 1e-6)
+        measured[name] = (axis_sigma(acq.image, focused, 1), axis_sigma(acq.image, focused, 0))
+        assert acq.truth['astigmatism_x'] == a0 and acq.truth['astigmatism_y'] == 0.0
+    line = theta * a0 / px                    # σ along the blurred axis at a line focus
+    print(f'a0 {a0 * 1e6:.1f} µm: σ (x, y) [px] ' + ', '.join(
+        f'{k} ({x:.2f}, {y:.2f})' for k, (x, y) in measured.items()) +
+        f'; model {line:.2f} at the line foci, {line / 2:.2f} round')
+    # focal plane a0 nearer the lens than the surface: Δz = +a0, the x extent 2a0 θ/2
+    bx, by = measured['below']
+    assert abs(bx / line - 1) < 0.15 and by < 0.3 * line
+    ax, ay = measured['above']
+    assert abs(ay / line - 1) < 0.15 and ax < 0.3 * line
+    rx, ry = measured['round']
+    assert abs(rx / (line / 2) - 1) < 0.2 and abs(ry / (line / 2) - 1) < 0.2
+
+    sem.set_working_distance(surface)
+    sem.set_stigmator(-a0, 0.0)
+    stigmated = sem.acquire(size, size, 1e-6)
+    assert stigmated.truth['astigmatism_x'] == 0.0
+    assert (stigmated.state.stigmator_x, stigmated.state.stigmator_y) == (-a0, 0.0)
+    assert np.array_equal(stigmated.image, plain.acquire(size, size, 1e-6).image)
+
+
+def test_diagonal_astigmatism_blurs_along_a_diagonal():
+    size, surface = 256, 9.6e-3
+    sem = astigmatic_column(0.0, 40e-6)
+    sem.set_working_distance(surface - 40e-6)           # Δz = +a1: the line along 45°
+    img = sem.acquire(size, size, 1e-6).image.astype(np.float64)
+    along = float(np.mean((img[1:, 1:] - img[:-1, :-1]) ** 2))      # along (1, 1)
+    across = float(np.mean((img[1:, :-1] - img[:-1, 1:]) ** 2))     # along (1, −1)
+    print(f'diagonal differences: along the line {along:.1f}, across it {across:.1f}')
+    assert along < 0.5 * across
+
+
+def test_stigmator_commands_out_of_range_or_not_finite_are_refused():
+    sem = astigmatic_column(10e-6, -5e-6)
+    for x, y in ((math.nan, 0.0), (0.0, math.inf), (-math.inf, 0.0), (51e-6, 0.0),
+                 (0.0, -1.0)):
+        with pytest.raises(BackendError, match=r'stigmator_[xy]'):
+            sem.set_stigmator(x, y)
+    assert sem.stigmator() == (0.0, 0.0)
+    sem.set_stigmator(-10e-6, 5e-6)
+    assert sem.acquire(64, 64, 1e-6).truth['astigmatism_x'] == 0.0
+
+
+def test_the_column_astigmatism_drifts_slowly():
+    sem = backend(TEST_SCENES / 'texture.yaml', astigmatism=(2e-6, 0.0),
+                  astigmatism_drift=1e-8)
+    first = sem.acquire(64, 64, 1e-6).truth
+    path = []
+    for _ in range(600):                                  # 600 frames of 0.5 s: 300 s
+        sem.clock.sleep_until(sem.clock.now() + 0.5)
+        t = sem.acquire(64, 64, 1e-6).truth
+        path.append((t['astigmatism_x'] - first['astigmatism_x'],
+                     t['astigmatism_y'] - first['astigmatism_y']))
+    moved = np.hypot(*np.array(path).T)
+    print(f'astigmatism moved {moved[-1] * 1e6:.2f} µm in 300 s at 10 nm/s r.m.s.; largest '
+          f'step between frames {np.max(np.abs(np.diff(moved))) * 1e9:.2f} nm')
+    assert 0.1e-6 < moved[-1] < 10e-6
+    assert np.max(np.abs(np.diff(moved))) < 0.1e-6
 
 
 def test_hysteresis_depends_on_approach_and_degauss_clears_it():

@@ -113,7 +113,12 @@ class TopographySweep:
         # defocused neighbour's light disturbs.
         smooth = median3(depth)
         near_jump = next_to_jump(smooth, 2 * dof)
-        noise = grid_noise(smooth)
+        # The bandwidth: the scatter of the filtered windows. Neighbours in the filtered map
+        # share six of their nine inputs, so their differences understate it; the raw
+        # windows' scatter times √(π/18) (a 3 × 3 median's of Gaussian noise) does not (on the
+        # step sample at ×3800, 32-px windows: 1.9 µm from the filtered map, 2.9 from the
+        # raw one, and only the latter keeps the steps 503.5 and 515.3 µm in one level each).
+        noise = max(grid_noise(smooth), math.sqrt(math.pi / 18) * grid_noise(depth))
         usable = smooth[np.isfinite(smooth) & ~near_jump]
         lv = levels(usable, max(noise, dof / 50), min_windows=max(2, int(0.03 * usable.size)))
         return TopographyResult(depth, self.window, lv, fit_plane(depth, self.window,

@@ -2,9 +2,9 @@
 
 Publishes every frame on ``sem/image`` with its column state on ``sem/state`` (same stamp: the
 middle of the scan) and, for the simulator, the truth on ``sim/sem_truth``. Obeys
-``sem/working_distance_cmd`` and ``sem/focus_step_cmd`` between frames, ``sem/degauss``, and
-renders the robot-held object at ``sim/tcp_pose``. Bad commands are refused with one error
-line and change nothing.
+``sem/working_distance_cmd``, ``sem/focus_step_cmd`` and ``sem/stigmator_cmd`` between
+frames, ``sem/degauss``, and renders the robot-held object at ``sim/tcp_pose``. Bad commands
+are refused with one error line and change nothing.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import Float64, Int32
+from std_msgs.msg import Float64, Float64MultiArray, Int32
 from std_srvs.srv import Trigger
 
 from sem_camera_node.backends import BackendError, backend_names, create_backend
@@ -38,13 +38,13 @@ from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
 STATE_NAMES = ['working_distance', 'magnification', 'pixel_size', 'dwell_time', 'focus_step',
-               'beam_current', 'aperture', 'width', 'height']
+               'beam_current', 'aperture', 'width', 'height', 'stigmator_x', 'stigmator_y']
 TRUTH_NAMES = ['best_focus_wd', 'object_depth', 'object_u', 'object_v', 'lens_wd',
-               'drift_x', 'drift_y']
+               'drift_x', 'drift_y', 'astigmatism_x', 'astigmatism_y', 'stage_x', 'stage_y']
 # Parameters the scan loop takes over between frames (the rest are fixed at start).
 LIVE = ('magnification', 'dwell_time', 'width', 'height', 'beam_current', 'brightness',
         'contrast', 'noise', 'hysteresis', 'drift_rate', 'scan_jitter', 'collection',
-        'line_flyback', 'bits')
+        'line_flyback', 'bits', 'astigmatism_drift', 'stage_drift')
 
 
 class RosSimClock(SimClock):
@@ -172,7 +172,22 @@ class SemCameraNode(Node):
         p.declare('hysteresis', 5e-6, 'objective-lens hysteresis play [m] (0: off)',
                   lo=0.0, hi=1e-3)
         p.declare('drift_rate', 1e-9, 'r.m.s. image drift speed [m/s] (0: off)', lo=0.0, hi=1e-5)
+        p.declare('stage_drift', 2e-9, 'r.m.s. speed of the stage (sample and robot) drift in '
+                  'the image plane [m/s] (0: off)', lo=0.0, hi=1e-5)
         p.declare('scan_jitter', 5e-9, 'r.m.s. scan-line jitter [m] (0: off)', lo=0.0, hi=1e-5)
+        astig = p.declare('astigmatism', [0.0, 0.0], "the simulated column's own astigmatism "
+                          'at start [m of focal difference] (0°/90°, 45°/135°; only '
+                          '/sim/sem_truth shows it, with the stigmators added)',
+                          read_only=True, validate=numbers(2))
+        p.declare('astigmatism_drift', 0.0, 'r.m.s. speed of the drift of that astigmatism '
+                  '[m/s] (0: off)', lo=0.0, hi=1e-5)
+        stig_limit = p.declare('stigmator_limit', 50e-6, 'each stigmator command within ± '
+                               'this [m of focal difference]', lo=0.0, hi=1e-2,
+                               read_only=True)
+        stig_scale = p.declare('fibsem_stigmator_scale', 0.0, "fibsem backend: the "
+                               "microscope's stigmator units per metre of focal difference "
+                               '(0: unknown, stigmator commands refused)', lo=0.0, hi=1e12,
+                               read_only=True)
         p.declare('noise', True, 'shot noise on (false: noise-free frames)')
         p.declare('seed', 0, 'random seed of the simulator', read_only=True)
         base = p.declare('robot_base_pose', [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -223,7 +238,8 @@ class SemCameraNode(Node):
                     camera_pose=Pose.from_xyz_rpy(cam_pose[:3], cam_pose[3:]),
                     instrument=instrument, pixel_pitch=pitch, numerical_aperture=na,
                     wavelength=wavelength, kappa1=kappa1, gaussian_noise=gnoise,
-                    frame_period=1.0 / rate)
+                    frame_period=1.0 / rate, astigmatism=(astig[0], astig[1]),
+                    stigmator_limit=stig_limit)
                 self._apply_live(settings, p.values)
                 self.backend = create_backend('sim', settings=settings,
                                               clock=RosSimClock(self, self.stop),
@@ -232,7 +248,7 @@ class SemCameraNode(Node):
                 self.backend = create_backend(
                     backend, manufacturer=manufacturer, ip_address=ip_address,
                     screen_width=p['screen_width'], aperture=p['aperture'],
-                    magnification=p['magnification'])
+                    magnification=p['magnification'], stigmator_scale=stig_scale)
                 self.backend.set_working_distance(wd0)
         except (BackendError, SceneError) as exc:
             raise StartupError(str(exc)) from None
@@ -250,6 +266,8 @@ class SemCameraNode(Node):
         self.status = StatusPublisher(self, 'sem/status', hardware_id=self.caps.name)
         self.create_subscription(Float64, 'sem/working_distance_cmd', self._on_wd, 10)
         self.create_subscription(Int32, 'sem/focus_step_cmd', self._on_step, 10)
+        self.create_subscription(Float64MultiArray, 'sem/stigmator_cmd', self._on_stigmator,
+                                 10)
         # Absolute: one robot in the chamber, seen by cameras in any namespace.
         self.create_subscription(PoseStamped, '/sim/tcp_pose', self._on_tcp, 50)
         self.create_service(Trigger, 'sem/degauss', self._on_degauss)
@@ -257,6 +275,7 @@ class SemCameraNode(Node):
 
         self._lock = threading.Lock()
         self._pending_wd: float | None = None
+        self._pending_stig: tuple[float, float] | None = None
         self._pending_params: dict = {}
         self._degauss = False
         self._last_step: int | None = None
@@ -313,6 +332,25 @@ class SemCameraNode(Node):
             self._pending_wd = wd
             self._last_step = step
 
+    def _on_stigmator(self, msg: Float64MultiArray) -> None:
+        values = list(msg.data)
+        lim = self.params['stigmator_limit']
+        if not self.caps.stigmator:
+            self._refuse(f'refused stigmator {values}: the {self.caps.name} backend has no '
+                         'stigmator it can set')
+            return
+        if len(values) != 2:
+            self._refuse(f'refused stigmator {values}: {len(values)} values, expected 2 '
+                         '(stigmator_x, stigmator_y) [m]')
+            return
+        for name, val in zip(('stigmator_x', 'stigmator_y'), values, strict=True):
+            if not (math.isfinite(val) and abs(val) <= lim):
+                self._refuse(f'refused stigmator {values}: {name} {val!r} m is outside '
+                             f'±stigmator_limit = ±{lim} m; the stigmators stay where they are')
+                return
+        with self._lock:
+            self._pending_stig = (values[0], values[1])
+
     def _on_tcp(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
         pos = np.array([p.x, p.y, p.z])
@@ -340,7 +378,8 @@ class SemCameraNode(Node):
     @staticmethod
     def _apply_live(settings: SimSettings, values: dict) -> None:
         for key in ('beam_current', 'brightness', 'contrast', 'noise', 'hysteresis',
-                    'drift_rate', 'scan_jitter', 'collection', 'line_flyback', 'bits'):
+                    'drift_rate', 'scan_jitter', 'collection', 'line_flyback', 'bits',
+                    'astigmatism_drift', 'stage_drift'):
             if key in values:
                 setattr(settings, key, values[key])
 
@@ -349,11 +388,14 @@ class SemCameraNode(Node):
     def _between_frames(self) -> None:
         with self._lock:
             wd, self._pending_wd = self._pending_wd, None
+            stig, self._pending_stig = self._pending_stig, None
             changed, self._pending_params = self._pending_params, {}
             degauss, self._degauss = self._degauss, False
         try:
             if wd is not None:
                 self.backend.set_working_distance(wd)
+            if stig is not None:
+                self.backend.set_stigmator(*stig)
             if degauss:
                 self.backend.degauss()
             if 'magnification' in changed:
@@ -397,7 +439,7 @@ class SemCameraNode(Node):
         h, w = acq.image.shape
         state = JointState(name=STATE_NAMES, position=[
             s.working_distance, s.magnification, s.pixel_size, s.dwell_time, step,
-            s.beam_current, s.aperture, float(w), float(h)])
+            s.beam_current, s.aperture, float(w), float(h), s.stigmator_x, s.stigmator_y])
         state.header.stamp = stamp
         state.header.frame_id = self.frame_id
         self.pub_state.publish(state)

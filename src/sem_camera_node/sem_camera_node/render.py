@@ -69,6 +69,11 @@ class View:
     semi_angle: float | None = None   # light/beam cone half angle [rad] (None: atan(A/2W))
     gaussian_noise: float | None = None  # grey-level σ of a camera's noise (None: Poisson)
     want_depth: bool = False          # also return the per-pixel depth map
+    # residual astigmatism (column + stigmators) [m of focal difference] (a0, a1): at a
+    # defocus Δz behind the focal plane the spot's σ² along x is s0² + (θ/2)²(Δz + a0)²,
+    # along y s0² + (θ/2)²(Δz − a0)² (the x extent vanishes a0 nearer the lens, the y extent
+    # a0 farther); a1 the same along the diagonals (45°, 135°)
+    astigmatism: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -321,10 +326,11 @@ class Renderer:
             semi_angle(v.aperture, v.working_distance)
         a4 = np.float32(4.0 * (v.probe_diameter / 4.0 / v.pixel_size) ** 2)
         b4 = np.float32(4.0 * (theta / 2.0 / v.pixel_size) ** 2)
+        astig = math.hypot(*v.astigmatism)
         off = dz - np.float32(v.focus_z - z_ref)
         s4 = off * off
         s4 *= b4
-        s4 += a4                                  # (2σ)² in px²
+        s4 += a4 + b4 * np.float32(astig * astig)   # (2σ)² in px² (round part, below)
         lo, frac = _levels(s4)
         band = self._bands(dz, z_ref, v.pixel_size / max(theta, 1e-12))
         bmin, bmax = _block_extremes(band.astype(np.float32), 8)
@@ -339,7 +345,27 @@ class Renderer:
             mine = band[r0:r1, c0:c1] == b
             n_own = int(np.count_nonzero(mine))
             top = int((lo[r0:r1, c0:c1] * mine).max()) + 1
-            pad = int(math.ceil(3 * _level_sigma(top))) + 2
+            line = None
+            if astig > 0.0:
+                # Astigmatism: the spot's covariance is [s0² + (θ/2)²(Δz² + |a|²)]·I +
+                # (θ/2)²·2Δz·A, A = [[a0, a1], [a1, −a0]]. Its anisotropic part is taken at
+                # the band's mean defocus: a line blur of variance (θ/px)²·|Δz̄|·|a| along
+                # A's major axis (Δz̄ > 0: behind the focal plane) or minor axis, the same
+                # taken off the round part, which the levels below spread per pixel. Where
+                # that round part is wide (σ >= 4 px), the line blur is done on blocks of
+                # f × f pixels (f <= σ/2), whose area means and bilinear upsampling add
+                # (f/2)² px² that are taken off the round part too.
+                mean_off = float((off[r0:r1, c0:c1] * mine).sum()) / n_own
+                lam4 = 2.0 * float(b4) * abs(mean_off) * astig
+                phi = 0.5 * math.atan2(v.astigmatism[1], v.astigmatism[0])
+                if mean_off < 0.0:
+                    phi += 0.5 * math.pi
+                round4 = float(np.where(mine, s4[r0:r1, c0:c1], np.inf).min()) - lam4
+                fl = 1 if round4 < 64.0 else min(2 ** int(math.log2(math.sqrt(round4) / 4)), 16)
+                line, splat = _line_kernel(lam4 / 2.0 / fl ** 2, math.cos(phi), math.sin(phi))
+                spread4 = lam4 + 4.0 * splat * fl ** 2 + (fl * fl if fl > 1 else 0.0)
+            pad = int(math.ceil(3 * _level_sigma(top))) + 2 + \
+                (0 if line is None else fl * (line.shape[0] // 2 + 1))
             rs = slice(max(r0 - pad, 0), min(r1 + pad, h))
             cs = slice(max(c0 - pad, 0), min(c1 + pad, w))
             if out is None:
@@ -352,7 +378,13 @@ class Renderer:
                 first = False
             bb = band[rs, cs]
             y = yld[rs, cs]
-            klo, fr = lo[rs, cs], frac[rs, cs]
+            if line is None:
+                s4b = s4[rs, cs]
+                klo, fr = lo[rs, cs], frac[rs, cs]
+            else:
+                # the round part, less the line and what its kernel adds
+                s4b = np.maximum(s4[rs, cs] - np.float32(spread4), a4)
+                klo, fr = _levels(s4b)
             own = bb == b
             cover = bb <= b
             n_cover = int(np.count_nonzero(cover))
@@ -362,7 +394,7 @@ class Renderer:
                 # mean colour far from any of its pixels).
                 ownf = own.astype(np.float32)
                 hid = cover & ~own
-                mlo, mfr = _level_of(float((s4[rs, cs] * ownf).sum()) / n_own)
+                mlo, mfr = _level_of(float((s4b * ownf).sum()) / n_own)
                 klo = klo * own + np.int8(mlo) * hid
                 fr = fr * ownf + np.float32(mfr) * hid
                 colour = y * ownf
@@ -412,6 +444,12 @@ class Renderer:
                     blurred += bc
                     alpha += ba
             assert blurred is not None and alpha is not None
+            if line is not None:
+                blurred, alpha = (
+                    cv2.filter2D(im, -1, line, borderType=cv2.BORDER_REFLECT) if fl == 1 else
+                    _upsample(cv2.filter2D(_block_mean(im, fl), -1, line,
+                                           borderType=cv2.BORDER_REFLECT), fl, im.shape)
+                    for im in (blurred, alpha))
             if first:
                 out[rs, cs] = blurred / np.maximum(alpha, np.float32(1e-6))
             else:
@@ -493,6 +531,28 @@ def _levels(s4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     frac += s4 * ~big
     np.clip(frac, 0.0, 1.0, out=frac)
     return lo, frac
+
+
+def _line_kernel(var: float, ex: float, ey: float) -> tuple[np.ndarray, float]:
+    """A normalised line blur: a 1-D Gaussian of variance ``var`` [px²] along (ex, ey),
+    sampled every 0.05 px over ±4σ and splatted bilinearly on the pixel grid; with the
+    variance the splat adds [px², per axis on average], for the caller to take off."""
+    sd = math.sqrt(max(var, 0.0))
+    r = int(math.ceil(4.0 * sd)) + 1
+    t = np.arange(-4.0 * sd, 4.0 * sd + 1e-9, 0.05) if sd > 0 else np.zeros(1)
+    g = np.exp(-0.5 * t * t / var) if sd > 0 else np.ones(1)
+    x, y = t * ex + r, t * ey + r
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    k = np.zeros((2 * r + 2, 2 * r + 2))
+    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)),
+                        (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        np.add.at(k, (y0 + dy, x0 + dx), g * wgt)
+    k = k[:2 * r + 1, :2 * r + 1]
+    k /= k.sum()
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    spread = float((k * (xx * xx + yy * yy)).sum())
+    return k.astype(np.float32), max(spread - var, 0.0) / 2.0
 
 
 def _level_sigma(k: int) -> float:

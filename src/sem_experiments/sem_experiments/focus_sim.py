@@ -132,8 +132,8 @@ def focus_curve(scene: str, magnification: float, size: int, dwell: float, roi,
                 measure: str = 'normalized_variance') -> FocusCurve:
     """``measure`` in ``roi`` over ±``span_dof`` DOF about the truth's best focus, rendered
     without noise, drift, scan jitter or lens play (16-bit frames)."""
-    sem = column(scene, magnification, drift_rate=0.0, hysteresis=0.0, scan_jitter=0.0,
-                 noise=False, bits=16)
+    sem = column(scene, magnification, drift_rate=0.0, stage_drift=0.0, hysteresis=0.0,
+                 scan_jitter=0.0, noise=False, bits=16)
     first = sem.acquire(size, size, dwell)
     assert first.truth is not None                 # the simulator always has it
     best = first.truth['best_focus_wd']

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import abc
 import importlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +32,7 @@ class Capabilities:
     magnification: bool = True
     focus_steps: bool = True
     degauss: bool = False
+    stigmator: bool = False         # /sem/stigmator_cmd is obeyed
     truth: bool = False             # publishes /sim/sem_truth
     bits: tuple[int, ...] = (8,)
     max_size: tuple[int, int] = (4096, 4096)
@@ -48,6 +50,8 @@ class ColumnState:
     focus_step: float
     beam_current: float
     aperture: float
+    stigmator_x: float = math.nan   # [m of focal difference]; NaN: no stigmator to report
+    stigmator_y: float = math.nan
 
 
 @dataclass
@@ -84,6 +88,13 @@ class SemBackend(abc.ABC):
 
     def degauss(self) -> None:
         raise BackendError(f'{self.capabilities().name}: degauss is not supported')
+
+    def stigmator(self) -> tuple[float, float]:
+        """The two stigmator axes (0°/90°, 45°/135°) [m of focal difference]."""
+        return math.nan, math.nan
+
+    def set_stigmator(self, x: float, y: float) -> None:
+        raise BackendError(f'{self.capabilities().name}: no stigmator')
 
     def abort(self) -> None:
         """Abort a scan in progress (from another thread); acquire then raises."""

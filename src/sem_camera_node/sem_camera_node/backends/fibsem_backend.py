@@ -5,7 +5,10 @@ the two are tied by the screen width: magnification = screen width / HFW. Frames
 electron-beam images at the requested resolution and dwell, stamped (wall time, i.e. ROS
 system time) at the middle of the acquisition. OpenFIBSEM has no portable degauss, so none is
 offered; the aperture is not read back from every microscope, so the configured value is
-reported.
+reported. The stigmator is OpenFIBSEM's ``stigmation`` (a Point in the microscope's own
+units); ``stigmator_scale`` (microscope units per metre of focal difference, measured on the
+instrument) maps it to the contract's metres: without it stigmator commands are refused and
+/sem/state reports NaN.
 """
 
 from __future__ import annotations
@@ -37,15 +40,17 @@ MANUFACTURERS = ('Thermo', 'Tescan', 'Demo')
 class FibsemBackend(SemBackend):
     def __init__(self, manufacturer: str, ip_address: str = '',
                  screen_width: float = SCREEN_WIDTH, aperture: float = 100e-6,
-                 magnification: float | None = None, **_ignored):
+                 magnification: float | None = None, stigmator_scale: float = 0.0,
+                 **_ignored):
         try:
             from fibsem import utils
-            from fibsem.structures import BeamType, ImageSettings
+            from fibsem.structures import BeamType, ImageSettings, Point
         except ImportError as exc:
             raise BackendError(f'the fibsem package is not installed ({exc}); '
                                'install the extra: SEM_SETUP_EXTRAS=fibsem scripts/setup.sh') \
                 from None
-        self._BeamType, self._ImageSettings = BeamType, ImageSettings
+        self._BeamType, self._ImageSettings, self._Point = BeamType, ImageSettings, Point
+        self.stigmator_scale = float(stigmator_scale)
         self.manufacturer = manufacturer
         self.screen_width = screen_width
         self.aperture = aperture
@@ -64,7 +69,8 @@ class FibsemBackend(SemBackend):
 
     def capabilities(self) -> Capabilities:
         return Capabilities('fibsem', simulated=self.manufacturer == 'Demo', degauss=False,
-                            truth=False, bits=(8,), dwell_range=(25e-9, 1e-3))
+                            stigmator=self.stigmator_scale > 0, truth=False, bits=(8,),
+                            dwell_range=(25e-9, 1e-3))
 
     def _get(self, key: str):
         try:
@@ -94,6 +100,21 @@ class FibsemBackend(SemBackend):
             raise BackendError(f'magnification {magnification!r} is not positive and finite')
         self._set('hfw', self.screen_width / magnification)
 
+    def stigmator(self) -> tuple[float, float]:
+        if self.stigmator_scale <= 0:
+            return math.nan, math.nan
+        p = self._get('stigmation')
+        return float(p.x) / self.stigmator_scale, float(p.y) / self.stigmator_scale
+
+    def set_stigmator(self, x: float, y: float) -> None:
+        if self.stigmator_scale <= 0:
+            raise BackendError('fibsem: stigmator_scale is not set, so the stigmator units of '
+                               'the microscope per metre of focal difference are unknown')
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise BackendError(f'stigmator ({x!r}, {y!r}) m is not finite')
+        self._set('stigmation', self._Point(x * self.stigmator_scale,
+                                             y * self.stigmator_scale))
+
     def acquire(self, width: int, height: int, dwell_time: float) -> Acquisition:
         hfw = float(self._get('hfw'))
         settings = self._ImageSettings(resolution=(width, height), dwell_time=dwell_time,
@@ -112,8 +133,10 @@ class FibsemBackend(SemBackend):
         if data.dtype not in (np.uint8, np.uint16):
             data = np.clip(data, 0, 255).astype(np.uint8)
         wd = self.working_distance()
+        stig = self.stigmator()
         state = ColumnState(wd, self.screen_width / hfw, hfw / width, dwell_time,
-                            self.scale.step(wd), float(self._get('current')), self.aperture)
+                            self.scale.step(wd), float(self._get('current')), self.aperture,
+                            *stig)
         return Acquisition(data, state, 0.5 * (t0 + t1), t1 - t0)
 
     def abort(self) -> None:

@@ -11,7 +11,14 @@ Imperfections (each sized realistically by default, each can be switched off wit
   by up to half the ``hysteresis`` play, depending on the direction of approach (a dead band,
   like backlash); ``degauss`` puts the lens back on the commanded value;
 - slow image drift: an Ornstein–Uhlenbeck velocity of r.m.s. ``drift_rate`` (correlation 60 s);
-- scan-line jitter: every line shifted along x by a normal offset of r.m.s. ``scan_jitter``.
+- slow stage drift: the sample and the robot on the stage move together in the image plane
+  with an Ornstein–Uhlenbeck velocity of r.m.s. ``stage_drift`` (correlation 60 s); in
+  parallel projection that is a shift of the image (so drawn as one), shown in the truth
+  apart from the beam's drift;
+- scan-line jitter: every line shifted along x by a normal offset of r.m.s. ``scan_jitter``;
+- astigmatism: the column's own (``astigmatism``, hidden: only the truth shows it) drifts with
+  an Ornstein–Uhlenbeck velocity of r.m.s. ``astigmatism_drift``; the stigmators add to it
+  (both in metres of focal difference, see ``render.View.astigmatism``).
 """
 
 from __future__ import annotations
@@ -40,6 +47,24 @@ from sem_core.transforms import Pose
 __all__ = ['SimBackend', 'SimClock', 'SimSettings', 'VirtualClock']
 
 DRIFT_CORRELATION = 60.0   # s
+
+
+class SlowDrift:
+    """A slowly drifting vector: it moves with an Ornstein–Uhlenbeck velocity of r.m.s.
+    ``rate`` [units/s] and correlation time DRIFT_CORRELATION."""
+
+    def __init__(self, start: np.ndarray, rng: np.random.Generator):
+        self.value = start.astype(float)
+        self._v = np.zeros_like(self.value)
+        self._rng = rng
+
+    def advance(self, dt: float, rate: float) -> None:
+        if rate <= 0.0 or dt <= 0.0:
+            return
+        a = math.exp(-dt / DRIFT_CORRELATION)
+        self.value = self.value + self._v * dt
+        self._v = a * self._v + math.sqrt(1 - a * a) * self._rng.normal(
+            0.0, rate, self.value.shape)
 
 
 class SimClock:
@@ -84,6 +109,7 @@ class SimSettings:
     line_flyback: float = 20e-6
     hysteresis: float = 5e-6
     drift_rate: float = 1e-9
+    stage_drift: float = 2e-9
     scan_jitter: float = 5e-9
     edge_width: float = 0.5e-6
     noise: bool = True
@@ -100,6 +126,10 @@ class SimSettings:
     kappa1: float = 0.0                  # radial distortion on the sensor [1/m²]
     gaussian_noise: float = 2.0          # grey levels r.m.s.
     frame_period: float = 1.0 / 33.0     # s
+    # astigmatism of the column at start (0°/90°, 45°/135°) [m of focal difference], hidden
+    astigmatism: tuple[float, float] = (0.0, 0.0)
+    astigmatism_drift: float = 0.0       # r.m.s. speed of its drift [m/s]
+    stigmator_limit: float = 50e-6       # each stigmator within ± this [m]
 
 
 class SimBackend(SemBackend):
@@ -115,8 +145,11 @@ class SimBackend(SemBackend):
         self._commanded = float(settings.working_distance)
         self._lens = float(settings.working_distance)
         self._magnification = float(settings.magnification)
-        self._drift = np.zeros(2)
-        self._drift_v = np.zeros(2)
+        self._drift = SlowDrift(np.zeros(2), self.rng)
+        self._astigmatism = SlowDrift(np.array(settings.astigmatism, dtype=float),
+                                      np.random.default_rng(settings.seed + 2))
+        self._stigmator = np.zeros(2)
+        self._stage = SlowDrift(np.zeros(2), np.random.default_rng(settings.seed + 3))
         self._t_last: float | None = None
         self._t_end: float | None = None
         self._aborted = False
@@ -125,7 +158,8 @@ class SimBackend(SemBackend):
     # -- column ------------------------------------------------------------------------
 
     def capabilities(self) -> Capabilities:
-        return Capabilities('sim', simulated=True, degauss=True, truth=True, bits=(8, 16))
+        return Capabilities('sim', simulated=True, degauss=True, stigmator=not self.optical,
+                            truth=True, bits=(8, 16))
 
     def working_distance(self) -> float:
         return self._commanded
@@ -156,6 +190,17 @@ class SimBackend(SemBackend):
         if not (math.isfinite(magnification) and magnification > 0):
             raise BackendError(f'magnification {magnification!r} is not positive and finite')
         self._magnification = float(magnification)
+
+    def stigmator(self) -> tuple[float, float]:
+        return float(self._stigmator[0]), float(self._stigmator[1])
+
+    def set_stigmator(self, x: float, y: float) -> None:
+        lim = self.s.stigmator_limit
+        for name, val in (('stigmator_x', x), ('stigmator_y', y)):
+            if not (math.isfinite(val) and abs(val) <= lim):
+                raise BackendError(f'{name} {val!r} m is not within ±{lim} m')
+        with self._lock:
+            self._stigmator = np.array([x, y], dtype=float)
 
     def abort(self) -> None:
         self._aborted = True
@@ -190,10 +235,14 @@ class SimBackend(SemBackend):
         # predicted from its latest poses (the pose provider extrapolates).
         with self._lock:
             lens, commanded, mag = self._lens, self._commanded, self._magnification
-        if self.optical:
-            self._t_last = mid                   # a camera does not drift like a beam
-        else:
-            self._advance_drift(mid)
+            stig = self._stigmator.copy()
+        dt = 0.0 if self._t_last is None else max(0.0, mid - self._t_last)
+        self._t_last = mid
+        if not self.optical:                     # a camera does not drift like a beam
+            self._drift.advance(dt, self.s.drift_rate)
+            self._astigmatism.advance(dt, self.s.astigmatism_drift)
+            self._stage.advance(dt, self.s.stage_drift)
+        astig = (0.0, 0.0) if self.optical else tuple(self._astigmatism.value + stig)
         px = self.pixel_size(width)
         to_cam = self.s.camera_pose.inverse()
         frames = {'sem': to_cam, 'tcp': to_cam @ self._tcp_in_sem(mid)}
@@ -202,8 +251,9 @@ class SimBackend(SemBackend):
         n = primaries_per_pixel(self.s.beam_current, dwell_time)
         view = View(width, height, px, lens, lens, self.s.aperture, self.s.probe_diameter, n,
                     self.s.collection, self.s.brightness, self.s.contrast, self.s.bits,
-                    (float(self._drift[0]), float(self._drift[1])), jitter, frames,
-                    self.s.edge_width, self.s.noise, self.s.blur)
+                    (float(self._drift.value[0] + self._stage.value[0]),
+                     float(self._drift.value[1] + self._stage.value[1])), jitter, frames,
+                    self.s.edge_width, self.s.noise, self.s.blur, astigmatism=astig)
         if self.optical:
             na = self.s.numerical_aperture
             view.semi_angle = math.asin(na)
@@ -222,7 +272,8 @@ class SimBackend(SemBackend):
         if self._aborted:
             raise BackendError('scan aborted')
         state = ColumnState(commanded, mag, px, dwell_time, self.s.focus_scale.step(commanded),
-                            self.s.beam_current, self.s.aperture)
+                            self.s.beam_current, self.s.aperture, float(stig[0]),
+                            float(stig[1]))
         return Acquisition(image, state, mid, period, truth, frame.timings)
 
     # -- optical distortion ----------------------------------------------------------------
@@ -252,17 +303,6 @@ class SimBackend(SemBackend):
         tcp = self.tcp_pose(t)
         return self.scene.default_tcp_pose if tcp is None else self.s.robot_base @ tcp
 
-    def _advance_drift(self, t: float) -> None:
-        if self._t_last is None or self.s.drift_rate <= 0:
-            self._t_last = t
-            return
-        dt = max(0.0, t - self._t_last)
-        self._t_last = t
-        a = math.exp(-dt / DRIFT_CORRELATION)
-        self._drift += self._drift_v * dt
-        self._drift_v = a * self._drift_v + math.sqrt(1 - a * a) * self.rng.normal(
-            0.0, self.s.drift_rate, 2)
-
     def reference_point(self, frames: dict[str, Pose]) -> np.ndarray:
         """The truth point in the SEM frame: the TCP, or a named object's origin."""
         if self.scene.reference == 'tcp':
@@ -280,6 +320,10 @@ class SimBackend(SemBackend):
             'object_u': float((p[0] + view.shift[0]) / view.pixel_size + cx),
             'object_v': float((p[1] + view.shift[1]) / view.pixel_size + cy),
             'lens_wd': float(view.focus_z),
-            'drift_x': float(view.shift[0]),
-            'drift_y': float(view.shift[1]),
+            'drift_x': float(self._drift.value[0]),      # the beam's (optical: 0)
+            'drift_y': float(self._drift.value[1]),
+            'stage_x': float(self._stage.value[0]),      # the stage's (optical: 0)
+            'stage_y': float(self._stage.value[1]),
+            'astigmatism_x': float(view.astigmatism[0]),
+            'astigmatism_y': float(view.astigmatism[1]),
         }
