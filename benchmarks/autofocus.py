@@ -107,24 +107,30 @@ def particles(mag: float, seed: int, **kw):
 
 def table1(quick: bool) -> None:
     print('\n### 1. Global autofocus (servo) with α (paper Table I, seconds)\n')
-    print('Start 0.5 mm above focus. The paper\'s α (100…400 focus steps) is matched to its '
-          'instrument, whose sharpness rises ~17× from far to focus (α (s₀/s)² ≈ 1 step at '
-          'focus); this simulator\'s rises 3–10×, so α = 10…40 plays the same part here.\n')
+    print('Start 0.5 mm above focus, the particle sample. Cells: frames, scan time (57 ms a '
+          'frame at 512², 180 ns), final error against best focus. The paper\'s times are '
+          'of iterations of about 0.3 s (its Fig. 6), so its frames are its seconds / 0.3. '
+          'Rise: normalized variance at focus over that at the start.\n')
     paper = {4000: (11.7, 7.7, 5.1, 4.1), 8000: (12.9, 6.5, 4.8, 3.7),
              10000: (10.6, 7.9, 4.3, 4.1)}
     alphas = (10, 20, 30, 40, 100, 200, 300, 400)
-    print('| mag | ' + ' | '.join(f'α={a}' for a in alphas) + ' | paper s (α=100…400) |')
-    print('|---|' + '---|' * (len(alphas) + 1))
+    print('| mag | rise | ' + ' | '.join(f'α={a}' for a in alphas)
+          + ' | paper s (α=100…400) | paper frames |')
+    print('|---|---|' + '---|' * (len(alphas) + 2))
     for mag in (4000, 8000, 10000):
         cells = []
+        rise = []
         for a in alphas:
             sem = particles(float(mag), seed=a)
             best = sem.acquire(SIZE, SIZE, DWELL).truth['best_focus_wd']
             run = run_law(sem, 'servo', best - 0.5e-3, alpha=float(a))
+            if run.samples:
+                rise.append(max(x.s for x in run.samples) / run.samples[0].s)
             cells.append(f'{run.frames} fr, {run.seconds:.2f} s, {run.error * 1e6:+.1f} µm'
                          if run.status == 'converged' else f'failed ({run.frames} fr)')
-        print(f'| ×{mag} | ' + ' | '.join(cells) + ' | '
-              + ', '.join(f'{t:g}' for t in paper[mag]) + ' |')
+        print(f'| ×{mag} | {np.median(rise):.1f}× | ' + ' | '.join(cells) + ' | '
+              + ', '.join(f'{t:g}' for t in paper[mag]) + ' | '
+              + ', '.join(f'{t / 0.3:.0f}' for t in paper[mag]) + ' |', flush=True)
         if quick:
             break
 

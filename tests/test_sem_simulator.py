@@ -349,6 +349,25 @@ def test_scene_errors_are_clear(tmp_path):
         load_scene(SCENES / 'sphere.yaml', {'inclination': '1'})
 
 
+def test_a_tiled_pattern_repeats_across_its_plane():
+    """The particle sample is a 40 µm tile over 600 µm: the field at ×4000 (72 µm) holds no
+    edge of the sample, and the pattern one tile further on is the same."""
+    scene = load_scene(SCENES / 'particles.yaml')
+    pattern = next(o for o in scene.objects if o.name == 'substrate').pattern
+    tile = pattern.height.shape[1] * pattern.resolution
+    assert abs(tile - 40e-6) < 1e-9 and pattern.wrap
+    step = 50e-9                                   # plane coordinates of a 64 × 64 grid
+    here = pattern.warp([-10e-6, step, 0.0], [-10e-6, 0.0, step], (64, 64))
+    there = pattern.warp([-10e-6 + tile, step, 0.0], [-10e-6 - tile, 0.0, step], (64, 64))
+    assert here[0].max() > 100e-9                  # particles in the window
+    assert np.allclose(here[0], there[0], atol=2e-9) and np.array_equal(here[1], there[1])
+    sem = backend(SCENES / 'particles.yaml', magnification=4000.0)
+    img = sem.acquire(512, 512, 180e-9).image.astype(float)
+    print(f'×4000: quarter means {[round(float(q.mean()), 1) for q in np.array_split(img, 4)]}')
+    assert max(q.mean() for q in np.array_split(img, 4)) < 1.5 * min(
+        q.mean() for q in np.array_split(img, 4))        # no holder in the field
+
+
 @pytest.mark.parametrize('scene', sorted(p.stem for p in SCENES.glob('*.yaml')))
 def test_every_scene_renders_with_texture(scene):
     sem = backend(SCENES / f'{scene}.yaml', magnification=8300.0)

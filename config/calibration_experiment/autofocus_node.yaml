@@ -12,5 +12,6 @@
     track_fit_all_frames: true    # the depth fit also takes the frames Adam skips (one in two
     track_fit_samples: 20         # at 2 Hz): 20 samples, the same 10 s window
     track_fit_pull: 0.2           # the probes straddle the fitted peak, not Adam's wandering
-                                  # ξ: the fit's scatter 0.07 µm against 1.01 µm without
-                                  # (16 runs of the still sphere, ROS-free; 0.5 oscillates)
+                                  # ξ: the fit's scatter 0.07 µm against 1.01 µm without on
+                                  # the layered defocus, 0.07 against 0.06 on the continuous
+                                  # one (16 runs of the still sphere, ROS-free; 0.5 oscillates)

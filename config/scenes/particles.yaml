@@ -10,11 +10,12 @@ objects:
     shape: plane
     attach: sem
     pose: {xyz: [0.0, 0.0, '${depth:9.6e-3}']}
-    extent: [40.0e-6, 40.0e-6]
+    extent: [600.0e-6, 600.0e-6]
     material: silicon
     texture: {period: 16.0e-6, amplitude: 0.25, seed: 21}
     pattern: {type: particles, count: 220, radius_min: 0.15e-6, radius_max: 0.6e-6,
-              height: 177.0e-9, material: gold, seed: 7, resolution: 10.0e-9}
+              height: 177.0e-9, material: gold, seed: 7, resolution: 10.0e-9,
+              tile: [40.0e-6, 40.0e-6]}
   - name: holder
     shape: plane
     attach: sem

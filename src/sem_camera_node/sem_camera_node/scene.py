@@ -12,7 +12,8 @@ Object shapes, each in its own local frame:
 - ``plane``: the plane z = 0, material on the +z side, seen from −z; optional ``extent``
   [x, y] and a ``pattern`` that raises or lowers parts of it and changes their material:
   ``grid`` (discs or squares), ``steps`` (rectangular regions at depths) and ``particles``
-  (random islands of given height).
+  (random islands of given height); a pattern with a ``tile`` [x, y] is drawn over that
+  size and repeated across the plane (particles straddling the tile's edges wrap round).
 Every ray is cast along the beam; the first surface hit gives per pixel the depth, the surface
 normal, the material and the texture coordinates that the renderer turns into an image.
 """
@@ -125,6 +126,7 @@ class Pattern:
     resolution: float      # m per map cell
 
     sloped: bool = False   # rounded features: normals from the height gradient
+    wrap: bool = False     # repeated beyond its extent (a tile) instead of edge-replicated
 
     def warp(self, pa, pb, shape):
         """Height, material and (if sloped) height gradient where the plane coordinates
@@ -133,10 +135,11 @@ class Pattern:
         m = np.array([[pa[1] / r, pa[2] / r, (pa[0] - self.origin[0]) / r - 0.5],
                       [pb[1] / r, pb[2] / r, (pb[0] - self.origin[1]) / r - 0.5]])
         size = (shape[1], shape[0])
+        border = cv2.BORDER_WRAP if self.wrap else cv2.BORDER_REPLICATE
 
         def warp(img, interp):
             return cv2.warpAffine(img, m, size, flags=interp | cv2.WARP_INVERSE_MAP,
-                                  borderMode=cv2.BORDER_REPLICATE)
+                                  borderMode=border)
 
         h = warp(self.height, cv2.INTER_LINEAR)
         mat = warp(self.material, cv2.INTER_NEAREST)
@@ -147,8 +150,12 @@ class Pattern:
 
     def __post_init__(self):
         if self.sloped:
-            smooth = cv2.GaussianBlur(self.height, (0, 0), 1.0)
+            pad = 4 if self.wrap else 0                  # a tile's gradient wraps round too
+            height = np.pad(self.height, pad, mode='wrap') if pad else self.height
+            smooth = cv2.GaussianBlur(height, (0, 0), 1.0)
             gy, gx = np.gradient(smooth / self.resolution)
+            if pad:
+                gy, gx = gy[pad:-pad, pad:-pad], gx[pad:-pad, pad:-pad]
             # Steep walls are not seen from above; cap slopes to keep normals sane.
             self._grad = (np.clip(gy, -3, 3).astype(np.float32),
                           np.clip(gx, -3, 3).astype(np.float32))
@@ -437,8 +444,10 @@ def _build_scene(doc: dict, path: Path) -> Scene:
 
 def _build_pattern(pd: dict, extent, overrides) -> tuple[Pattern, list[Material]]:
     kind = pd['type']
+    tile = _vec(pd['tile'], 2, 'tile') if 'tile' in pd else None
+    extent = tile if tile is not None else extent
     if extent is None:
-        raise ValueError(f'a {kind} pattern needs the plane extent')
+        raise ValueError(f'a {kind} pattern needs the plane extent or a tile')
     res = float(pd.get('resolution', 0.0)) or max(extent) / 2048
     nx, ny = round(extent[0] / res), round(extent[1] / res)
     if nx * ny > 4096 * 4096:
@@ -481,22 +490,26 @@ def _build_pattern(pd: dict, extent, overrides) -> tuple[Pattern, list[Material]
             r = rng.uniform(rmin, rmax)
             elong = rng.uniform(0.6, 1.0)
             ang = rng.uniform(0, np.pi)
-            # Only the cells around this particle.
-            i0, i1 = np.searchsorted(b, [cb - r, cb + r])
-            j0, j1 = np.searchsorted(a, [ca - r, ca + r])
-            if i0 >= i1 or j0 >= j1:
-                continue
-            da = A[i0:i1, j0:j1] - ca
-            db = B[i0:i1, j0:j1] - cb
-            ua = da * np.cos(ang) + db * np.sin(ang)
-            ub = -da * np.sin(ang) + db * np.cos(ang)
-            rho = np.sqrt(ua ** 2 + (ub / elong) ** 2) / r
-            cap = np.clip((1.0 - rho) / 0.25, 0.0, 1.0)   # flat top, rounded rim
-            sel = cap > 0
-            hw = height[i0:i1, j0:j1]
-            hw[sel] = np.maximum(hw[sel], h * np.sin(cap[sel] * np.pi / 2))
-            material[i0:i1, j0:j1][sel] = 1
+            # Only the cells around this particle (and, in a tile, its wrapped copies).
+            shifts = [(0.0, 0.0)] if tile is None else [
+                (sa * extent[0], sb * extent[1]) for sa in (-1, 0, 1) for sb in (-1, 0, 1)]
+            for oa, ob in shifts:
+                pa_, pb_ = ca + oa, cb + ob
+                i0, i1 = np.searchsorted(b, [pb_ - r, pb_ + r])
+                j0, j1 = np.searchsorted(a, [pa_ - r, pa_ + r])
+                if i0 >= i1 or j0 >= j1:
+                    continue
+                da = A[i0:i1, j0:j1] - pa_
+                db = B[i0:i1, j0:j1] - pb_
+                ua = da * np.cos(ang) + db * np.sin(ang)
+                ub = -da * np.sin(ang) + db * np.cos(ang)
+                rho = np.sqrt(ua ** 2 + (ub / elong) ** 2) / r
+                cap = np.clip((1.0 - rho) / 0.25, 0.0, 1.0)   # flat top, rounded rim
+                sel = cap > 0
+                hw = height[i0:i1, j0:j1]
+                hw[sel] = np.maximum(hw[sel], h * np.sin(cap[sel] * np.pi / 2))
+                material[i0:i1, j0:j1][sel] = 1
     else:
         raise ValueError(f'unknown pattern type {kind!r} (grid, steps, particles)')
     return (Pattern(height, material, (-extent[0] / 2, -extent[1] / 2), res,
-                    sloped=kind == 'particles'), extra)
+                    sloped=kind == 'particles', wrap=tile is not None), extra)
