@@ -35,6 +35,7 @@ __all__ = ['Frame', 'Renderer', 'View']
 BACKGROUND_YIELD = 0.02       # nothing hit: the chamber far below
 BACKGROUND_DEPTH = 0.05       # m: depth given to rays that hit nothing (far below)
 NO_LEVEL = np.int8(-2)        # blur level of pixels outside a depth band's coverage
+BAND_BLOCK = 8                # px: blocks whose band extremes locate each depth band
 GAUSSIAN_FULL = 3.0           # px: Gaussians up to this σ at full resolution (the blur
                               # levels 2 and 2.8 px too: a block level's kernel is not quite
                               # Gaussian, a kink in the Brenner curve of 2.7 % at σ = 2 px)
@@ -296,14 +297,6 @@ class Renderer:
 
     # -- 3: depth-dependent defocus ----------------------------------------------------
 
-    @staticmethod
-    def sigma_of(dz_focus, v: View):
-        """Beam-spot σ [px] at depth offset ``dz_focus`` from the focal plane."""
-        theta = v.semi_angle if v.semi_angle is not None else \
-            semi_angle(v.aperture, v.working_distance)
-        s2 = (v.probe_diameter / 4.0) ** 2 + (theta * dz_focus / 2.0) ** 2
-        return np.sqrt(s2) / v.pixel_size
-
     def _defocus(self, yld: np.ndarray, dz: np.ndarray, v: View, z_ref: float) -> np.ndarray:
         """Each surface spreads by the beam spot at its own depth; nearer surfaces occlude.
 
@@ -333,15 +326,15 @@ class Renderer:
         s4 += a4 + b4 * np.float32(astig * astig)   # (2σ)² in px² (round part, below)
         lo, frac = _levels(s4)
         band = self._bands(dz, z_ref, v.pixel_size / max(theta, 1e-12))
-        bmin, bmax = _block_extremes(band.astype(np.float32), 8)
+        bmin, bmax = _block_extremes(band.astype(np.float32), BAND_BLOCK)
         one = np.float32(1.0)
         out = None
-        for b in _present(band, bmin, bmax, 8):
+        for b in _present(band, bmin, bmax, BAND_BLOCK):
             m = (bmin <= b) & (bmax >= b)                # blocks that may hold the band
             rows = np.flatnonzero(m.any(axis=1))
             cols = np.flatnonzero(m.any(axis=0))
-            r0, r1 = rows[0] * 8, min(rows[-1] * 8 + 8, h)
-            c0, c1 = cols[0] * 8, min(cols[-1] * 8 + 8, w)
+            r0, r1 = rows[0] * BAND_BLOCK, min((rows[-1] + 1) * BAND_BLOCK, h)
+            c0, c1 = cols[0] * BAND_BLOCK, min((cols[-1] + 1) * BAND_BLOCK, w)
             mine = band[r0:r1, c0:c1] == b
             n_own = int(np.count_nonzero(mine))
             top = int((lo[r0:r1, c0:c1] * mine).max()) + 1
@@ -394,9 +387,9 @@ class Renderer:
                 # mean colour far from any of its pixels).
                 ownf = own.astype(np.float32)
                 hid = cover & ~own
-                mlo, mfr = _level_of(float((s4b * ownf).sum()) / n_own)
-                klo = klo * own + np.int8(mlo) * hid
-                fr = fr * ownf + np.float32(mfr) * hid
+                mlo, mfr = _levels(np.array([(s4b * ownf).sum() / n_own], np.float32))
+                klo = klo * own + mlo[0] * hid
+                fr = fr * ownf + mfr[0] * hid
                 colour = y * ownf
                 mean = np.float32(float(colour.sum()) / n_own)
                 eps = np.float32(1e-3)
@@ -412,7 +405,6 @@ class Renderer:
             # levels in use: from the lowest in the coverage (NO_LEVEL + 64 is above all)
             k0 = int((klo + np.int8(64) * ~cover).min())
             k1 = int(klo.max()) + 1
-            shape = own.shape
             blurred = alpha = None
             below = None
             tmp = np.empty_like(w_lo)
@@ -436,8 +428,8 @@ class Renderer:
                     # bilinear upsampling (which adds about (f/2)² px² of variance).
                     f = min(2 ** math.ceil(math.log2(s / 2.0)), 16)
                     sc = math.sqrt(max(s * s - (f / 2.0) ** 2, 0.25 * f * f)) / f
-                    bc = _upsample(self._gaussian(_block_mean(col, f), sc), f, shape)
-                    ba = _upsample(self._gaussian(_block_mean(wk, f), sc), f, shape)
+                    bc, ba = (_on_blocks(im, f, lambda b, sc=sc: self._gaussian(b, sc))
+                              for im in (col, wk))
                 if blurred is None:
                     blurred, alpha = bc, ba
                 else:
@@ -445,11 +437,8 @@ class Renderer:
                     alpha += ba
             assert blurred is not None and alpha is not None
             if line is not None:
-                blurred, alpha = (
-                    cv2.filter2D(im, -1, line, borderType=cv2.BORDER_REFLECT) if fl == 1 else
-                    _upsample(cv2.filter2D(_block_mean(im, fl), -1, line,
-                                           borderType=cv2.BORDER_REFLECT), fl, im.shape)
-                    for im in (blurred, alpha))
+                blurred, alpha = (_on_blocks(im, fl, lambda b, k=line: cv2.filter2D(
+                    b, -1, k, borderType=cv2.BORDER_REFLECT)) for im in (blurred, alpha))
             if first:
                 out[rs, cs] = blurred / np.maximum(alpha, np.float32(1e-6))
             else:
@@ -511,6 +500,14 @@ def _block_mean(img: np.ndarray, f: int) -> np.ndarray:
     return cv2.resize(img, (wb, hb), interpolation=cv2.INTER_AREA)
 
 
+def _on_blocks(img: np.ndarray, f: int, op) -> np.ndarray:
+    """``op`` applied to the means of f × f blocks, upsampled back bilinearly (f = 1: to
+    the image itself); the round trip adds about (f/2)² px² of variance."""
+    if f == 1:
+        return op(img)
+    return _upsample(op(_block_mean(img, f)), f, img.shape)
+
+
 def _upsample(img: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
     """Bilinear upsampling of block values back to pixels (block centres aligned)."""
     h, w = img.shape
@@ -558,14 +555,6 @@ def _line_kernel(var: float, ex: float, ey: float) -> tuple[np.ndarray, float]:
 def _level_sigma(k: int) -> float:
     """σ [px] of blur level k: 0, then σ_k² = 0.25·2^(k−1) px²."""
     return 0.0 if k <= 0 else 0.5 * 2 ** ((k - 1) / 2)
-
-
-def _level_of(s4: float) -> tuple[int, float]:
-    """The level below (2σ)² = ``s4`` px² and the share of the level above."""
-    if s4 < 1.0:
-        return 0, max(s4, 0.0)
-    k = int(math.log2(s4)) + 1
-    return k, min(max(s4 / 2.0 ** (k - 1) - 1.0, 0.0), 1.0)
 
 
 def _block_extremes(a: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
