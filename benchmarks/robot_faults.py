@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import statistics
 import sys
 import tempfile
@@ -85,11 +86,13 @@ def stop_latency(graph: Graph) -> float:
     return time.monotonic() - t0
 
 
-def gaps(joints, n0: int) -> float:
+def gaps(joints, n0: int, stamps: str = 'received_ns') -> float:
     """The largest gap between /joint_states receptions by the middleware (their header
     stamps never show a stall: the driver catches up on every missed period, each with its
-    own stamp; the probe's callback times would add the measuring process' own pauses)."""
-    t = np.asarray(joints.received_ns[n0:]) * 1e-9
+    own stamp; the probe's callback times would add the measuring process' own pauses).
+    ``stamps='source_ns'``: between the driver's writes (its control loop's publish calls;
+    with Fast DDS's asynchronous publication the sending comes after, in Fast DDS' thread)."""
+    t = np.asarray(getattr(joints, stamps)[n0:]) * 1e-9
     return float(max(np.diff(t))) if len(t) > 1 else float('nan')
 
 
@@ -136,9 +139,10 @@ def join(seconds: float) -> None:
 
 
 def joiners(graph: Graph, joints, rounds: int) -> None:
-    print('| round | largest /joint_states gap, 3 s alone | while a new participant is there |')
-    print('|---|---|---|')
-    paused = 0
+    print('| round | largest /joint_states gap, 3 s alone | while a new participant is there '
+          '| the same between the driver\'s writes |')
+    print('|---|---|---|---|')
+    paused = written = 0
     for k in range(rounds):
         n0 = len(joints)
         time.sleep(3.0)
@@ -148,9 +152,14 @@ def joiners(graph: Graph, joints, rounds: int) -> None:
         proc.wait(30)
         time.sleep(0.5)
         joined = gaps(joints, n1)
+        writes = gaps(joints, n1, 'source_ns')
         paused += joined > 0.1
-        print(f'| {k + 1} | {alone * 1e3:.1f} ms | {joined * 1e3:.1f} ms |')
-    print(f'\n{paused} of {rounds} arrivals paused /joint_states for more than 0.1 s')
+        written += writes > 0.1
+        print(f'| {k + 1} | {alone * 1e3:.1f} ms | {joined * 1e3:.1f} ms | {writes * 1e3:.1f} ms |')
+    print(f'\n{paused} of {rounds} arrivals paused /joint_states for more than 0.1 s '
+          f'(receptions), {written} of {rounds} the driver\'s writes '
+          f'(RMW_FASTRTPS_PUBLICATION_MODE of the driver: '
+          f'{os.environ.get("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS (its default)")})')
 
 
 def main() -> None:

@@ -108,6 +108,22 @@ def test_run_limits_count_every_frame_and_expire_without_frames():
     assert lim.expired(105.6) == 'timeout after 5 s (frames: 1; none for the last 5.1 s)'
 
 
+def test_the_time_out_starts_with_the_clock():
+    """A job called before the first /clock (ROS time 0) is timed from the clock's first
+    reading, not from 0 (CI: 'timeout after 120 s (frames: 0; none for the last 1798067742.3
+    s)' the moment the simulated clock started at its epoch); a clock that starts again
+    restarts the time-out."""
+    epoch = 1.798e9
+    lim = RunLimits(t_start=0.0, timeout=5.0, max_frames=100)
+    assert lim.expired(0.0) is None
+    assert lim.expired(epoch) is None
+    assert lim.frame(epoch + 4.0) is None
+    assert lim.expired(epoch + 5.1).startswith('timeout after 5 s (frames: 1')
+    lim = RunLimits(t_start=epoch, timeout=5.0, max_frames=100)
+    assert lim.frame(10.0) is None and lim.expired(14.0) is None
+    assert lim.expired(15.5).startswith('timeout after 5 s')
+
+
 def LAW_BIG_JUMP(ctx):
     from autofocus_node.laws import Decision, FocusLaw
 

@@ -49,7 +49,8 @@ class CommandGate:
     old (ROS time): ``REFUSED`` with ``reason``. Both, because "scanned after the command"
     is judged on clocks that disagree a little: on simulated time at a real-time factor of
     10 with 12 ms frames, /clock's steps and a frame in flight made three such frames of a
-    command the camera did apply a moment later.
+    command the camera did apply a moment later. A command sent at ROS time 0 (before the
+    first ``/clock``) counts as sent at the first time read after it.
     """
 
     def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5):
@@ -82,6 +83,8 @@ class CommandGate:
         cmd = self.command
         if cmd is None:
             return Admit.SAMPLE
+        if self.t_sent <= 0.0 < (start if now is None else now):
+            self.t_sent = start if now is None else now   # sent before the clock started
         exact = abs(wd - cmd.wd) <= 1e-12 or (
             cmd.step is not None and step is not None and abs(step - cmd.step) < 1e-6)
         if exact and (cmd.step is None or abs(wd - cmd.wd) <= self.tolerance):
@@ -111,14 +114,25 @@ class CommandGate:
 
 class RunLimits:
     """The time-out (ROS time from the call) and the frame budget of one job, checked on
-    every frame that arrives (``frame``) and between frames (``expired``)."""
+    every frame that arrives (``frame``) and between frames (``expired``).
+
+    ROS time 0 is a clock that has not started (``use_sim_time`` before the first
+    ``/clock``): the time-out then starts at the first reading of the started clock, not at
+    0, else the first ``/clock`` (at the simulation's epoch) would end the job at once. A
+    clock that starts again (time going backwards, a new simulation or a bag replayed from
+    its start) restarts it the same way."""
 
     def __init__(self, t_start: float, timeout: float, max_frames: int):
         self.t_start, self.timeout, self.max_frames = t_start, timeout, max_frames
         self.frames = 0                  # every frame that arrived, used or not
         self.last_frame = t_start
 
+    def _rebase(self, t: float) -> None:
+        if t > 0.0 and (self.t_start <= 0.0 or t < self.t_start):
+            self.t_start = self.last_frame = t
+
     def frame(self, t: float) -> str | None:
+        self._rebase(t)
         self.frames += 1
         self.last_frame = t
         if self.frames > self.max_frames:
@@ -126,6 +140,7 @@ class RunLimits:
         return self.expired(t)
 
     def expired(self, t: float) -> str | None:
+        self._rebase(t)
         if t - self.t_start > self.timeout:
             silent = t - self.last_frame
             return (f'timeout after {self.timeout:g} s (frames: {self.frames}'

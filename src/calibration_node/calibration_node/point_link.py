@@ -33,8 +33,6 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import qr
-from scipy.optimize import least_squares
 
 from sem_core.kinematics import JointParams, KinematicModel
 
@@ -296,6 +294,8 @@ class PointLinkSolver:
         As = np.where(usable, A / np.where(live, norms, 1.0), 0.0)
         if self.free_gains:
             self._check_known_length(As, usable)
+        # imported here: scipy costs the node's start about a second
+        from scipy.linalg import qr
         _, R, piv = qr(As, mode='economic', pivoting=True)
         diag = np.abs(np.diag(R))
         rank = int(np.sum(diag > self.rank_tol * diag[0]))
@@ -369,6 +369,7 @@ class PointLinkSolver:
             out[:, len(free):] = np.tile(-W, (len(q), 1)) * 1e-3
             return out * 1e6
 
+        from scipy.optimize import least_squares
         z0 = np.r_[xi_start[free] / scale, p0 * 1e3]
         res = least_squares(fun, z0, jac=jac if self.exact_jacobian else '2-point',
                             method='lm', xtol=1e-12, ftol=1e-12,

@@ -18,6 +18,7 @@ checked when it came is dropped.
 from __future__ import annotations
 
 import math
+import os
 import re
 import sys
 import threading
@@ -377,6 +378,12 @@ class RobotDriverNode(Node):
 
 
 def main() -> int:
+    # Fast DDS writes in its own thread, not in publish(): synchronously, a write to a reader
+    # that was SIGKILLed (its shared-memory port checked) held the control loop 2.0 s in 2 of
+    # 26 runs of tests/test_visual_servo_node.py, and rclpy keeps the interpreter lock
+    # through publish(), so nothing else in the process ran meanwhile (docs/GUARANTEES.md).
+    # Read when the context is created, so set before run_node; the caller's value wins.
+    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
     return run_node(RobotDriverNode)
 
 

@@ -24,8 +24,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from sem_core.yamlfile import write_yaml
 
@@ -184,6 +182,8 @@ def fit_affine_camera(displacements: list[np.ndarray], detections: list[np.ndarr
 
 def _transform(x: np.ndarray) -> np.ndarray:
     """4×4 from [rx, ry, rz (rotation vector), tx, ty, tz]."""
+    # imported here: scipy costs the node's start about a second
+    from scipy.spatial.transform import Rotation
     M = np.eye(4)
     M[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
     M[:3, 3] = x[3:]
@@ -224,6 +224,8 @@ class StereoCalibration:
 
         if starts < 1:
             raise ValueError(f'starts must be at least 1, got {starts}')
+        from scipy.optimize import least_squares
+        from scipy.spatial.transform import Rotation
         rng = np.random.default_rng(seed)
         best = None
         for _ in range(starts):
