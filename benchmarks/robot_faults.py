@@ -220,11 +220,12 @@ def main() -> None:
         n0 = len(joints)
         time.sleep(3.0)
         quiet_gap = gaps(joints, n0)
-        print('| flood | sent | largest /joint_states gap (reception) | /robot/stop answered '
-              '(median / max) |')
-        print('|---|---|---|---|')
+        quiet_written = gaps(joints, n0, 'source_ns')
+        print('| flood | sent | largest /joint_states gap (reception) | the same between the '
+              'driver\'s writes | /robot/stop answered (median / max) |')
+        print('|---|---|---|---|---|')
         quiet_lat = results['quiet'][1]
-        print(f'| none, 3 s | 0 | {quiet_gap * 1e3:.1f} ms | '
+        print(f'| none, 3 s | 0 | {quiet_gap * 1e3:.1f} ms | {quiet_written * 1e3:.1f} ms | '
               f'{statistics.median(quiet_lat) * 1e3:.1f} / {max(quiet_lat) * 1e3:.1f} ms |')
         for kind, seconds in (('velocity', 3.0), ('trajectory', 3.0)):
             n0 = len(joints)
@@ -241,6 +242,7 @@ def main() -> None:
                     else 'trajectories of 10 000 points, 5/s for 3 s')
             print(f'| {what} | {sent} | {gaps(joints, n0) * 1e3:.1f} ms '
                   f'({gaps(joints, n0) / quiet_gap:.1f}× quiet) | '
+                  f'{gaps(joints, n0, "source_ns") * 1e3:.1f} ms | '
                   f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms |')
 
 

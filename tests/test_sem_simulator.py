@@ -18,7 +18,7 @@ from sem_camera_node.backends.base import BackendError
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_camera_node.scene import SceneError, load_scene
 from sem_core.optics import FocusStepScale, depth_of_field
-from sem_core.transforms import Pose, rpy_matrix
+from sem_core.transforms import Pose, matrix_from_quat, rpy_matrix
 from sem_experiments.calibration import sphere_roi
 from sem_experiments.focus_sim import focus_curve
 
@@ -180,6 +180,40 @@ def axis_sigma(defocused: np.ndarray, focused_power: np.ndarray, axis: int) -> f
 def astigmatic_column(a0: float, a1: float) -> SimBackend:
     return backend(TEST_SCENES / 'texture.yaml', magnification=8300.0, noise=False,
                    hysteresis=0.0, bits=16, astigmatism=(a0, a1))
+
+
+def test_defocus_keeps_the_signal_of_a_thin_object_across_depth_bands():
+    """Out of focus, the frame's signal stays and its sharpness falls, wherever a thin tilted
+    object lies against the renderer's depth bands. The depth experiment's third run: the true
+    robot holds the cantilever 110 µm above the micro-part, turned 2.5° about its length (its
+    face spans 0.9 µm of depth), and a band boundary crossed that face: the farther part was
+    hole-filled under the nearer and counted twice, so 0.8 mm out of focus the frame's mean
+    rose by 19 % and its normalized variance from 5.4 to 8.1 (its global autofocus then
+    climbed away from focus). The same pose also 0.5 and 1 µm off, and the robot base of
+    config/sem_camera_node.yaml; the TCP as robot_driver_node published it."""
+    import yaml
+    cfg = yaml.safe_load((ROOT / 'config' / 'sem_camera_node.yaml').read_text())
+    b = cfg['/**']['ros__parameters']['robot_base_pose']
+    R = matrix_from_quat([0.0032153467, 0.0016129281, -0.9997540257, 0.0218848828])
+    p = np.array([0.6759450e-3, 6.3199595e-3, 8.3809680e-3])
+    rises = []
+    for d in (0.0, 0.5e-6, 1.0e-6):
+        tcp = Pose(R, p + np.array([d, -d, d]))
+        sem = SimBackend(SimSettings(scene_file=SCENES / 'cantilever.yaml', magnification=8300.0,
+                                     noise=False, drift_rate=0.0, stage_drift=0.0,
+                                     scan_jitter=0.0, hysteresis=0.0,
+                                     robot_base=Pose.from_xyz_rpy(b[:3], b[3:])),
+                         VirtualClock(), tcp_pose=lambda t, tcp=tcp: tcp)
+        frames = []
+        for wd in (9.5937e-3, 10.3733e-3):
+            sem.set_working_distance(wd)
+            frames.append(sem.acquire(512, 512, 180e-9).image)
+        near, far = frames
+        rises.append(far.astype(float).mean() / near.astype(float).mean() - 1.0)
+        assert normalized_variance(far) < normalized_variance(near), d
+    print('mean signal 0.8 mm out of focus against near focus: '
+          + ', '.join(f'{r:+.2%}' for r in rises))
+    assert max(abs(r) for r in rises) < 0.02
 
 
 def test_astigmatism_blurs_the_two_axes_apart_and_stigmators_cancel_it():

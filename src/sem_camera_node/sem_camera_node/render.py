@@ -129,7 +129,7 @@ class Renderer:
         g = self._gbuffer(view)
         t1 = time.perf_counter()
         assert g.yld is not None                    # _gbuffer fills it
-        signal = self._defocus(g.yld, g.dz, view, g.z_ref) if view.blur else g.yld
+        signal = self._defocus(g.yld, g.dz, view, g.z_ref, g.owner) if view.blur else g.yld
         signal = self._scan_shift(signal, view, g.margin, cv2.INTER_LINEAR)
         t2 = time.perf_counter()
         image = self._detect(signal, view)
@@ -297,7 +297,8 @@ class Renderer:
 
     # -- 3: depth-dependent defocus ----------------------------------------------------
 
-    def _defocus(self, yld: np.ndarray, dz: np.ndarray, v: View, z_ref: float) -> np.ndarray:
+    def _defocus(self, yld: np.ndarray, dz: np.ndarray, v: View, z_ref: float,
+                 owner: np.ndarray | None = None) -> np.ndarray:
         """Each surface spreads by the beam spot at its own depth; nearer surfaces occlude.
 
         Occlusion: the pixels are grouped in depth bands (absolute depth, fixed for the
@@ -306,7 +307,9 @@ class Renderer:
         hole-filled where nearer bands hide it, spread with its coverage (the band and
         everything nearer), and laid over what lies behind it with that spread coverage as
         alpha: an in-focus edge stays sharp over a blurred background, and a defocused edge
-        spreads over what lies behind it, as the converging beam does.
+        spreads over what lies behind it, as the converging beam does. An object thinner than
+        a band (``owner``: its pixels) lies wholly in the nearest band it reaches
+        (``_thin_objects``): a surface does not hide itself.
 
         Blur, inside a band: each pixel spreads its colour and coverage (premultiplied) by
         its own spot, as the sum of the two blur levels around its σ (σ_0 = 0, σ_k² =
@@ -325,7 +328,10 @@ class Renderer:
         s4 *= b4
         s4 += a4 + b4 * np.float32(astig * astig)   # (2σ)² in px² (round part, below)
         lo, frac = _levels(s4)
-        band = self._bands(dz, z_ref, v.pixel_size / max(theta, 1e-12))
+        depth = v.pixel_size / max(theta, 1e-12)
+        band = self._bands(dz, z_ref, depth)
+        if owner is not None:
+            band = self._thin_objects(band, dz, owner, depth)
         bmin, bmax = _block_extremes(band.astype(np.float32), BAND_BLOCK)
         one = np.float32(1.0)
         out = None
@@ -445,6 +451,39 @@ class Renderer:
                 np.minimum(alpha, one, out=alpha)
                 out[rs, cs] = blurred + (one - alpha) * out[rs, cs]
         assert out is not None                      # there is always a farthest band
+        return out
+
+    @staticmethod
+    def _thin_objects(band: np.ndarray, dz: np.ndarray, owner: np.ndarray,
+                      depth: float) -> np.ndarray:
+        """``band`` with every object that is less than a band deep (its pixels' depths, by
+        ``owner``) but lies across a band boundary moved wholly into its nearest band.
+
+        Split, the farther part's layer is hole-filled under the nearer part (as behind an
+        occluder) and spread with it, so out of focus the object's light is counted twice: a
+        cantilever 110 µm above the micro-part, 2.5° about its length, 0.8 mm out of focus,
+        raised the frame's mean signal by 19 % and its normalized variance from 5.8 (near
+        focus) to 9.0, and the depth experiment's global autofocus climbed away from focus.
+        Objects deeper than a band (an inclined plane) keep the per-pixel bands."""
+        if int(band.min()) == int(band.max()):
+            return band
+        nb = int(band.max()) + 1                      # bands are numbered from 0
+        # a histogram of (object, band): which bands each object's pixels fall in
+        hist = np.bincount((owner.astype(np.int32) * nb + band).ravel(),
+                           minlength=256 * nb).reshape(256, nb)
+        step = 2.0 ** round(math.log2(depth))         # a band's depth (as _bands has it)
+        out = band
+        for k in range(1, 256):                       # 0: no object
+            present = np.flatnonzero(hist[k])
+            if present.size < 2:
+                continue
+            mask = owner == k
+            z0 = float(np.min(dz, where=mask, initial=np.inf))
+            z1 = float(np.max(dz, where=mask, initial=-np.inf))
+            if z1 - z0 < step:
+                if out is band:
+                    out = band.copy()
+                out[mask] = int(present[0])
         return out
 
     @staticmethod
