@@ -378,7 +378,7 @@ class RobotDriverNode(Node):
 
 
 def main() -> int:
-    # Fast DDS writes in its own thread, not in publish(): synchronously, a write to a reader
+    # Fast DDS sends from its own thread, not in publish(): synchronously, a write to a reader
     # that was SIGKILLed (its shared-memory port checked) held the control loop 2.0 s in 2 of
     # 26 runs of tests/test_visual_servo_node.py, and rclpy keeps the interpreter lock
     # through publish(), so nothing else in the process ran meanwhile (docs/GUARANTEES.md).
