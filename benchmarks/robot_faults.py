@@ -240,9 +240,9 @@ def main() -> None:
             sent = proc.log_text().strip().splitlines()[-1]
             what = ('1 kHz valid velocity commands, 3 s' if kind == 'velocity'
                     else 'trajectories of 10 000 points, 5/s for 3 s')
-            print(f'| {what} | {sent} | {gaps(joints, n0) * 1e3:.1f} ms '
-                  f'({gaps(joints, n0) / quiet_gap:.1f}× quiet) | '
-                  f'{gaps(joints, n0, "source_ns") * 1e3:.1f} ms | '
+            received, written = gaps(joints, n0), gaps(joints, n0, 'source_ns')
+            print(f'| {what} | {sent} | {received * 1e3:.1f} ms '
+                  f'({received / quiet_gap:.1f}× quiet) | {written * 1e3:.1f} ms | '
                   f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms |')
 
 
