@@ -28,11 +28,11 @@ TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
 
 
 
-def backend(scene: Path, **kw) -> SimBackend:
+def backend(scene: Path, tcp_pose=None, **kw) -> SimBackend:
     kw.setdefault('drift_rate', 0.0)
     kw.setdefault('stage_drift', 0.0)
     kw.setdefault('scan_jitter', 0.0)
-    return SimBackend(SimSettings(scene_file=scene, **kw), VirtualClock())
+    return SimBackend(SimSettings(scene_file=scene, **kw), VirtualClock(), tcp_pose=tcp_pose)
 
 
 def normalized_variance(img: np.ndarray) -> float:
@@ -199,11 +199,8 @@ def test_defocus_keeps_the_signal_of_a_thin_object_across_depth_bands():
     rises = []
     for d in (0.0, 0.5e-6, 1.0e-6):
         tcp = Pose(R, p + np.array([d, -d, d]))
-        sem = SimBackend(SimSettings(scene_file=SCENES / 'cantilever.yaml', magnification=8300.0,
-                                     noise=False, drift_rate=0.0, stage_drift=0.0,
-                                     scan_jitter=0.0, hysteresis=0.0,
-                                     robot_base=Pose.from_xyz_rpy(b[:3], b[3:])),
-                         VirtualClock(), tcp_pose=lambda t, tcp=tcp: tcp)
+        sem = backend(SCENES / 'cantilever.yaml', lambda t, tcp=tcp: tcp, magnification=8300.0,
+                      noise=False, hysteresis=0.0, robot_base=Pose.from_xyz_rpy(b[:3], b[3:]))
         frames = []
         for wd in (9.5937e-3, 10.3733e-3):
             sem.set_working_distance(wd)
