@@ -111,7 +111,6 @@ class Renderer:
         self.rng = np.random.default_rng(seed)
         self._static: _GBuffer | None = None
         self._held: tuple | None = None       # (static buffer, held poses, their buffer)
-        self._band_map: tuple | None = None   # (depths, owners, (z_ref, step), band maps)
         # One material table for the scene; id 0 is the chamber background.
         rows = [[BACKGROUND_YIELD, 1.0, 0.0, 0.0]]
         self._offsets = []
@@ -329,7 +328,11 @@ class Renderer:
         s4 *= b4
         s4 += a4 + b4 * np.float32(astig * astig)   # (2σ)² in px² (round part, below)
         lo, frac = _levels(s4)
-        band, bmin, bmax = self._depth_bands(dz, z_ref, v.pixel_size / max(theta, 1e-12), owner)
+        depth = v.pixel_size / max(theta, 1e-12)
+        band = self._bands(dz, z_ref, depth)
+        if owner is not None:
+            band = self._thin_objects(band, dz, owner, depth)
+        bmin, bmax = _block_extremes(band.astype(np.float32), BAND_BLOCK)
         one = np.float32(1.0)
         out = None
         for b in _present(band, bmin, bmax, BAND_BLOCK):
@@ -450,26 +453,9 @@ class Renderer:
         assert out is not None                      # there is always a farthest band
         return out
 
-    def _depth_bands(self, dz: np.ndarray, z_ref: float, depth: float,
-                     owner: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every pixel's band (``_bands``, ``_thin_objects``) and the bands' extremes over
-        ``BAND_BLOCK`` blocks. They depend on the geometry alone (the depths and owners of a
-        cast, the band depth rounded to a power of two), not on the focus: kept while the
-        cast and the step stay (about 3 ms a frame at 512² otherwise)."""
-        step = 2.0 ** round(math.log2(depth))
-        kept = self._band_map
-        if kept is not None and kept[0] is dz and kept[1] is owner and kept[2] == (z_ref, step):
-            return kept[3]
-        band = self._bands(dz, z_ref, step)
-        if owner is not None:
-            band = self._thin_objects(band, dz, owner, step)
-        maps = (band, *_block_extremes(band.astype(np.float32), BAND_BLOCK))
-        self._band_map = (dz, owner, (z_ref, step), maps)
-        return maps
-
     @staticmethod
     def _thin_objects(band: np.ndarray, dz: np.ndarray, owner: np.ndarray,
-                      step: float) -> np.ndarray:
+                      depth: float) -> np.ndarray:
         """``band`` with every object that is less than a band deep (its pixels' depths, by
         ``owner``) but lies across a band boundary moved wholly into its nearest band.
 
@@ -478,18 +464,19 @@ class Renderer:
         cantilever 110 µm above the micro-part, 2.5° about its length, 0.8 mm out of focus,
         raised the frame's mean signal by 19 % and its normalized variance from 5.8 (near
         focus) to 9.0, and the depth experiment's global autofocus climbed away from focus.
-        Objects deeper than a band (an inclined plane) keep the per-pixel bands. ``step``: a
-        band's depth [m]."""
-        nb = int(band.max()) + 1                      # bands are numbered from 0
-        if nb == 1:
+        Objects deeper than a band (an inclined plane) keep the per-pixel bands."""
+        if int(band.min()) == int(band.max()):
             return band
-        n_obj = int(owner.max()) + 1
+        nb = int(band.max()) + 1                      # bands are numbered from 0
         # a histogram of (object, band): which bands each object's pixels fall in
         hist = np.bincount((owner.astype(np.int32) * nb + band).ravel(),
-                           minlength=n_obj * nb).reshape(n_obj, nb)
+                           minlength=256 * nb).reshape(256, nb)
+        step = 2.0 ** round(math.log2(depth))         # a band's depth (as _bands has it)
         out = band
-        for k in np.flatnonzero(np.count_nonzero(hist[1:], axis=1) >= 2) + 1:  # 0: no object
+        for k in range(1, 256):                       # 0: no object
             present = np.flatnonzero(hist[k])
+            if present.size < 2:
+                continue
             mask = owner == k
             z0 = float(np.min(dz, where=mask, initial=np.inf))
             z1 = float(np.max(dz, where=mask, initial=-np.inf))
@@ -500,9 +487,10 @@ class Renderer:
         return out
 
     @staticmethod
-    def _bands(dz: np.ndarray, z_ref: float, step: float) -> np.ndarray:
-        """Depth band of every pixel (int32, 0 nearest): bands ``step`` deep (a power of two
-        metres), on a grid of absolute depth (so fixed for the geometry)."""
+    def _bands(dz: np.ndarray, z_ref: float, depth: float) -> np.ndarray:
+        """Depth band of every pixel (int32, 0 nearest): bands ``depth`` deep rounded to a
+        power of two metres, on a grid of absolute depth (so fixed for the geometry)."""
+        step = 2.0 ** round(math.log2(depth))
         base = math.floor((z_ref + float(dz.min())) / step)
         rel = np.float32(z_ref - base * step)          # < a few steps: float32 is exact enough
         return np.floor((dz + rel) * np.float32(1.0 / step)).astype(np.int32)
