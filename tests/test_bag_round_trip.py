@@ -188,9 +188,12 @@ def test_recorder_killed_keeps_what_it_wrote(graph, tmp_path, venv_python):
     rec_early = graph.start_script('record.sh', str(early), *bc.TOPICS, name='rec_early')
     rec_late = graph.start_script('record.sh', str(late), *bc.TOPICS, name='rec_late')
     values = graph.probe.subscribe(bc.VALUE, Float64)
+    # the stream starts when both recorders (and the probe, on the values) are matched: it
+    # started at message 85 of /test/image once when the first subscriber was enough
+    need = ','.join(f'{t}={3 if t == bc.VALUE else 2}' for t in bc.TOPICS)
     publisher = graph.processes.start(
         'publisher', [venv_python, str(ROOT / 'tests/helpers/bag_publisher.py'),
-                      str(COUNT), str(manifest)])
+                      str(COUNT), str(manifest), need])
     values.wait(lambda m: index_of(bc.VALUE, m) >= COUNT // 2, timeout=90, what='value')
     rec_early.signal(signal.SIGKILL)
     seen_at_kill = index_of(bc.VALUE, values.last) + 1

@@ -333,3 +333,43 @@ def test_ramp_joints_sends_a_lost_command_again(robot, capsys):
         enable.join()
     assert np.abs(np.array(joints.last.position[:2]) - q[:2]).max() < 0.3e-6
     assert 'sending it again (1)' in capsys.readouterr().out
+
+
+def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
+    """The driver stopped (SIGSTOP) for 1.5 wall s under a clock at 10× real time: 15 s of ROS
+    time passed, during which the simulated axes went on moving. When it runs again it
+    integrates those 15 s step by step, publishing their joint_states with their own stamps:
+    the true positions stay on the trajectory. (Before: a gap over 10 s counted as a jump of
+    the clock and was skipped, the trajectory jumped 15 s ahead and the axes chased it at their
+    velocity limits; in a calibration test on two busy cores the true TCP left its point by
+    1.27 mm.)"""
+    import signal
+
+    true = graph.probe.subscribe('/sim/joint_states', JointState)
+    graph.probe.publisher(TRAJ, JointTrajectory)
+    graph.start_node('sem_clock', '-p', 'real_time_factor:=10.0', '-p', "pace_topics:=['']")
+    proc = graph.start_node('robot_driver_node', '-p', 'use_sim_time:=true',
+                            '-p', 'publish_rate:=20.0')
+    true.wait(lambda m: t_of(m) > 1e9, timeout=30, what='/sim/joint_states in simulated time')
+    graph.probe.wait_for_subscriber(TRAJ)
+    ramp = [(10.0 * k, [0.1e-3 * k, 0, 0, 0, 0, 0.02 * k]) for k in range(1, 5)]
+    graph.probe.publish(TRAJ, make_trajectory(0.0, ramp))       # stamp zero: starts on arrival
+    moving = true.wait(lambda m: m.position[0] > 5e-6, timeout=30, what='the ramp under way')
+    t_start = t_of(moving) - moving.position[0] / 1e-5          # the ramp runs at 10 µm/s
+    true.wait(lambda m: t_of(m) > t_start + 8.0, timeout=30)
+    proc.signal(signal.SIGSTOP)
+    try:
+        time.sleep(1.5)
+    finally:
+        proc.signal(signal.SIGCONT)
+    true.wait(lambda m: t_of(m) > t_start + 41.0, timeout=60, what='the end of the ramp')
+    msgs = [m for m in true.messages if t_start + 1.0 < t_of(m) < t_start + 39.0]
+    ts = np.array([t_of(m) for m in msgs])
+    j1 = np.array([m.position[0] for m in msgs])
+    err = np.abs(j1 - 1e-5 * (ts - t_start))
+    gap = float(np.max(np.diff(ts)))
+    print(f'largest gap between stamps {gap:.3f} s of ROS time; j1 off the ramp by at most '
+          f'{err.max() * 1e6:.2f} µm over {len(ts)} states')
+    assert gap < 0.2, gap                    # 20 Hz: every state of the stall published
+    assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
+    assert proc.running()

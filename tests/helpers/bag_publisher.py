@@ -1,9 +1,10 @@
 """Publisher process of the bag round-trip test.
 
-``bag_publisher.py COUNT MANIFEST``: waits until every topic of bag_content has a matched
-subscription, sends COUNT messages on each (interleaved, spacing from bag_content.gap_s),
-writes MANIFEST (JSON: what was sent, in order) and stays up until SIGINT/SIGTERM so that
-reliable delivery completes.
+``bag_publisher.py COUNT MANIFEST [SUBSCRIBERS]``: waits until every topic of bag_content has
+SUBSCRIBERS matched subscriptions (1 by default, or ``topic=n,…``: n on that topic), sends
+COUNT messages on each (interleaved, spacing from bag_content.gap_s), writes MANIFEST (JSON:
+what was sent, in order) and stays up until SIGINT/SIGTERM so that reliable delivery
+completes.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ def build(topic: str, i: int):
 
 def main() -> int:
     count, manifest = int(sys.argv[1]), Path(sys.argv[2])
+    need = dict.fromkeys(bc.TOPICS, 1)
+    if len(sys.argv) > 3:
+        need.update((t, int(n)) for t, n in (kv.split('=') for kv in sys.argv[3].split(',')))
     stop = install_stop_handlers()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node('bag_test_publisher')
@@ -50,9 +54,11 @@ def main() -> int:
     types = {bc.IMAGE: Image, bc.JOINTS: JointState, bc.VALUE: Float64}
     pubs = {t: node.create_publisher(types[t], t, qos) for t in bc.TOPICS}
     t_end = time.monotonic() + 30
-    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+    while any(p.get_subscription_count() < need[t] for t, p in pubs.items()):
         if time.monotonic() > t_end or stop.is_set():
-            print('no subscriber matched', flush=True)
+            print('not every subscriber matched: ' + ', '.join(
+                f'{t} {p.get_subscription_count()} of {need[t]}' for t, p in pubs.items()),
+                flush=True)
             return 1
         time.sleep(0.02)
     time.sleep(0.3)

@@ -411,8 +411,16 @@ class CalibrationNode(Node):
             return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
                                 self._collect_job(), f'collecting {n} configurations from '
                                 'calibration/configuration', need_joints=False)
-        return self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
-                            self._acquire_job(), f'acquiring {n} configurations')
+        message = self._launch(CalibrationState.ACQUIRING, CalibrationState.ACQUIRED,
+                               self._acquire_job(), f'acquiring {n} configurations')
+        # started here, not in the job's first tick: a cancel before that tick (within 50 ms
+        # of the acquire) still has a bag to close (and a new acquire waits for it)
+        try:
+            self._start_recorder()
+        except OSError as exc:
+            self._end_job(CalibrationState.FAILED, f'the recorder did not start: {exc}')
+            raise Refused(f'the recorder did not start: {exc}') from None
+        return message
 
     def _start_validate(self) -> str:
         self._refuse_busy()
@@ -513,6 +521,7 @@ class CalibrationNode(Node):
         job, self.job = self.job, None
         if job is not None:
             job.close()                        # its finally: robot held, files closed
+        self._stop_recorder()                  # (one the job never reached a tick to stop)
         self.collected = None                  # (also when the job never ran its first tick)
         self._set_state(state, detail)
         line = f'{self.job_state.value}: {state.message(detail)}'
@@ -750,7 +759,6 @@ class CalibrationNode(Node):
         out = output_path(p['dataset_file'])
         out.parent.mkdir(parents=True, exist_ok=True)
         log = self.get_logger()
-        self._start_recorder()
         acq = None
         try:
             if self.recorder is not None:

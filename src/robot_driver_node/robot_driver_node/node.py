@@ -56,12 +56,18 @@ from sem_ros.status import StatusPublisher
 
 _NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kind: its text
 
-# ROS seconds between two ticks beyond which the clock jumped (the first /clock after start-up
-# under use_sim_time) and the time between is not integrated. A shorter gap is a stall of this
-# process and is caught up step by step: skipped (at 1 s, gaps of 1.0-1.9 s were seen at
-# real-time factor 4 on a loaded machine), a trajectory jumped ahead and the axes, each at its
-# velocity limit, left its path.
+# A gap of ROS time between two ticks is a jump of the clock, not time to integrate, when it is
+# longer than CLOCK_JUMP and longer than the fastest clock (sem_clock's real_time_factor goes up
+# to 1000) could have run in the wall time between the ticks (twice that, for margin): the
+# first /clock after start-up under use_sim_time (10^9 s in milliseconds), a clock started over.
+# Any other gap is a stall of this process (starved, or held in the middleware) during which
+# the simulated axes went on moving, and it is caught up step by step. At 1 s, gaps of 1.0-1.9 s
+# were seen at real-time factor 4 on a loaded machine; at a fixed 10 s, a stall of 1.75 wall s
+# at factor 8 (two graph tests on two cores) was skipped: the validation's trajectory jumped
+# 14 s ahead, the axes, each at its velocity limit, left its path and the true TCP its point by
+# 1.27 mm. A clock that runs back by more than CLOCK_JUMP starts the loop over too.
 CLOCK_JUMP = 10.0
+MAX_CLOCK_RATE = 2 * 1000.0
 DEG = math.pi / 180
 
 
@@ -162,6 +168,7 @@ class RobotDriverNode(Node):
         self.traj: Trajectory | None = None
         self.t_velocity = -math.inf
         self.t_next: float | None = None
+        self._wall_last = time.monotonic()
         self.t_publish = 0.0
         self.refused = 0
         self._refusal_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
@@ -328,9 +335,10 @@ class RobotDriverNode(Node):
             self._tick_locked()
 
     def _tick_locked(self) -> None:
-        now = self._now()
-        if self.t_next is None or now - self.t_next > CLOCK_JUMP:
+        now, wall = self._now(), time.monotonic()
+        if self.t_next is None or self._clock_jumped(now, wall):
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
+        self._wall_last = wall
         while self.t_next <= now + 1e-9:
             t = self.t_next
             self._control(t)
@@ -345,6 +353,19 @@ class RobotDriverNode(Node):
             self.status.publish(self.mode if self.backend.enabled() else 'disabled',
                                 enabled=self.backend.enabled(), positions=list(q),
                                 refused=self.refused, watchdog_stops=self.watchdog_stops)
+
+    def _clock_jumped(self, now: float, wall: float) -> bool:
+        gap = now - self.t_next
+        if -CLOCK_JUMP <= gap <= CLOCK_JUMP:
+            return False
+        jumped = gap < 0 or gap > MAX_CLOCK_RATE * (wall - self._wall_last)
+        if self.t_next == 0.0:
+            return True                          # the first /clock: the clock starts
+        self.get_logger().warning(
+            f'the clock jumped {gap:+.3g} s: the axes go on from where they are' if jumped
+            else f'{gap:.1f} s of ROS time passed in {wall - self._wall_last:.2f} wall s '
+            'since the last control step (this process stalled): caught up step by step')
+        return jumped
 
     def _publish(self, t: float) -> None:
         stamp = to_stamp(int(round(t * 1e9)))
