@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/robot_faults.py [--trials 6]
     .venv/bin/python benchmarks/robot_faults.py --joiners 10
+    .venv/bin/python benchmarks/robot_faults.py --driver-transport loopback_udp
 
 
 Starts robot_driver_node (the shipped configuration) through scripts/run_node.sh and measures,
@@ -31,6 +32,7 @@ import statistics
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -167,6 +169,10 @@ def main() -> None:
     parser.add_argument('--trials', type=int, default=6)
     parser.add_argument('--flood', nargs=2, metavar=('KIND', 'SECONDS'), help=argparse.SUPPRESS)
     parser.add_argument('--join', type=float, help=argparse.SUPPRESS)
+    parser.add_argument('--driver-transport', choices=('default', 'loopback_udp'),
+                        default='default', help='the driver\'s DDS transports: the graph\'s '
+                        '(LOCALHOST: shared memory and UDP), or UDP on 127.0.0.1 only '
+                        '(benchmarks/fastdds_udp_loopback.xml)')
     parser.add_argument('--joiners', type=int, metavar='N',
                         help='only the pauses that N arrivals of a new participant cause')
     args = parser.parse_args()
@@ -182,8 +188,14 @@ def main() -> None:
         tcp = graph.probe.subscribe('/sim/tcp_pose', PoseStamped)
         graph.probe.publisher(VEL, Float64MultiArray)
         graph.probe.publisher(TRAJ, JointTrajectory)
-        graph.start_node('robot_driver_node')
+        env = {} if args.driver_transport == 'default' else {
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+            'FASTRTPS_DEFAULT_PROFILES_FILE': str(Path(__file__).with_name(
+                'fastdds_udp_loopback.xml'))}
+        graph.start_node('robot_driver_node', env=env)
         joints.wait_count(50, timeout=30)
+        print(f'driver\'s transports: {args.driver_transport} ' + (
+            '(shared memory and UDP)' if not env else '(UDP on 127.0.0.1 only)'))
         if args.joiners:
             joiners(graph, joints, args.joiners)
             return
