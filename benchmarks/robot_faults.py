@@ -140,6 +140,37 @@ def join(seconds: float) -> None:
     rclpy.shutdown()
 
 
+def listen(seconds: float, out: str) -> None:
+    """A second reader of /joint_states in a process of its own (plain rclpy, one
+    subscription, nothing else to do): its middleware reception stamps, to tell a pause of the
+    delivery from one of the measuring process (whose probe has many subscriptions)."""
+    import json
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    rclpy.init()
+    node = rclpy.create_node('listener')
+    got: list[tuple[int, int]] = []
+    node.create_subscription(
+        JointState, '/joint_states',
+        lambda msg, info: got.append((int(info.get('received_timestamp', 0)),
+                                      int(info.get('source_timestamp', 0)))),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    Path(out).write_text(json.dumps(got))
+    rclpy.shutdown()
+
+
+def listener_gap(path: Path, window: tuple[int, int]) -> float:
+    """The largest gap between the listener's receptions of the messages written in
+    ``window`` (system time, ns)."""
+    import json
+    got = [r for r, w in json.loads(path.read_text()) if window[0] <= w <= window[1]]
+    return float(max(np.diff(np.array(got) * 1e-9))) if len(got) > 1 else float('nan')
+
+
 def joiners(graph: Graph, joints, rounds: int) -> None:
     print('| round | largest /joint_states gap, 3 s alone | while a new participant is there '
           '| the same between the driver\'s writes |')
@@ -169,6 +200,7 @@ def main() -> None:
     parser.add_argument('--trials', type=int, default=6)
     parser.add_argument('--flood', nargs=2, metavar=('KIND', 'SECONDS'), help=argparse.SUPPRESS)
     parser.add_argument('--join', type=float, help=argparse.SUPPRESS)
+    parser.add_argument('--listen', nargs=2, metavar=('SECONDS', 'OUT'), help=argparse.SUPPRESS)
     parser.add_argument('--driver-transport', choices=('default', 'loopback_udp'),
                         default='default', help='the driver\'s DDS transports: the graph\'s '
                         '(LOCALHOST: shared memory and UDP), or UDP on 127.0.0.1 only '
@@ -181,6 +213,9 @@ def main() -> None:
         return
     if args.join:
         join(args.join)
+        return
+    if args.listen:
+        listen(float(args.listen[0]), args.listen[1])
         return
     with tempfile.TemporaryDirectory() as tmp, Graph(tmp) as graph:
         joints = graph.probe.subscribe('/joint_states', JointState)
@@ -229,16 +264,19 @@ def main() -> None:
                   f'{statistics.median(d) * 1e6:.0f} / {max(d) * 1e6:.0f} µm | '
                   f'{statistics.median(latency) * 1e3:.1f} ms |')
         print()
+        heard = Path(tmp) / 'listener.json'
+        listener = graph.processes.start('listener', [sys.executable, __file__, '--listen',
+                                                      '22', str(heard)])
+        time.sleep(3.0)                      # the listener matched
+        windows = []
         n0 = len(joints)
         time.sleep(3.0)
         quiet_gap = gaps(joints, n0)
         quiet_written = gaps(joints, n0, 'source_ns')
-        print('| flood | sent | largest /joint_states gap (reception) | the same between the '
-              'driver\'s writes | /robot/stop answered (median / max) |')
-        print('|---|---|---|---|---|')
+        windows.append((joints.source_ns[n0], joints.source_ns[-1]))
+        rows = []
         quiet_lat = results['quiet'][1]
-        print(f'| none, 3 s | 0 | {quiet_gap * 1e3:.1f} ms | {quiet_written * 1e3:.1f} ms | '
-              f'{statistics.median(quiet_lat) * 1e3:.1f} / {max(quiet_lat) * 1e3:.1f} ms |')
+        rows.append(('none, 3 s', '0', quiet_gap, quiet_written, quiet_lat))
         for kind, seconds in (('velocity', 3.0), ('trajectory', 3.0)):
             n0 = len(joints)
             proc = graph.processes.start(f'flood_{kind}', [sys.executable, __file__, '--flood',
@@ -252,9 +290,17 @@ def main() -> None:
             sent = proc.log_text().strip().splitlines()[-1]
             what = ('1 kHz valid velocity commands, 3 s' if kind == 'velocity'
                     else 'trajectories of 10 000 points, 5/s for 3 s')
-            received, written = gaps(joints, n0), gaps(joints, n0, 'source_ns')
+            rows.append((what, sent, gaps(joints, n0), gaps(joints, n0, 'source_ns'), lat))
+            windows.append((joints.source_ns[n0], joints.source_ns[-1]))
+        listener.wait(40)
+        print('| flood | sent | largest /joint_states gap (reception) | the same between the '
+              'driver\'s writes | at a second reader | /robot/stop answered (median / max) |')
+        print('|---|---|---|---|---|---|')
+        for (what, sent, received, written, lat), window in zip(rows, windows, strict=True):
+            other = listener_gap(heard, window) if heard.exists() else float('nan')
             print(f'| {what} | {sent} | {received * 1e3:.1f} ms '
                   f'({received / quiet_gap:.1f}× quiet) | {written * 1e3:.1f} ms | '
+                  f'{other * 1e3:.1f} ms | '
                   f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms |')
 
 

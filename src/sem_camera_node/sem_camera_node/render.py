@@ -477,10 +477,11 @@ class Renderer:
             present = np.flatnonzero(hist[k])
             if present.size < 2:
                 continue
+            if present[-1] - present[0] >= 2:
+                continue                              # a whole band between: deeper
             mask = owner == k
-            z0 = float(np.min(dz, where=mask, initial=np.inf))
-            z1 = float(np.max(dz, where=mask, initial=-np.inf))
-            if z1 - z0 < step:
+            z = dz[mask]
+            if float(z.max()) - float(z.min()) < step:
                 if out is band:
                     out = band.copy()
                 out[mask] = int(present[0])
@@ -605,8 +606,12 @@ def _block_extremes(a: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _present(band: np.ndarray, bmin: np.ndarray, bmax: np.ndarray, f: int) -> list[int]:
-    """The bands that have pixels, far to near: every block's extremes, and the values in
-    between inside the blocks that span more than two bands."""
+    """The bands that have pixels, far to near: counted when there are few bands (the
+    usual case), else every block's extremes and the values in between inside the blocks
+    that span more than two bands."""
+    top = int(bmax.max())
+    if int(bmin.min()) >= 0 and top < 4096:
+        return np.flatnonzero(np.bincount(band.ravel(), minlength=top + 1))[::-1].tolist()
     found = set(np.unique(bmin).tolist()) | set(np.unique(bmax).tolist())
     rows, cols = np.nonzero(bmax - bmin >= 2)
     if rows.size:

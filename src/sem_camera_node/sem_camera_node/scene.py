@@ -265,35 +265,63 @@ class SceneObject:
         return Hit(mask, dz, depth / np.float32(r), tex, None)
 
     def _box(self, xs, ys, T: Pose, footprint, z_ref) -> Hit | None:
-        ox, oy, oz = self._local_origins(xs, ys, T)
-        d = T.R[2, :]                      # the beam direction in the local frame
+        """Slabs: along each local axis the ray enters and leaves the box's slab at depths
+        affine in (x, y) (the rays are parallel), so the entry depth is the largest of three
+        affine maps and the face it enters by is the one of that map; on that face the
+        surface coordinates are affine in the pixel indices too, so its texture is one affine
+        warp (``Texture.warp``) over the face's pixels."""
+        R, p = T.R, T.p
+        d = R[2, :]                        # the beam direction in the local frame
         half = self.size / 2
-        shape = ox.shape
-        t_near = np.full(shape, -np.inf, np.float32)
-        t_far = np.full(shape, np.inf, np.float32)
-        axis_near = np.zeros(shape, np.int8)
-        inside = np.ones(shape, bool)
-        for i, o in enumerate((ox, oy, oz)):
+        origin = [(-(R[:, i] @ p), R[0, i], R[1, i]) for i in range(3)]   # o_i, affine
+        inside = None
+        entry: list[tuple[int, tuple[float, float, float]]] = []
+        t_near = t_far = axis_near = None
+        for i, (c0, cx, cy) in enumerate(origin):
             if abs(d[i]) < EPS:
-                inside &= np.abs(o) <= half[i]
+                m = np.abs(self._affine(c0, cx, cy, xs, ys)) <= half[i]
+                inside = m if inside is None else inside & m
                 continue
-            inv = np.float32(1.0 / d[i])
-            t1 = (np.float32(-half[i]) - o) * inv
-            t2 = (np.float32(half[i]) - o) * inv
-            lo = np.minimum(t1, t2)
-            better = lo > t_near
-            t_near = np.where(better, lo, t_near)
-            axis_near[better] = i
-            t_far = np.minimum(t_far, np.maximum(t1, t2))
-        mask = inside & (t_near <= t_far) & (t_far > 0) & np.isfinite(t_near)
+            k = 1.0 / d[i]
+            s = 1.0 if d[i] > 0 else -1.0
+            a = ((-s * half[i] - c0) * k, -cx * k, -cy * k)   # entry depth through the slab
+            entry.append((i, a))
+            lo = self._affine(*a, xs, ys)
+            hi = lo + np.float32(2.0 * half[i] * abs(k))
+            if t_near is None:
+                t_near, t_far = lo, hi
+                axis_near = np.full(lo.shape, i, np.int8)
+            else:
+                better = lo > t_near
+                np.copyto(axis_near, np.int8(i), where=better)
+                np.maximum(t_near, lo, out=t_near)
+                np.minimum(t_far, hi, out=t_far)
+        if t_near is None:
+            return None                    # (a beam direction of zero length)
+        mask = (t_near <= t_far) & (t_far > 0)
+        if inside is not None:
+            mask &= inside
         if not mask.any():
             return None
         t = np.where(mask, t_near, np.float32(0.0))
-        lx, ly, lz = ox + t * np.float32(d[0]), oy + t * np.float32(d[1]), oz + t * np.float32(d[2])
         cos_face = np.abs(d).astype(np.float32)
         cos_tilt = cos_face[axis_near]
-        weights = [(axis_near == i).astype(np.float32) for i in range(3)]
-        tex = self._triplanar(lx, ly, lz, weights, footprint)
+        tex = np.zeros(t.shape, np.float32)
+        for i, a in entry:
+            used = mask & (axis_near == i)
+            rows = np.flatnonzero(used.any(axis=1))
+            if rows.size == 0:
+                continue
+            cols = np.flatnonzero(used.any(axis=0))
+            r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+            # on face i the local coordinates are o_j + t·d_j with t the affine a
+            face = [(origin[j][0] + d[j] * a[0], origin[j][1] + d[j] * a[1],
+                     origin[j][2] + d[j] * a[2]) for j in range(3) if j != i]
+            pa, pb = (self._pixel_affine(*f, xs[c0:c1], ys[r0:r1]) for f in face)
+            pa = (pa[0] + 7.3e-6 * i, pa[1], pa[2])
+            box = (slice(r0, r1), slice(c0, c1))
+            np.copyto(tex[box], self.texture.warp(pa, pb, (r1 - r0, c1 - c0), footprint),
+                      where=used[box])
         return Hit(mask, t - np.float32(z_ref), cos_tilt, tex, None)
 
     def _plane(self, xs, ys, T: Pose, footprint, z_ref) -> Hit | None:
