@@ -274,33 +274,28 @@ class SceneObject:
         d = R[2, :]                        # the beam direction in the local frame
         half = self.size / 2
         origin = [(-(R[:, i] @ p), R[0, i], R[1, i]) for i in range(3)]   # o_i, affine
-        inside = None
+        shape = (len(ys), len(xs))
+        mask = np.ones(shape, bool)
         entry: list[tuple[int, tuple[float, float, float]]] = []
-        t_near = t_far = axis_near = None
+        t_near = np.full(shape, -np.inf, np.float32)
+        t_far = np.full(shape, np.inf, np.float32)
+        axis_near = np.zeros(shape, np.int8)
         for i, (c0, cx, cy) in enumerate(origin):
             if abs(d[i]) < EPS:
-                m = np.abs(self._affine(c0, cx, cy, xs, ys)) <= half[i]
-                inside = m if inside is None else inside & m
+                mask &= np.abs(self._affine(c0, cx, cy, xs, ys)) <= half[i]
                 continue
             k = 1.0 / d[i]
             s = 1.0 if d[i] > 0 else -1.0
             a = ((-s * half[i] - c0) * k, -cx * k, -cy * k)   # entry depth through the slab
             entry.append((i, a))
             lo = self._affine(*a, xs, ys)
-            hi = lo + np.float32(2.0 * half[i] * abs(k))
-            if t_near is None:
-                t_near, t_far = lo, hi
-                axis_near = np.full(lo.shape, i, np.int8)
-            else:
-                better = lo > t_near
-                np.copyto(axis_near, np.int8(i), where=better)
-                np.maximum(t_near, lo, out=t_near)
-                np.minimum(t_far, hi, out=t_far)
-        if t_near is None:
+            np.copyto(axis_near, np.int8(i), where=lo > t_near)
+            np.maximum(t_near, lo, out=t_near)
+            lo += np.float32(2.0 * half[i] * abs(k))         # the exit depth
+            np.minimum(t_far, lo, out=t_far)
+        if not entry:
             return None                    # (a beam direction of zero length)
-        mask = (t_near <= t_far) & (t_far > 0)
-        if inside is not None:
-            mask &= inside
+        mask &= (t_near <= t_far) & (t_far > 0)
         if not mask.any():
             return None
         t = np.where(mask, t_near, np.float32(0.0))
