@@ -24,7 +24,9 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 8. (``--only other_sem``) every law on another column written apart from the simulator
    (``sem_experiments.other_sem``: its own sample, blur law, noise, lens play and WD rounding),
    20 seeds from ±5 DOF, the laws working on the WD the column reports; beside them the
-   paper's servo (α never halved) and search (its best step), the baselines.
+   paper's servo (α never halved) and search (its best step), the baselines;
+9. (``--only pair``) the pair law against model, search and servo on three samples, from near
+   and far, frames and final error against the simulator's best focus.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -48,7 +50,7 @@ from autofocus_node.job import FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, ModelLaw, Sample, tracking_peak
 from autofocus_node.sharpness import MEASURES, sharpness
 from sem_core.image import array_to_fields, image_to_array
-from sem_core.optics import depth_of_field_of_pixel
+from sem_core.optics import depth_of_field_of_pixel, semi_angle
 from sem_core.transforms import Pose
 from sem_experiments.calibration import sphere_roi
 from sem_experiments.focus_sim import column, focus_curve, run_law, sweep, track_still
@@ -430,13 +432,20 @@ def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
     dof = depth_of_field_of_pixel(col.pixel_size, col.best_focus, col.aperture)
     col.set_wd(col.best_focus + offset_dof * dof)
     col.focus = col.wd                       # the lens starts settled, no play pending
-    ctx = FocusContext(dof, 3e-3, 50e-3)
-    job = FocusJob(LAWS[law](ctx, **law_args), ctx, col.wd, 0.0, 1e9)
-    cmd = job.begin(Sample(col.wd, sharpness(col.render(), 'normalized_variance')))
+    ctx = FocusContext(dof, 3e-3, 50e-3, pixel_size=col.pixel_size,
+                       semi_angle=semi_angle(col.aperture, col.wd))
+    rule = LAWS[law](ctx, **law_args)
+    job = FocusJob(rule, ctx, col.wd, 0.0, 1e9)
+
+    def sample() -> Sample:
+        img = col.render()
+        return Sample(col.wd, sharpness(img, 'normalized_variance'), None,
+                      img.astype(np.float64) if rule.uses_images else None)
+
+    cmd = job.begin(sample())
     while cmd is not None and job.frames < 2000:
         col.set_wd(cmd.wd)                   # the law gets the WD the column reports
-        cmd = job.on_sample(Sample(col.wd, sharpness(col.render(), 'normalized_variance')),
-                            0.0)
+        cmd = job.on_sample(sample(), 0.0)
     return job.status, job.frames, col.focus - col.best_focus, dof
 
 
@@ -446,7 +455,8 @@ def other_sem(quick: bool) -> None:
           f'{len(seeds)} seeds from ±5 DOF\n')
     dof = None
     rows = {}
-    for label, law, kw in (('model (default)', 'model', {}), ('servo', 'servo', {}),
+    for label, law, kw in (('model (default)', 'model', {}), ('pair', 'pair', {}),
+                           ('servo', 'servo', {}),
                            ('servo, paper (α never halved)', 'servo',
                             {'reversal_gain': 1.0}),
                            ('search', 'search', {}),
@@ -473,17 +483,63 @@ def other_sem(quick: bool) -> None:
               f'{most} | {med / base:.2f} |')
 
 
+def pair_frames(quick: bool) -> None:
+    """9. The pair law (issue 24) against the other laws, on the simulated column (lens play
+    included), judged by its truth: frames (the start frame and every probe counted) and the
+    lens' final distance from best focus, from near (±0.5-2 DOF) and far (10-40 DOF)."""
+    seeds = range(2) if quick else range(5)
+    cases = (('particles', 25000.0), ('sphere', 4850.0), ('steps', 3800.0))
+    near, far = (-2.0, -1.0, 0.5, 2.0), (-30.0, -10.0, 15.0, 40.0)
+    laws = ('pair', 'model', 'search', 'servo')
+    print(f'\n### 9. The pair law against the others ({len(seeds)} seeds × 4 starts per '
+          'cell; frames median / max; |lens − best focus| r.m.s. / max in DOF)\n')
+    print('| sample, magnification | starts | ' + ' | '.join(laws) + ' |')
+    print('|---|---|' + '---|' * len(laws))
+    rmse = {law: [] for law in laws}
+    for scene, mag in cases:
+        for label, starts in (('±0.5–2 DOF', near), ('10–40 DOF', far)):
+            cells = []
+            for law in laws:
+                frames, errs, failed = [], [], 0
+                for seed in seeds:
+                    for off in starts:
+                        sem = column(scene, mag, seed=seed)
+                        first = sem.acquire(SIZE, SIZE, DWELL)
+                        best = first.truth['best_focus_wd']
+                        dof = depth_of_field_of_pixel(first.state.pixel_size, best,
+                                                      sem.s.aperture)
+                        r = run_law(sem, law, best + off * dof)
+                        frames.append(r.frames)
+                        if r.status == 'converged':
+                            errs.append(r.error / r.dof)
+                        else:
+                            failed += 1
+                e = np.array(errs) if errs else np.array([math.nan])
+                if label.startswith('±'):
+                    rmse[law].extend(errs)
+                cells.append(f'{np.median(frames):.0f} / {max(frames)}; '
+                             f'{np.sqrt(np.mean(e ** 2)):.3f} / {np.max(np.abs(e)):.3f}'
+                             + (f' ({failed} failed)' if failed else ''))
+            print(f'| {scene}, ×{mag:g} | {label} | ' + ' | '.join(cells) + ' |', flush=True)
+    base = float(np.sqrt(np.mean(np.array(rmse['search']) ** 2)))
+    print('\nfrom ±0.5–2 DOF, r.m.s. error against the search\'s in the same runs: ' +
+          ', '.join(f'{law} {np.sqrt(np.mean(np.array(v) ** 2)) / base:.2f}×'
+                    for law, v in rmse.items()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
     parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control',
-                                               'focus_curve'],
+                                               'focus_curve', 'pair'],
                         help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve'):
-        if args.only == 'accuracy':
+    if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve', 'pair'):
+        if args.only == 'pair':
+            pair_frames(args.quick)
+        elif args.only == 'accuracy':
             verdict(tables23(args.quick))
         elif args.only == 'depth_control':
             depth_control(args.quick)
@@ -504,6 +560,7 @@ def main() -> None:
     focus_curve_steps(args.quick)
     if args.only is None:
         other_sem(args.quick)
+        pair_frames(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

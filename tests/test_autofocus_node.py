@@ -48,7 +48,8 @@ def wait_status(status, words, timeout=120.0):
 
 
 @pytest.mark.parametrize('method,offset', [('model', +300e-6), ('servo', -400e-6),
-                                           ('search', +200e-6), ('adam', -40e-6)])
+                                           ('search', +200e-6), ('adam', -40e-6),
+                                           ('pair', -70e-6)])
 def test_run_converges_on_the_simulated_sem(graph, method, offset):
     tr = graph.probe.subscribe('/sim/sem_truth', JointState)
     state = graph.probe.subscribe('/sem/state', JointState)

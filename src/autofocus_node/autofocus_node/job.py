@@ -170,12 +170,14 @@ class FocusJob:
     last: float | None = None       # last commanded working distance
     history: list[Sample] = field(default_factory=list)
     _approach: list[float] = field(default_factory=list)
+    _rose: bool = False             # approached from below: the last commands moved up, the
+    #                                 latest run of them by at least approach_margin
 
     @property
     def finished(self) -> bool:
         return self.phase == 'done'
 
-    def begin(self, first: Sample) -> Command:
+    def begin(self, first: Sample) -> Command | None:
         self.history.append(first)
         self.frames = 1
         self.last = first.wd
@@ -210,12 +212,16 @@ class FocusJob:
         self.phase = 'return'
         return self._send(self.start_wd, clip_step=False)
 
-    def _follow(self, d: Decision) -> Command:
+    def _follow(self, d: Decision) -> Command | None:
         if d.failure is not None:
             return self._fail(d.failure)
         if d.result is not None:
             target = min(max(d.result, self.ctx.wd_min), self.ctx.wd_max)
             self.result = target
+            if self.last == target and self._rose:
+                # the frame just scanned is at the result, approached from below: the check
+                self.status, self.phase = 'converged', 'done'
+                return None
             self.phase = 'approach'
             below = max(target - self.approach_margin, self.ctx.wd_min)
             self._approach = [target]
@@ -233,5 +239,8 @@ class FocusJob:
             target = self.last + (self.max_step if target > self.last else -self.max_step)
         if target != wd or (step is not None and abs(self.ctx.scale.wd(step) - target) > 0):
             step = None                      # limited: not the step the law asked for
+        if self.last is not None:
+            rise = target - self.last
+            self._rose = rise >= self.approach_margin - 1e-9 or (rise >= 0.0 and self._rose)
         self.last = target
         return Command(target, step)

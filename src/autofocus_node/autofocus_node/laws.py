@@ -16,6 +16,8 @@ time-outs: ``autofocus_node.job.FocusJob`` wraps every law with those.
 - ``ModelLaw`` — ours: predicts the peak from a Lorentzian model of the sharpness curve
   (1/s is a parabola in W near focus) fitted to the samples, jumps there, and refines with
   the same fit on the samples around the best one.
+- ``PairLaw`` — ours: the in-focus WD from the power spectra of pairs of frames
+  (``autofocus_node.pair``, after MAPFoSt's idea), the model law's coarse stage far away.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ __all__ = [
     'FocusContext',
     'FocusLaw',
     'ModelLaw',
+    'PairLaw',
     'Sample',
     'SearchLaw',
     'ServoLaw',
@@ -49,6 +52,8 @@ class FocusContext:
     wd_min: float
     wd_max: float
     scale: FocusStepScale = field(default_factory=FocusStepScale)
+    pixel_size: float = math.nan     # [m] (the pair law's spectra)
+    semi_angle: float = math.nan     # beam semi-angle θ [rad]
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,7 @@ class Sample:
     wd: float          # commanded working distance of the frame [m]
     s: float           # its sharpness
     step: float | None = None
+    image: np.ndarray | None = field(default=None, compare=False, repr=False)  # for 'pair'
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,7 @@ def tracking_peak(samples: list[Sample], n: int, dof: float) -> float | None:
 class FocusLaw:
     name = 'law'
     uses_steps = False
+    uses_images = False              # its samples must carry the frame (the ROI)
 
     def __init__(self, ctx: FocusContext):
         self.ctx = ctx
@@ -532,4 +539,172 @@ def _local_vertex(w: np.ndarray, s: np.ndarray, centre: float, half: float) -> f
     return float(np.clip(centre - b / (2 * a) * half, ws.min(), ws.max()))
 
 
-LAWS = {'servo': ServoLaw, 'adam': AdamLaw, 'search': SearchLaw, 'model': ModelLaw}
+class PairLaw(FocusLaw):
+    """Ours: the in-focus working distance from pairs of frames (``autofocus_node.pair``).
+
+    Lens hysteresis makes a frame's commanded WD differ from where the lens focuses by up to
+    half its play, depending on the direction of the last move; two frames both reached by
+    moving up by at least ``margin`` (the job's ``approach_margin``) are offset alike, so
+    their estimate is as good as the spectra. The law:
+
+    1. probes ``probe`` DOF (and at least two margins) below the start; the start frame and
+       the probe give a first, rough estimate e₀ (the start's side of the play is unknown);
+    2. from the probe, only up: a frame ``margin`` (at least probe/2 DOF) below e₀ (and a
+       margin above the probe), then one at e₀ (``PARTNER`` DOF above that at least); that
+       pair gives e₁;
+    3. every later frame approached from below pairs with the nearest other such frame at
+       least ``PARTNER`` DOF away. When the estimate is within ``tolerance`` DOF of the frame
+       just scanned, the result is the estimate (a small move up, the job's check frame) or,
+       when it lies below, that frame itself; when it lies farther above, the next frame is
+       there; farther below, the next frames are a margin below a point ``PARTNER`` DOF below it,
+       that point (a fresh partner, from below), and the estimate. From the second such pair
+       on, the estimate also fits the spot's scale κ (``_calibrated``): a column whose spot
+       grows faster or slower with defocus than the nominal θ/2 is measured, not assumed.
+
+    A pair that carries no signal (both far out of focus, beyond the pair's range), or an
+    estimate less certain than a DOF, hands the run over to the model law (``coarse``) with
+    the samples so far; so do ``max_frames`` frames without agreement (a frame of several
+    depths, which no one spot fits: give it an ROI on one).
+    """
+
+    name = 'pair'
+    uses_images = True
+    PARTNER = 0.75                  # least distance of a pair's two frames [DOF]
+
+    def __init__(self, ctx: FocusContext, probe: float = 3.0, tolerance: float = 0.125,
+                 max_frames: int = 12, margin: float = 20e-6, coarse=None):
+        super().__init__(ctx)
+        self.probe, self.tolerance, self.max_frames = probe, tolerance, max_frames
+        self.margin = margin
+        self.coarse = coarse if coarse is not None else (lambda c: ModelLaw(c))
+        self.delegate: FocusLaw | None = None
+        self.estimates: list = []           # (W*, σ, astigmatism) of every pair
+        self.plan: list[float] = []
+
+    def _clip(self, wd: float) -> float:
+        return float(np.clip(wd, self.ctx.wd_min, self.ctx.wd_max))
+
+    def start(self, first: Sample) -> Decision:
+        self.samples = [first]
+        self.delegate, self.estimates, self.plan = None, [], []
+        self.clean: list[tuple[float, float, float]] = []   # (midpoint, Ŵ, σ) from below
+        self.rough: tuple[float, float, float] | None = None  # the start and the probe's
+        self.kappa = 1.0
+        below = max(self.probe * self.ctx.dof, 2.0 * self.margin)
+        return Decision(wd=self._clip(first.wd - below))
+
+    def _up(self, k: int) -> bool:
+        """Sample k was approached from below: reached by moving up by at least the margin,
+        or up (by any amount) from a sample that was (the lens then moves with the
+        command, on the upper side of its play)."""
+        if k <= 0:
+            return False
+        rise = self.samples[k].wd - self.samples[k - 1].wd
+        return rise >= self.margin * 0.999 or (rise >= 0.0 and self._up(k - 1))
+
+    def _pair(self, a: Sample, b: Sample):
+        from autofocus_node.pair import PairOptics, estimate_pair
+        if a.image is None or b.image is None or not (self.ctx.pixel_size > 0 and
+                                                      self.ctx.semi_angle > 0):
+            return None
+        try:
+            est = estimate_pair(b.image, b.wd, a.image, a.wd,
+                                PairOptics(self.ctx.pixel_size, self.ctx.semi_angle))
+        except ValueError:
+            return None
+        if est is None or not math.isfinite(est.wd) or est.wd_sigma > self.ctx.dof:
+            return None
+        self.estimates.append((est.wd, est.wd_sigma, est.astigmatism))
+        return est
+
+    def _calibrated(self, latest: float) -> float:
+        """W* from every clean pair with the spot's scale fitted too. A pair with midpoint m
+        and estimate Ŵ (made for the nominal spot) has m − Ŵ = κ (m − W*), κ the ratio of
+        the column's spot variance per defocus² to the nominal (θ/2)² (a spot 1.3× wider:
+        1.69; a disc rather than a Gaussian: more). Two pairs at midpoints half a DOF apart
+        or more give κ and W* by weighted least squares; κ outside [0.3, 5] (or fewer pairs):
+        the latest pair's estimate as it is."""
+        records = self.clean + ([self.rough] if self.rough is not None else [])
+        if len(records) < 2:
+            return latest
+        m = np.array([c[0] for c in records])
+        u = m - np.array([c[1] for c in records])
+        w = 1.0 / np.maximum(np.array([c[2] for c in records]), 1e-3 * self.ctx.dof) ** 2
+        if np.ptp(m) < 0.5 * self.ctx.dof:
+            return latest
+        A = np.stack([m, np.ones_like(m)], axis=1) * np.sqrt(w)[:, None]
+        (kappa, b), *_ = np.linalg.lstsq(A, u * np.sqrt(w), rcond=None)
+        if not 0.3 <= kappa <= 5.0:
+            return latest
+        self.kappa = float(kappa)
+        return float(-b / kappa)
+
+    def _hand_over(self) -> Decision:
+        law = self.coarse(self.ctx)
+        d = law.start(self.samples[0])
+        for x in self.samples[1:]:
+            if d.result is not None or d.failure is not None:
+                break
+            d = law.update(x)
+        self.delegate = law
+        return d
+
+    def update(self, sample: Sample) -> Decision:
+        if self.delegate is not None:
+            return self.delegate.update(sample)
+        self.samples.append(sample)
+        if self.plan:
+            return Decision(wd=self.plan.pop(0))
+        n = len(self.samples)
+        dof, m = self.ctx.dof, self.margin
+        if n == 2:                               # the start and the probe: e₀
+            est = self._pair(self.samples[0], sample)
+            if est is None:
+                return self._hand_over()
+            e0 = self._clip(est.wd)
+            # a pair for the spot's scale too, its start frame's side of the play unknown:
+            # as uncertain as half the margin on top of its own
+            self.rough = (0.5 * (self.samples[0].wd + sample.wd), est.wd,
+                          math.hypot(est.wd_sigma, 0.5 * m))
+            # up from the probe by a margin at least, then up again to e₀ (by PARTNER DOF
+            # at least: a pair needs that much between its frames)
+            low = max(e0 - max(m, 0.5 * self.probe * dof), sample.wd + m)
+            top = max(e0, low + self.PARTNER * dof)
+            self.plan = [self._clip(top)]
+            return Decision(wd=self._clip(low))
+        if not self._up(n - 1):
+            return self._hand_over()
+        # the partner: of the other frames approached from below, the nearest to this one
+        # that is at least PARTNER DOF away (nearer focus the Gaussian spot model holds
+        # better; farther apart the estimate is more precise)
+        others = [k for k in range(1, n - 1) if self._up(k)
+                  and abs(self.samples[k].wd - sample.wd) >= self.PARTNER * dof]
+        if not others:
+            return self._hand_over()
+        k = min(others, key=lambda i: abs(self.samples[i].wd - sample.wd))
+        est = self._pair(self.samples[k], sample)
+        if est is None:
+            return self._hand_over()
+        self.clean.append((0.5 * (self.samples[k].wd + sample.wd), est.wd, est.wd_sigma))
+        e = self._clip(self._calibrated(est.wd))
+        # settled only once two pairs from below agree (one pair cannot tell a spot wider than
+        # the nominal from a larger defocus: its estimate and the frame it put there agree
+        # whatever the spot)
+        if len(self.clean) >= 2 and abs(e - sample.wd) <= self.tolerance * dof:
+            # settled: the result is e, one small move up from here (the job's check frame),
+            # or this frame itself when e lies below it (a move down would need the approach)
+            return Decision(result=max(e, sample.wd))
+        if n >= self.max_frames:
+            # not settling (a frame of several depths: no one spot fits both spectra)
+            return self._hand_over()
+        if e > sample.wd:
+            return Decision(wd=e)                # still from below: the next pair
+        # below: down past it by a margin, then up to PARTNER DOF below it and up to it (a
+        # fresh pair near focus, both frames from below)
+        part = self.PARTNER * dof
+        self.plan = [self._clip(e - part), e]
+        return Decision(wd=self._clip(e - part - m))
+
+
+LAWS = {'servo': ServoLaw, 'adam': AdamLaw, 'search': SearchLaw, 'model': ModelLaw,
+        'pair': PairLaw}

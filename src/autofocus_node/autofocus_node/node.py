@@ -37,8 +37,8 @@ from std_srvs.srv import SetBool, Trigger
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, tracking_peak
-from autofocus_node.sharpness import MEASURES, RoiError, check_roi, sharpness
-from sem_core.optics import FocusStepScale, depth_of_field_of_pixel
+from autofocus_node.sharpness import MEASURES, RoiError, check_roi, crop, sharpness
+from sem_core.optics import FocusStepScale, depth_of_field_of_pixel, semi_angle
 from sem_interfaces.action import Autofocus, Topography
 from sem_ros.actions import JobAction, Refused, serve_trigger
 from sem_ros.conversions import image_msg
@@ -116,6 +116,10 @@ class AutofocusNode(Node):
                   hi=4000)
         p.declare('model_probe', 8.0, 'first probes of the model law [DOF]', lo=0.1, hi=100.0)
         p.declare('model_max_jump', 40.0, 'largest model jump [DOF]', lo=1.0, hi=500.0)
+        p.declare('pair_probe', 3.0, 'the pair law\'s probe below the start [DOF]', lo=0.5,
+                  hi=50.0)
+        p.declare('pair_tolerance', 0.125, 'the pair law stops when two estimates agree '
+                  'this closely [DOF]', lo=0.01, hi=2.0)
         p.declare('topography_window', [64, 64], 'topography window [w, h] px')
         p.declare('topography_range', [0.0, 0.0], 'topography WD range [lo, hi] m '
                   '(0, 0: ±topography_half_range around the current WD)')
@@ -212,7 +216,8 @@ class AutofocusNode(Node):
         if not (px > 0 and wd > 0 and ap > 0):
             return None
         return FocusContext(depth_of_field_of_pixel(px, wd, ap), self.params['wd_min'],
-                            self.params['wd_max'], self.scale)
+                            self.params['wd_max'], self.scale, pixel_size=px,
+                            semi_angle=semi_angle(ap, wd))
 
     # -- frames --------------------------------------------------------------------------
 
@@ -286,7 +291,9 @@ class AutofocusNode(Node):
             self._abort(f'failed: {exc}', state)
             return
         self.last_sharpness = s
-        sample = Sample(self.wd, s, state.get('focus_step'))
+        # the pair law fits the frames' spectra: its samples carry the ROI (or the frame)
+        image = crop(arr, roi) if self.mode == 'run' and self.method == 'pair' else None
+        sample = Sample(self.wd, s, state.get('focus_step'), image)
         if self.mode == 'track':
             self._track_frame(sample, state, img, ctx)
         else:
@@ -320,6 +327,10 @@ class AutofocusNode(Node):
         if name == 'search':
             return LAWS['search'](ctx, tuple(int(v) for v in p['search_steps']),
                                   int(p['search_half_range']), p['prominence'])
+        if name == 'pair':
+            return LAWS['pair'](ctx, probe=p['pair_probe'], tolerance=p['pair_tolerance'],
+                                margin=p['approach_margin'],
+                                coarse=lambda c: self._make_law('model', c))
         return LAWS['model'](ctx, probe=p['model_probe'], max_jump=p['model_max_jump'],
                              prominence=p['prominence'])
 

@@ -15,9 +15,9 @@ import numpy as np
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_peak
-from autofocus_node.sharpness import sharpness
+from autofocus_node.sharpness import crop, sharpness
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
-from sem_core.optics import depth_of_field, depth_of_field_of_pixel
+from sem_core.optics import depth_of_field, depth_of_field_of_pixel, semi_angle
 from sem_core.paths import shipped
 
 
@@ -53,16 +53,23 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
     first = sem.acquire(size, size, dwell)
     dof = depth_of_field(sem.s.aperture, start_wd, first.state.magnification, size,
                          sem.s.screen_width)
-    ctx = FocusContext(dof, wd_min, wd_max, sem.s.focus_scale)
-    job = FocusJob(LAWS[law](ctx, **law_args), ctx, start_wd, sem.clock.now(), timeout)
+    ctx = FocusContext(dof, wd_min, wd_max, sem.s.focus_scale,
+                       pixel_size=first.state.pixel_size,
+                       semi_angle=semi_angle(sem.s.aperture, start_wd))
+    rule = LAWS[law](ctx, **law_args)
+    job = FocusJob(rule, ctx, start_wd, sem.clock.now(), timeout)
     t0 = sem.clock.now()
-    cmd: Command | None = job.begin(Sample(start_wd, sharpness(first.image, measure, roi)))
+
+    def sample(wd: float, image, step=None) -> Sample:
+        return Sample(wd, sharpness(image, measure, roi), step,
+                      crop(image, roi).astype(np.float64) if rule.uses_images else None)
+
+    cmd: Command | None = job.begin(sample(start_wd, first.image))
     acq = first
     while cmd is not None:
         sem.set_working_distance(cmd.wd)
         acq = sem.acquire(size, size, dwell)
-        cmd = job.on_sample(Sample(cmd.wd, sharpness(acq.image, measure, roi), cmd.step),
-                            sem.clock.now())
+        cmd = job.on_sample(sample(cmd.wd, acq.image, cmd.step), sem.clock.now())
     truth = acq.truth or {}                  # the simulator always gives its truth
     return Run(law, job.status, job.frames, job.result, sem.lens_working_distance(),
                truth['best_focus_wd'], dof, sem.clock.now() - t0, job.history)
