@@ -101,14 +101,6 @@ def _periodic(u: np.ndarray) -> np.ndarray:
     return u - np.real(np.fft.ifft2(smooth))
 
 
-def _blackman_harris(n: int) -> np.ndarray:
-    """The 4-term Blackman–Harris window (side lobes below −92 dB): a blurred frame's power
-    falls by 10⁴ and more from low to high frequencies, and a Hann window's leakage (side
-    lobes from −31 dB) would fill the high ones in, pulling every ratio toward 1."""
-    x = 2.0 * np.pi * np.arange(n) / max(n - 1, 1)
-    return 0.35875 - 0.48829 * np.cos(x) + 0.14128 * np.cos(2 * x) - 0.01168 * np.cos(3 * x)
-
-
 def _frequencies(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """f_x, f_y [cycles per pixel] of every periodogram bin (centred, as power_spectrum)."""
     h, w = shape
@@ -153,7 +145,7 @@ def estimate_pair(img1: np.ndarray, wd1: float, img2: np.ndarray, wd2: float,
     f2 = fx * fx + fy * fy
     sm1, sm2 = _smooth(p1) - n1, _smooth(p2) - n2
     # one half of the plane (the periodogram of a real image is symmetric), and not the
-    # lowest frequencies: the window's own spectrum and the mean removal live there
+    # lowest frequencies, where the mean removal and the smooth component taken off live
     use = (fy > 0) | ((fy == 0) & (fx > 0))
     use &= f2 > (4.0 / min(h, w)) ** 2
     use &= (sm1 > MIN_SNR * n1) & (sm2 > MIN_SNR * n2) & (p1 > 0) & (p2 > 0)
