@@ -80,7 +80,13 @@ def test_the_approach_lands_on_the_near_edge_of_the_dof_and_a_cancel_holds_the_r
         for r in graph.probe.set_parameters('/depth_control', reference_depth=9.6e-3, dof=DOF):
             assert r.successful, r.reason
         before = job_number(status.last)
-        res = graph.probe.call('/depth_control/approach', Trigger)
+        t_end = time.monotonic() + 30.0
+        while True:          # the probe may see joint_states before the node has matched them
+            res = graph.probe.call('/depth_control/approach', Trigger)
+            if res.success or 'no joint_states' not in res.message or \
+                    time.monotonic() > t_end:
+                break
+            time.sleep(0.2)
         assert res.success, res.message
         end = ended(status, before, 90)
         depth = START + true_q.last.position[2]
