@@ -342,7 +342,9 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     the true positions stay on the trajectory. (Before: a gap over 10 s counted as a jump of
     the clock and was skipped, the trajectory jumped 15 s ahead and the axes chased it at their
     velocity limits; in a calibration test on two busy cores the true TCP left its point by
-    1.27 mm.)"""
+    1.27 mm.) Of the backlog only the last second's states are published (publishing them
+    all made a driver at factor 8 fall further behind), so the stamps have one gap of about
+    14 s, and every state on either side of it is on the ramp."""
     import signal
 
     true = graph.probe.subscribe('/sim/joint_states', JointState)
@@ -370,6 +372,6 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     gap = float(np.max(np.diff(ts)))
     print(f'largest gap between stamps {gap:.3f} s of ROS time; j1 off the ramp by at most '
           f'{err.max() * 1e6:.2f} µm over {len(ts)} states')
-    assert gap < 0.2, gap                    # 20 Hz: every state of the stall published
+    assert 12.0 < gap < 15.5, gap            # the stall, less its last second
     assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
     assert proc.running()

@@ -68,6 +68,7 @@ _NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kin
 # 1.27 mm. A clock that runs back by more than CLOCK_JUMP starts the loop over too.
 CLOCK_JUMP = 10.0
 MAX_CLOCK_RATE = 2 * 1000.0
+CATCH_UP_PUBLISHED = 1.0        # s of ROS time: the part of a backlog whose states are published
 DEG = math.pi / 180
 
 
@@ -343,7 +344,11 @@ class RobotDriverNode(Node):
             t = self.t_next
             self._control(t)
             self.backend.update(t)
-            if t >= self.t_publish - 1e-9:
+            # a stall's backlog is integrated, but only its last second is published: the
+            # messages cost more than the steps, and a driver that published every state of
+            # an 11-s backlog at real-time factor 8 fell further behind each time (a fresh
+            # clone's calibration test: backlogs of 11 to 33 s, one after another)
+            if t >= self.t_publish - 1e-9 and now - t <= CATCH_UP_PUBLISHED:
                 self._publish(t)
                 self.t_publish = max(self.t_publish + self.period, t + 0.5 * self.period)
             self.t_next = t + self.control_period
