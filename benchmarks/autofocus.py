@@ -438,7 +438,7 @@ def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
     def sample() -> Sample:
         img = col.render()
         return Sample(col.wd, sharpness(img, 'normalized_variance'), None,
-                      img.astype(np.float64) if rule.uses_images else None)
+                      img if rule.uses_images else None)
 
     cmd = job.begin(sample())
     while cmd is not None and job.frames < 2000:

@@ -22,7 +22,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from autofocus_node.laws import Decision, FocusContext, FocusLaw, Sample
+from autofocus_node.laws import Decision, FocusContext, FocusLaw, Sample, from_below
 
 __all__ = ['Admit', 'Command', 'CommandGate', 'FocusJob', 'RunLimits']
 
@@ -241,6 +241,6 @@ class FocusJob:
             step = None                      # limited: not the step the law asked for
         if self.last is not None:
             rise = target - self.last
-            self._rose = rise >= self.approach_margin - 1e-9 or (rise >= 0.0 and self._rose)
+            self._rose = from_below(rise, self.approach_margin, self._rose)
         self.last = target
         return Command(target, step)

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autofocus_node.pair import PairOptics, estimate_from_spectra, power_spectrum
 from sem_core.optics import FocusStepScale
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     'SearchLaw',
     'ServoLaw',
     'bracketed',
+    'from_below',
     'parabola_peak',
     'tracking_peak',
 ]
@@ -74,6 +76,14 @@ class Decision:
     @staticmethod
     def at_step(step: int, scale: FocusStepScale) -> Decision:
         return Decision(wd=scale.wd(step), step=int(step))
+
+
+def from_below(rise: float, margin: float, was: bool) -> bool:
+    """A move of ``rise`` [m] leaves the objective lens on the upper side of its play: up by
+    at least ``margin``, or up (by any amount) from a position that already was (the lens
+    then moves with the command). The rule of the job's final approach and of the pair law's
+    pairs."""
+    return rise >= margin - 1e-9 or (rise >= 0.0 and was)
 
 
 def bracketed(samples: list[Sample], prominence: float) -> int | None:
@@ -577,44 +587,49 @@ class PairLaw(FocusLaw):
         self.probe, self.tolerance, self.max_frames = probe, tolerance, max_frames
         self.margin = margin
         self.coarse = coarse if coarse is not None else (lambda c: ModelLaw(c))
+        self._reset([])
+
+    def _reset(self, samples: list[Sample]) -> None:
+        self.samples = samples
         self.delegate: FocusLaw | None = None
-        self.estimates: list = []           # (W*, σ, astigmatism) of every pair
         self.plan: list[float] = []
+        self.up = [False] * len(samples)     # per sample: approached from below (from_below)
+        self.spectra: dict[int, tuple | None] = {}   # per sample index, computed once
+        self.clean: list[tuple[float, float, float]] = []   # (midpoint, Ŵ, σ) from below
+        self.rough: tuple[float, float, float] | None = None  # the start and the probe's
+        self.kappa = 1.0
 
     def _clip(self, wd: float) -> float:
         return float(np.clip(wd, self.ctx.wd_min, self.ctx.wd_max))
 
     def start(self, first: Sample) -> Decision:
-        self.samples = [first]
-        self.delegate, self.estimates, self.plan = None, [], []
-        self.clean: list[tuple[float, float, float]] = []   # (midpoint, Ŵ, σ) from below
-        self.rough: tuple[float, float, float] | None = None  # the start and the probe's
-        self.kappa = 1.0
+        self._reset([first])
         below = max(self.probe * self.ctx.dof, 2.0 * self.margin)
         return Decision(wd=self._clip(first.wd - below))
 
-    def _up(self, k: int) -> bool:
-        """Sample k was approached from below: reached by moving up by at least the margin,
-        or up (by any amount) from a sample that was (the lens then moves with the
-        command, on the upper side of its play)."""
-        if k <= 0:
-            return False
-        rise = self.samples[k].wd - self.samples[k - 1].wd
-        return rise >= self.margin * 0.999 or (rise >= 0.0 and self._up(k - 1))
+    def _spectrum(self, k: int):
+        if k not in self.spectra:
+            image = self.samples[k].image
+            try:
+                self.spectra[k] = None if image is None else power_spectrum(image)
+            except ValueError:                   # too small a frame
+                self.spectra[k] = None
+        return self.spectra[k]
 
-    def _pair(self, a: Sample, b: Sample):
-        from autofocus_node.pair import PairOptics, estimate_pair
-        if a.image is None or b.image is None or not (self.ctx.pixel_size > 0 and
-                                                      self.ctx.semi_angle > 0):
+    def _pair(self, i: int, j: int):
+        """The estimate of samples i and j; None without a usable one."""
+        si, sj = self._spectrum(i), self._spectrum(j)
+        if si is None or sj is None or not (self.ctx.pixel_size > 0 and
+                                            self.ctx.semi_angle > 0):
             return None
+        a, b = self.samples[i], self.samples[j]
         try:
-            est = estimate_pair(b.image, b.wd, a.image, a.wd,
-                                PairOptics(self.ctx.pixel_size, self.ctx.semi_angle))
+            est = estimate_from_spectra(sj, b.wd, si, a.wd,
+                                        PairOptics(self.ctx.pixel_size, self.ctx.semi_angle))
         except ValueError:
             return None
         if est is None or not math.isfinite(est.wd) or est.wd_sigma > self.ctx.dof:
             return None
-        self.estimates.append((est.wd, est.wd_sigma, est.astigmatism))
         return est
 
     def _calibrated(self, latest: float) -> float:
@@ -653,12 +668,13 @@ class PairLaw(FocusLaw):
         if self.delegate is not None:
             return self.delegate.update(sample)
         self.samples.append(sample)
+        dof, m = self.ctx.dof, self.margin
+        self.up.append(from_below(sample.wd - self.samples[-2].wd, m, self.up[-1]))
         if self.plan:
             return Decision(wd=self.plan.pop(0))
         n = len(self.samples)
-        dof, m = self.ctx.dof, self.margin
         if n == 2:                               # the start and the probe: e₀
-            est = self._pair(self.samples[0], sample)
+            est = self._pair(0, 1)
             if est is None:
                 return self._hand_over()
             e0 = self._clip(est.wd)
@@ -672,17 +688,17 @@ class PairLaw(FocusLaw):
             top = max(e0, low + self.PARTNER * dof)
             self.plan = [self._clip(top)]
             return Decision(wd=self._clip(low))
-        if not self._up(n - 1):
+        if not self.up[-1]:
             return self._hand_over()
         # the partner: of the other frames approached from below, the nearest to this one
         # that is at least PARTNER DOF away (nearer focus the Gaussian spot model holds
         # better; farther apart the estimate is more precise)
-        others = [k for k in range(1, n - 1) if self._up(k)
+        others = [k for k in range(1, n - 1) if self.up[k]
                   and abs(self.samples[k].wd - sample.wd) >= self.PARTNER * dof]
         if not others:
             return self._hand_over()
         k = min(others, key=lambda i: abs(self.samples[i].wd - sample.wd))
-        est = self._pair(self.samples[k], sample)
+        est = self._pair(k, n - 1)
         if est is None:
             return self._hand_over()
         self.clean.append((0.5 * (self.samples[k].wd + sample.wd), est.wd, est.wd_sigma))

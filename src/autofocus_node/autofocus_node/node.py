@@ -292,7 +292,8 @@ class AutofocusNode(Node):
             return
         self.last_sharpness = s
         # the pair law fits the frames' spectra: its samples carry the ROI (or the frame)
-        image = crop(arr, roi) if self.mode == 'run' and self.method == 'pair' else None
+        image = crop(arr, roi) if self.mode == 'run' and LAWS[self.method].uses_images \
+            else None
         sample = Sample(self.wd, s, state.get('focus_step'), image)
         if self.mode == 'track':
             self._track_frame(sample, state, img, ctx)

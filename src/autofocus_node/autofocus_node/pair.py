@@ -32,10 +32,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-__all__ = ['PairEstimate', 'PairOptics', 'estimate_pair', 'power_spectrum']
+__all__ = ['PairEstimate', 'PairOptics', 'estimate_from_spectra', 'estimate_pair',
+           'power_spectrum']
 
 # a frequency is used where both frames' smoothed signal (power above the noise floor, over
 # SMOOTH × SMOOTH neighbouring frequencies) is MIN_SNR times the noise floor
@@ -92,20 +94,32 @@ def _periodic(u: np.ndarray) -> np.ndarray:
     left = u[:, -1] - u[:, 0]
     v[:, 0] += left
     v[:, -1] -= left
-    q = np.arange(h)[:, None]
-    r = np.arange(w)[None, :]
-    den = 2.0 * np.cos(2.0 * np.pi * q / h) + 2.0 * np.cos(2.0 * np.pi * r / w) - 4.0
-    den[0, 0] = 1.0
-    smooth = np.fft.fft2(v) / den
+    smooth = np.fft.fft2(v) / _laplacian((h, w))
     smooth[0, 0] = 0.0
     return u - np.real(np.fft.ifft2(smooth))
 
 
+@lru_cache(maxsize=8)
+def _laplacian(shape: tuple[int, int]) -> np.ndarray:
+    """The discrete Laplacian's Fourier symbol for a frame of ``shape`` (1 at zero frequency,
+    which the caller sets to 0 after dividing); one per frame size, kept (read only)."""
+    h, w = shape
+    q = np.arange(h)[:, None]
+    r = np.arange(w)[None, :]
+    den = 2.0 * np.cos(2.0 * np.pi * q / h) + 2.0 * np.cos(2.0 * np.pi * r / w) - 4.0
+    den[0, 0] = 1.0
+    den.flags.writeable = False
+    return den
+
+
+@lru_cache(maxsize=8)
 def _frequencies(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """f_x, f_y [cycles per pixel] of every periodogram bin (centred, as power_spectrum)."""
+    """f_x, f_y [cycles per pixel] of every periodogram bin (centred, as power_spectrum);
+    one pair per frame size, kept (read only)."""
     h, w = shape
     fy = np.fft.fftshift(np.fft.fftfreq(h))[:, None] * np.ones((1, w))
     fx = np.fft.fftshift(np.fft.fftfreq(w))[None, :] * np.ones((h, 1))
+    fx.flags.writeable = fy.flags.writeable = False
     return fx, fy
 
 
@@ -122,7 +136,15 @@ def estimate_pair(img1: np.ndarray, wd1: float, img2: np.ndarray, wd2: float,
                   optics: PairOptics) -> PairEstimate | None:
     """W* and the astigmatism from frames ``img1`` at working distance ``wd1`` and ``img2``
     at ``wd2`` (the same region of the same object, same size); None when fewer than 12
-    frequencies carry signal in both frames (both far out of focus, or no texture).
+    frequencies carry signal in both frames (both far out of focus, or no texture)."""
+    return estimate_from_spectra(power_spectrum(img1), wd1, power_spectrum(img2), wd2, optics)
+
+
+def estimate_from_spectra(s1: tuple[np.ndarray, float], wd1: float,
+                          s2: tuple[np.ndarray, float], wd2: float,
+                          optics: PairOptics) -> PairEstimate | None:
+    """``estimate_pair`` from the frames' ``power_spectrum`` results (a law that pairs one
+    frame with several others computes each frame's spectrum once).
 
     Per frequency, y = ln P₁ − ln P₂ (the log of a periodogram bin scatters by π/√6 about
     the log of its mean minus Euler's γ, the same for both frames, so the difference is
@@ -131,16 +153,15 @@ def estimate_pair(img1: np.ndarray, wd1: float, img2: np.ndarray, wd2: float,
     chosen because its own power came out high is biased), and are not pooled (the log of a
     mean over bins whose exponents differ is not the mean of their logs, which flattens the
     steeper, more blurred frame's decay)."""
-    if img1.shape != img2.shape:
-        raise ValueError(f'frames of different sizes: {img1.shape} and {img2.shape}')
+    (p1, n1), (p2, n2) = s1, s2
+    if p1.shape != p2.shape:
+        raise ValueError(f'frames of different sizes: {p1.shape} and {p2.shape}')
     if wd1 == wd2:
         raise ValueError('the two frames are at the same working distance')
-    p1, n1 = power_spectrum(img1)
-    p2, n2 = power_spectrum(img2)
     # the same beam and dwell: the same white noise. The sharper frame's outer frequencies
     # still hold some signal, the blurred one's none: its floor is the pair's
     n1 = n2 = min(n1, n2)
-    h, w = img1.shape
+    h, w = p1.shape
     fx, fy = _frequencies((h, w))
     f2 = fx * fx + fy * fy
     sm1, sm2 = _smooth(p1) - n1, _smooth(p2) - n2
@@ -160,9 +181,9 @@ def estimate_pair(img1: np.ndarray, wd1: float, img2: np.ndarray, wd2: float,
     coef, *_ = np.linalg.lstsq(X / scale, y, rcond=None)
     resid = y - (X / scale) @ coef
     dof = max(len(y) - 3, 1)
-    s2 = float(resid @ resid) / dof
+    var = float(resid @ resid) / dof
     try:
-        cov = np.linalg.inv((X / scale).T @ (X / scale)) * s2 / np.outer(scale, scale)
+        cov = np.linalg.inv((X / scale).T @ (X / scale)) * var / np.outer(scale, scale)
     except np.linalg.LinAlgError:
         return None
     coef = coef / scale

@@ -521,7 +521,7 @@ class CalibrationNode(Node):
         job, self.job = self.job, None
         if job is not None:
             job.close()                        # its finally: robot held, files closed
-        self._stop_recorder()                  # (one the job never reached a tick to stop)
+        self._stop_recorder()                  # the acquisition's, started with its call
         self.collected = None                  # (also when the job never ran its first tick)
         self._set_state(state, detail)
         line = f'{self.job_state.value}: {state.message(detail)}'
@@ -793,8 +793,7 @@ class CalibrationNode(Node):
                 save_dataset(out, np.array(acq.recorded), self.joint_names)
                 self.values.update(configurations_done=len(acq.recorded),
                                    skipped=len(acq.skipped))
-            self._hold()
-            self._stop_recorder()
+            self._hold()                       # (_end_job then stops the recorder)
 
     def _validate_job(self, models) -> Iterator:
         p = self.params

@@ -363,9 +363,9 @@ class RobotDriverNode(Node):
         gap = now - self.t_next
         if -CLOCK_JUMP <= gap <= CLOCK_JUMP:
             return False
-        jumped = gap < 0 or gap > MAX_CLOCK_RATE * (wall - self._wall_last)
         if self.t_next == 0.0:
             return True                          # the first /clock: the clock starts
+        jumped = gap < 0 or gap > MAX_CLOCK_RATE * (wall - self._wall_last)
         self.get_logger().warning(
             f'the clock jumped {gap:+.3g} s: the axes go on from where they are' if jumped
             else f'{gap:.1f} s of ROS time passed in {wall - self._wall_last:.2f} wall s '

@@ -223,10 +223,12 @@ class SceneObject:
         dy = ys[1] - ys[0] if len(ys) > 1 else 1.0
         return c0 + cx * xs[0] + cy * ys[0], cx * dx, cy * dy
 
-    def _local_origins(self, xs, ys, T: Pose):
-        """Local coordinates of the rays' points at z = 0: o' = R^T ((x, y, 0) - p)."""
+    @staticmethod
+    def _local_origins(T: Pose) -> list[tuple[float, float, float]]:
+        """Local coordinates of the rays' points at z = 0, o' = R^T ((x, y, 0) - p), as the
+        coefficients (c0, cx, cy) of an affine map in (x, y) per local axis."""
         R, p = T.R, T.p
-        return [self._affine(-(R[:, i] @ p), R[0, i], R[1, i], xs, ys) for i in range(3)]
+        return [(-(R[:, i] @ p), R[0, i], R[1, i]) for i in range(3)]
 
     def _triplanar(self, lx, ly, lz, weights, footprint) -> np.ndarray:
         """Texture blended from three axis projections by the weights (|normal| squared)."""
@@ -270,10 +272,9 @@ class SceneObject:
         affine maps and the face it enters by is the one of that map; on that face the
         surface coordinates are affine in the pixel indices too, so its texture is one affine
         warp (``Texture.warp``) over the face's pixels."""
-        R, p = T.R, T.p
-        d = R[2, :]                        # the beam direction in the local frame
+        d = T.R[2, :]                      # the beam direction in the local frame
         half = self.size / 2
-        origin = [(-(R[:, i] @ p), R[0, i], R[1, i]) for i in range(3)]   # o_i, affine
+        origin = self._local_origins(T)
         shape = (len(ys), len(xs))
         mask = np.ones(shape, bool)
         entry: list[tuple[int, tuple[float, float, float]]] = []

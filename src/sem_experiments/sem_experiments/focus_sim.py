@@ -62,7 +62,7 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
 
     def sample(wd: float, image, step=None) -> Sample:
         return Sample(wd, sharpness(image, measure, roi), step,
-                      crop(image, roi).astype(np.float64) if rule.uses_images else None)
+                      crop(image, roi) if rule.uses_images else None)
 
     cmd: Command | None = job.begin(sample(start_wd, first.image))
     acq = first
