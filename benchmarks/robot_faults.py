@@ -26,6 +26,7 @@ with no new process before each.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import os
 import statistics
@@ -144,8 +145,6 @@ def listen(seconds: float, out: str) -> None:
     """A second reader of /joint_states in a process of its own (plain rclpy, one
     subscription, nothing else to do): its middleware reception stamps, to tell a pause of the
     delivery from one of the measuring process (whose probe has many subscriptions)."""
-    import json
-
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     rclpy.init()
@@ -163,11 +162,10 @@ def listen(seconds: float, out: str) -> None:
     rclpy.shutdown()
 
 
-def listener_gap(path: Path, window: tuple[int, int]) -> float:
-    """The largest gap between the listener's receptions of the messages written in
-    ``window`` (system time, ns)."""
-    import json
-    got = [r for r, w in json.loads(path.read_text()) if window[0] <= w <= window[1]]
+def listener_gap(heard: list, window: tuple[int, int]) -> float:
+    """The largest gap between the listener's receptions (``heard``: its (received, written)
+    stamps) of the messages written in ``window`` (system time, ns)."""
+    got = [r for r, w in heard if window[0] <= w <= window[1]]
     return float(max(np.diff(np.array(got) * 1e-9))) if len(got) > 1 else float('nan')
 
 
@@ -293,11 +291,12 @@ def main() -> None:
             rows.append((what, sent, gaps(joints, n0), gaps(joints, n0, 'source_ns'), lat))
             windows.append((joints.source_ns[n0], joints.source_ns[-1]))
         listener.wait(40)
+        received_by = json.loads(heard.read_text()) if heard.exists() else []
         print('| flood | sent | largest /joint_states gap (reception) | the same between the '
               'driver\'s writes | at a second reader | /robot/stop answered (median / max) |')
         print('|---|---|---|---|---|---|')
         for (what, sent, received, written, lat), window in zip(rows, windows, strict=True):
-            other = listener_gap(heard, window) if heard.exists() else float('nan')
+            other = listener_gap(received_by, window) if received_by else float('nan')
             print(f'| {what} | {sent} | {received * 1e3:.1f} ms '
                   f'({received / quiet_gap:.1f}× quiet) | {written * 1e3:.1f} ms | '
                   f'{other * 1e3:.1f} ms | '
