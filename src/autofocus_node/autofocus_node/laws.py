@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autofocus_node.pair import PairOptics, estimate_from_spectra, power_spectrum
+from autofocus_node.pair import PairOptics, calibrated_focus, estimate_from_spectra, power_spectrum
 from sem_core.optics import FocusStepScale
 
 __all__ = [
@@ -633,26 +633,14 @@ class PairLaw(FocusLaw):
         return est
 
     def _calibrated(self, latest: float) -> float:
-        """W* from every clean pair with the spot's scale fitted too. A pair with midpoint m
-        and estimate Ŵ (made for the nominal spot) has m − Ŵ = κ (m − W*), κ the ratio of
-        the column's spot variance per defocus² to the nominal (θ/2)² (a spot 1.3× wider:
-        1.69; a disc rather than a Gaussian: more). Two pairs at midpoints half a DOF apart
-        or more give κ and W* by weighted least squares; κ outside [0.3, 5] (or fewer pairs):
-        the latest pair's estimate as it is."""
+        """W* from every clean pair (and the rough one) with the spot's scale κ fitted too
+        (``pair.calibrated_focus``); without a fit, the latest pair's estimate as it is."""
         records = self.clean + ([self.rough] if self.rough is not None else [])
-        if len(records) < 2:
+        fit = calibrated_focus(records, self.ctx.dof)
+        if fit is None:
             return latest
-        m = np.array([c[0] for c in records])
-        u = m - np.array([c[1] for c in records])
-        w = 1.0 / np.maximum(np.array([c[2] for c in records]), 1e-3 * self.ctx.dof) ** 2
-        if np.ptp(m) < 0.5 * self.ctx.dof:
-            return latest
-        A = np.stack([m, np.ones_like(m)], axis=1) * np.sqrt(w)[:, None]
-        (kappa, b), *_ = np.linalg.lstsq(A, u * np.sqrt(w), rcond=None)
-        if not 0.3 <= kappa <= 5.0:
-            return latest
-        self.kappa = float(kappa)
-        return float(-b / kappa)
+        wd, self.kappa = fit
+        return wd
 
     def _hand_over(self) -> Decision:
         law = self.coarse(self.ctx)

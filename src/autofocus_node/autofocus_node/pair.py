@@ -36,8 +36,8 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ['PairEstimate', 'PairOptics', 'estimate_from_spectra', 'estimate_pair',
-           'power_spectrum']
+__all__ = ['PairEstimate', 'PairOptics', 'calibrated_focus', 'estimate_from_spectra',
+           'estimate_pair', 'power_spectrum']
 
 # a frequency is used where both frames' smoothed signal (power above the noise floor, over
 # SMOOTH × SMOOTH neighbouring frequencies) is MIN_SNR times the noise floor
@@ -199,3 +199,24 @@ def estimate_from_spectra(s1: tuple[np.ndarray, float], wd1: float,
     a_sigma = (math.sqrt(cov[1, 1]) / abs(k1), math.sqrt(cov[2, 2]) / abs(k1))
     return PairEstimate(float(wd), float(wd_sigma), (float(a[0]), float(a[1])),
                         (float(a_sigma[0]), float(a_sigma[1])), int(use.sum()))
+
+
+def calibrated_focus(records, dof: float) -> tuple[float, float] | None:
+    """W* and the spot's scale κ from several pairs' estimates, ``records`` of (midpoint m,
+    estimate Ŵ, its σ) [m]. A pair's estimate is made for the nominal spot; with a column
+    whose spot variance per defocus² is κ times the nominal (θ/2)² (a spot 1.3× wider:
+    1.69; a disc rather than a Gaussian: more), m − Ŵ = κ (m − W*). Two pairs or more whose
+    midpoints lie half a DOF apart or more give κ and W* by weighted least squares; None
+    with fewer, or a κ outside [0.3, 5] (no fit to trust)."""
+    if len(records) < 2:
+        return None
+    m = np.array([r[0] for r in records], dtype=float)
+    if np.ptp(m) < 0.5 * dof:
+        return None
+    u = m - np.array([r[1] for r in records], dtype=float)
+    w = 1.0 / np.maximum(np.array([r[2] for r in records], dtype=float), 1e-3 * dof) ** 2
+    A = np.stack([m, np.ones_like(m)], axis=1) * np.sqrt(w)[:, None]
+    (kappa, b), *_ = np.linalg.lstsq(A, u * np.sqrt(w), rcond=None)
+    if not 0.3 <= kappa <= 5.0:
+        return None
+    return float(-b / kappa), float(kappa)
