@@ -26,7 +26,11 @@ virtual clock), with the simulator's truth as the reference, all in one run:
    20 seeds from ±5 DOF, the laws working on the WD the column reports; beside them the
    paper's servo (α never halved) and search (its best step), the baselines;
 9. (``--only pair``) the pair law against model, search and servo on three samples, from near
-   and far, frames and final error against the simulator's best focus.
+   and far, frames and final error against the simulator's best focus;
+10. (``--only stigmation``) auto-stigmation (``autofocus_node.stigmation``) from focus, on
+   the particles at three magnifications with an astigmatism that halves the sharpness and
+   one of a third of it, in six directions: frames, the truth's residual astigmatism over the
+   start's, the lens' final distance from best focus, CPU time per job.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -51,7 +55,14 @@ from sem_core.image import array_to_fields, image_to_array
 from sem_core.optics import depth_of_field_of_pixel, semi_angle
 from sem_core.transforms import Pose
 from sem_experiments.calibration import sphere_roi
-from sem_experiments.focus_sim import column, focus_curve, run_law, sweep, track_still
+from sem_experiments.focus_sim import (
+    column,
+    focus_curve,
+    run_law,
+    run_stigmation,
+    sweep,
+    track_still,
+)
 from sem_experiments.other_sem import OtherColumn
 
 SIZE, DWELL = 512, 180e-9
@@ -525,18 +536,87 @@ def pair_frames(quick: bool) -> None:
                     for law, v in rmse.items()))
 
 
+def halving_astigmatism(scene: str, mag: float, seed: int = 0) -> float:
+    """The astigmatism [DOF] (along x) that halves the stigmated column's sharpness at focus
+    (normalized variance, the whole frame), by bisection up to the stigmator limit; NaN when
+    the limit does not halve it."""
+    sem = column(scene, mag, seed=seed, stage_drift=0.0, drift_rate=0.0, hysteresis=0.0)
+    first = sem.acquire(SIZE, SIZE, DWELL)
+    best = first.truth['best_focus_wd']
+    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
+    sem.set_working_distance(best)
+
+    def ratio(a: float) -> float:
+        sem.set_stigmator(min(a * dof, sem.s.stigmator_limit), 0.0)
+        return sharpness(sem.acquire(SIZE, SIZE, DWELL).image, 'normalized_variance')
+    s0 = ratio(0.0)
+    lo, hi = 0.0, sem.s.stigmator_limit / dof
+    if ratio(hi) > 0.5 * s0:
+        return math.nan
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ratio(mid) > 0.5 * s0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def stigmation(quick: bool) -> None:
+    """10. Auto-stigmation (issue 24, item 2) from best focus on the simulated column (lens
+    play, drift and noise as shipped), judged by its truth."""
+    seeds = range(1) if quick else range(2)
+    angles = (0, 60, 120, 180, 240, 300)
+    print('\n### 10. Auto-stigmation from best focus (particles; 6 directions × '
+          f'{len(seeds)} seeds per row; frames counted with the start frame)\n')
+    print('| magnification | astigmatism [DOF] | sharpness at the start / stigmated | converged '
+          '| frames median / max | residual / start (truth) median / max | |lens − best| '
+          'median / max [DOF] | CPU per job |')
+    print('|---|---|---|---|---|---|---|---|')
+    for mag in ((25000.0,) if quick else (6000.0, 12000.0, 25000.0)):
+        half = halving_astigmatism('particles', mag)
+        for a_dof in (half, half / 3):
+            if not math.isfinite(a_dof):
+                print(f'| ×{mag:g} | no astigmatism within the stigmator limit halves the '
+                      'sharpness | | | | | | |')
+                continue
+            frames, resid, errs, cpu, ratios, ok = [], [], [], [], [], 0
+            for seed in seeds:
+                for ang in angles:
+                    sem = column('particles', mag, seed=seed)
+                    first = sem.acquire(SIZE, SIZE, DWELL)
+                    best = first.truth['best_focus_wd']
+                    dof = depth_of_field_of_pixel(first.state.pixel_size, best,
+                                                  sem.s.aperture)
+                    a = a_dof * dof * np.array([math.cos(math.radians(ang)),
+                                                math.sin(math.radians(ang))])
+                    sem.set_stigmator(*a)
+                    c0 = time.process_time()
+                    r = run_stigmation(sem, best)
+                    cpu.append(time.process_time() - c0)
+                    ok += r.status == 'converged'
+                    frames.append(r.frames)
+                    resid.append(r.residual_fraction)
+                    errs.append(abs(r.error) / dof)
+                    ratios.append(r.sharpness_end / r.sharpness_start)
+            print(f'| ×{mag:g} | {a_dof:.2f} | 1 / {np.median(ratios):.2f} | {ok}/{len(frames)} '
+                  f'| {np.median(frames):.0f} / {max(frames)} | {np.median(resid):.3f} / '
+                  f'{max(resid):.3f} | {np.median(errs):.3f} / {max(errs):.3f} | '
+                  f'{np.median(cpu) * 1e3:.0f} ms |', flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
     parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control',
-                                               'focus_curve', 'pair'],
+                                               'focus_curve', 'pair', 'stigmation'],
                         help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve', 'pair'):
+    if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve', 'pair',
+                     'stigmation'):
         if args.only == 'pair':
             pair_frames(args.quick)
+        elif args.only == 'stigmation':
+            stigmation(args.quick)
         elif args.only == 'accuracy':
             verdict(tables23(args.quick))
         elif args.only == 'depth_control':
@@ -559,6 +639,7 @@ def main() -> None:
     if args.only is None:
         other_sem(args.quick)
         pair_frames(args.quick)
+        stigmation(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

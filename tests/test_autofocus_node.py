@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_experiments.run_report import named
 from sem_experiments.steps import autofocus_job, job_number, truth_at_wd
-from sem_interfaces.action import Autofocus
+from sem_interfaces.action import Autofocus, Stigmate
 from sem_ros.conversions import image_msg
 
 pytestmark = pytest.mark.graph
@@ -385,6 +385,7 @@ def test_the_jobs_as_actions_with_semros(graph):
     listed = cli('action', 'list', '-t').splitlines()
     assert '/autofocus/run [sem_interfaces/action/Autofocus]' in listed, listed
     assert '/autofocus/topography [sem_interfaces/action/Topography]' in listed, listed
+    assert '/autofocus/stigmate [sem_interfaces/action/Stigmate]' in listed, listed
     info = cli('action', 'info', '/autofocus/run')
     assert 'Action servers: 1' in info and '/autofocus_node' in info, info
     assert cli('action', 'type', '/autofocus/topography').strip() == \
@@ -445,3 +446,70 @@ def test_the_jobs_as_actions_with_semros(graph):
     assert 'Goal finished with status: SUCCEEDED' in topo, topo
     result = result_of(topo)
     assert result['outcome'] == 'converged' and result['windows'] > 0, result
+
+
+def test_stigmation_on_the_simulated_sem(graph):
+    """autofocus/stigmate closed on sem_camera_node with a hidden astigmatism of the column
+    (particles ×25000, 256², its 5-µm lens play): converged in 6 frames, the truth's residual
+    astigmatism at most 10 % of the column's, the lens within DOF/4 of best focus; served as
+    an action too; a cancel puts the stigmators back where the job found them."""
+    tr = graph.probe.subscribe('/sim/sem_truth', JointState)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
+    column = (25e-6, -15e-6)
+    start_camera(graph, '-p', 'scene:=particles', '-p', 'magnification:=25000.0',
+                 '-p', f'astigmatism:={list(column)!r}', '-p', 'hysteresis:=5e-6')
+    graph.start_node('autofocus_node')
+    tr.wait_count(3, timeout=60)
+    status.wait(timeout=30)
+    first = truth(tr.last)
+    # near focus first (the job starts from there), then stigmate
+    graph.probe.publish('/sem/working_distance_cmd', Float64(data=first['best_focus_wd']))
+    n = len(state)
+    assert graph.probe.call('/autofocus/stigmate', Trigger).success
+    done = wait_status(status, ['converged', 'failed'])
+    v = values(done)
+    assert done.message == 'converged', v
+    final = (float(v['stigmator_x']), float(v['stigmator_y']))
+
+    def at_final(m):
+        return (abs(named(m, 'stigmator_x') - final[0]) < 1e-12
+                and abs(named(m, 'stigmator_y') - final[1]) < 1e-12
+                and abs(named(m, 'working_distance') - float(v['result'])) < 1e-12)
+    m = state.wait(at_final, timeout=20, since=n, what='a frame at the final stigmators')
+    t = truth(tr.wait(lambda x: x.header.stamp == m.header.stamp, timeout=10,
+                      what='its truth'))
+    residual = math.hypot(t['astigmatism_x'], t['astigmatism_y']) / math.hypot(*column)
+    dof = 4 * (0.29 / (25000 * 256)) * 9.6e-3 / 100e-6
+    err = t['lens_wd'] - t['best_focus_wd']
+    print(f'stigmate: {v["frames"]} frames, {v["pairs"]} pairs, stigmators '
+          f'[{final[0] * 1e6:.2f}, {final[1] * 1e6:.2f}] µm, residual {residual:.3f} of the '
+          f'column\'s, lens {err / dof:+.3f} DOF')
+    assert residual <= 0.1
+    assert abs(err) <= dof / 4
+    assert int(v['frames']) <= 6
+
+    # the action, cancelled after its first frames: the stigmators back at the job's start
+    goal = graph.probe.send_goal('/autofocus/stigmate', Stigmate)
+    assert goal.accepted
+    t_end = time.monotonic() + 30
+    while not any(math.isfinite(f.stigmator_x) and (f.stigmator_x, f.stigmator_y) != final
+                  for f in goal.feedback):
+        assert time.monotonic() < t_end, 'no stigmator command within 30 s'
+        time.sleep(0.01)
+    goal.cancel()
+    word, result = goal.result(timeout=30)
+    assert (word, result.outcome) == ('CANCELED', 'cancelled'), (word, result)
+    assert (result.stigmator_x, result.stigmator_y) == final
+    n = len(state)
+    back = state.wait(at_final, timeout=20, since=n, what='the stigmators and WD restored')
+    print(f'cancelled after {len(goal.feedback)} feedback: back at '
+          f'[{named(back, "stigmator_x") * 1e6:.2f}, {named(back, "stigmator_y") * 1e6:.2f}] µm')
+
+    # as a ROS user types it: the goal empty, feedback, the result
+    proc = subprocess.run([str(ROOT / '.venv' / 'bin' / 'semros'), '--spin-time', '0.2',
+                           'action', 'send_goal', '/autofocus/stigmate',
+                           'sem_interfaces/action/Stigmate', '{}', '-f'], env=graph.env,
+                          capture_output=True, text=True, timeout=90)
+    assert 'Goal finished with status: SUCCEEDED' in proc.stdout, (proc.stdout, proc.stderr)
+    assert 'outcome: converged' in proc.stdout and 'Feedback:' in proc.stdout, proc.stdout

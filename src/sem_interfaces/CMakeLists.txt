@@ -20,6 +20,7 @@ message(STATUS "sem_interfaces generators: ${AMENT_EXTENSIONS_rosidl_generate_id
 rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Autofocus.action"
   "action/Topography.action"
+  "action/Stigmate.action"
   "action/PointLinkAcquisition.action"
   "action/PointLinkSolve.action"
   "action/OpenLoopValidation.action"

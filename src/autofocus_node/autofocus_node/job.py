@@ -53,11 +53,14 @@ class CommandGate:
     first ``/clock``) counts as sent at the first time read after it.
     """
 
-    def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5):
-        if not (tolerance >= 0 and patience >= 1 and patience_s >= 0):
-            raise ValueError('the command gate needs tolerance >= 0, patience >= 1 and '
-                             'patience_s >= 0')
+    def __init__(self, tolerance: float, patience: int = 3, patience_s: float = 0.5,
+                 stigmator_tolerance: float = 1e-9):
+        if not (tolerance >= 0 and patience >= 1 and patience_s >= 0
+                and stigmator_tolerance >= 0):
+            raise ValueError('the command gate needs tolerance >= 0, patience >= 1, '
+                             'patience_s >= 0 and stigmator_tolerance >= 0')
         self.tolerance, self.patience = tolerance, patience
+        self.stigmator_tolerance = stigmator_tolerance
         self.patience_s = patience_s
         self.command: Command | None = None
         self.t_sent = -math.inf
@@ -78,28 +81,43 @@ class CommandGate:
         self.command, self.ignored, self.reason = None, 0, ''
 
     def admit(self, wd: float, step: float | None, start: float,
-              now: float | None = None) -> Admit:
-        """``start``: when the frame's scan started; ``now``: ROS time (default ``start``)."""
+              now: float | None = None,
+              stigmator: tuple[float, float] | None = None) -> Admit:
+        """``start``: when the frame's scan started; ``now``: ROS time (default ``start``);
+        ``stigmator``: the frame's two stigmator values (a command with stigmators counts
+        only for a frame that shows them, within ``stigmator_tolerance``)."""
         cmd = self.command
         if cmd is None:
             return Admit.SAMPLE
         if self.t_sent <= 0.0 < (start if now is None else now):
             self.t_sent = start if now is None else now   # sent before the clock started
+        stig_ok = cmd.stigmator is None or (
+            stigmator is not None and all(
+                abs(float(v) - c) <= self.stigmator_tolerance
+                for v, c in zip(stigmator, cmd.stigmator, strict=True)))
         exact = abs(wd - cmd.wd) <= 1e-12 or (
             cmd.step is not None and step is not None and abs(step - cmd.step) < 1e-6)
-        if exact and (cmd.step is None or abs(wd - cmd.wd) <= self.tolerance):
+        if exact and stig_ok and (cmd.step is None or abs(wd - cmd.wd) <= self.tolerance):
             self.clear()
             return Admit.SAMPLE
         if start < self.t_sent:
             return Admit.WAIT                            # scanning when the command was sent
-        if abs(wd - cmd.wd) <= self.tolerance:
+        if abs(wd - cmd.wd) <= self.tolerance and stig_ok:
             self.clear()
             return Admit.SAMPLE
         self.ignored += 1
         age = (start if now is None else now) - self.t_sent
         if self.ignored < self.patience or age < self.patience_s:
             return Admit.WAIT
-        if cmd.step is not None:
+        if not stig_ok and cmd.stigmator is not None and abs(wd - cmd.wd) <= self.tolerance:
+            shown = 'none' if stigmator is None else \
+                f'[{stigmator[0] * 1e6:.4f}, {stigmator[1] * 1e6:.4f}] µm'
+            self.reason = (f'the instrument did not apply the stigmators '
+                           f'[{cmd.stigmator[0] * 1e6:.4f}, {cmd.stigmator[1] * 1e6:.4f}] µm: '
+                           f'{self.ignored} frames scanned in the {age:.2f} s after the '
+                           f'command show {shown} (tolerance '
+                           f'{self.stigmator_tolerance * 1e6:.4f} µm)')
+        elif cmd.step is not None:
             self.reason = (f'the instrument puts focus step {cmd.step} at {wd * 1e3:.4f} mm, '
                            f'not at {cmd.wd * 1e3:.4f} mm as the node\'s focus-step scale '
                            f'does ({self.ignored} frames, {age:.2f} s after the command); '
@@ -152,6 +170,7 @@ class RunLimits:
 class Command:
     wd: float
     step: int | None = None
+    stigmator: tuple[float, float] | None = None   # [m]; None: the stigmators stay
 
 
 @dataclass

@@ -6,7 +6,9 @@ Reads ``sem/image`` with its ``sem/state`` (paired by stamp) and commands
 ``roi``, the paper's two phases: a global initialization, then the execution phase in the ROI
 from the κ-rule step with the gain ×``execution_gain``, restarted when the ROI changes),
 ``autofocus/track`` (Adam tracking in the ROI, depth every frame), ``autofocus/cancel`` and
-``autofocus/topography`` (depth map, step heights and inclination from one focus sweep).
+``autofocus/topography`` (depth map, step heights and inclination from one focus sweep) and
+``autofocus/stigmate`` (both stigmators on ``sem/stigmator_cmd`` and the focus from pairs of
+frames, ``autofocus_node.stigmation``).
 Publishes ``autofocus/depth`` (Range, the in-focus WD, stamped with its frame), while
 tracking ``autofocus/depth_fit`` (the same from a parabola through the last samples: less
 noisy, lagging),
@@ -31,15 +33,16 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState, Range
-from std_msgs.msg import Float64, Int32
+from std_msgs.msg import Float64, Float64MultiArray, Int32
 from std_srvs.srv import SetBool, Trigger
 
 from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Admit, Command, CommandGate, FocusJob, RunLimits
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, ServoLaw, tracking_peak
 from autofocus_node.sharpness import MEASURES, RoiError, check_roi, crop, sharpness
+from autofocus_node.stigmation import StigmationJob
 from sem_core.optics import FocusStepScale, depth_of_field_of_pixel, semi_angle
-from sem_interfaces.action import Autofocus, Topography
+from sem_interfaces.action import Autofocus, Stigmate, Topography
 from sem_ros.actions import JobAction, Refused, serve_trigger
 from sem_ros.conversions import image_msg
 from sem_ros.frames import Frame, FrameSync
@@ -120,6 +123,17 @@ class AutofocusNode(Node):
                   hi=50.0)
         p.declare('pair_tolerance', 0.125, 'the pair law stops when two estimates agree '
                   'this closely [DOF]', lo=0.01, hi=2.0)
+        p.declare('stigmation_half', 1.0, 'stigmation: a pair\'s frames lie 2·half DOF apart '
+                  '[DOF]', lo=0.25, hi=5.0)
+        p.declare('stigmation_tolerance', 0.1, 'stigmation stops when a check pair measures '
+                  'at most this residual astigmatism [DOF]', lo=0.01, hi=2.0)
+        p.declare('stigmation_max_pairs', 4, 'stigmation fails after this many pairs without '
+                  'settling (two to measure, then checks)', lo=3, hi=20)
+        p.declare('stigmator_limit', 50e-6, 'stigmation keeps each stigmator within ± this '
+                  '[m of focal difference]', lo=1e-9, hi=1e-2)
+        p.declare('stigmator_tolerance', 1e-9, 'a frame counts for a stigmator command when '
+                  'its state shows values this close to it (the instrument\'s rounding) [m]',
+                  lo=0.0, hi=1e-5)
         p.declare('topography_window', [64, 64], 'topography window [w, h] px')
         p.declare('topography_range', [0.0, 0.0], 'topography WD range [lo, hi] m '
                   '(0, 0: ±topography_half_range around the current WD)')
@@ -138,6 +152,7 @@ class AutofocusNode(Node):
         self.create_subscription(JointState, 'sem/state', self.sync.state, qos)
         self.pub_wd = self.create_publisher(Float64, 'sem/working_distance_cmd', 10)
         self.pub_step = self.create_publisher(Int32, 'sem/focus_step_cmd', 10)
+        self.pub_stig = self.create_publisher(Float64MultiArray, 'sem/stigmator_cmd', 10)
         self.pub_depth = self.create_publisher(Range, 'autofocus/depth', 10)
         self.pub_depth_fit = self.create_publisher(Range, 'autofocus/depth_fit', 10)
         self.pub_map = self.create_publisher(Image, 'autofocus/depth_map', 2)
@@ -146,6 +161,7 @@ class AutofocusNode(Node):
         self.create_service(SetBool, 'autofocus/track', self._on_track)
         self.create_service(Trigger, 'autofocus/cancel', self._on_cancel)
         self.create_service(Trigger, 'autofocus/topography', self._on_topography)
+        self.create_service(Trigger, 'autofocus/stigmate', self._on_stigmate)
         # the same jobs as actions (goal, feedback every frame, result, cancel)
         cancel = lambda: self._cancel('cancelled')                       # noqa: E731
         self.actions = [
@@ -156,15 +172,20 @@ class AutofocusNode(Node):
             JobAction(self, Topography, 'autofocus/topography', self.status,
                       start=lambda goal: self._start_topography(), cancel=cancel,
                       running=('running',), succeeded=('converged',)),
+            JobAction(self, Stigmate, 'autofocus/stigmate', self.status,
+                      start=lambda goal: self._start_stigmate(), cancel=cancel,
+                      running=('running',), succeeded=('converged',),
+                      result_renames={'working_distance': 'result'}),
         ]
 
         self.wd: float | None = None                 # working distance of the last frame
         self.mode = 'idle'                           # idle, run, track, topography
         self.job: FocusJob | None = None
         self.gate = CommandGate(p['wd_tolerance'], p['command_patience'],
-                                p['command_patience_s'])
+                                p['command_patience_s'], p['stigmator_tolerance'])
         self.limits: RunLimits | None = None         # time-out and frame budget of the job
         self.start_wd: float | None = None           # where the job started (restored)
+        self.start_stig: tuple[float, float] | None = None   # … its stigmators (restored)
         self.stamps: deque[float] = deque(maxlen=9)  # recent frame stamps (the period)
         self.tracker: AdamLaw | None = None
         self.sweep: TopographySweep | None = None
@@ -198,7 +219,9 @@ class AutofocusNode(Node):
         return None
 
     def _on_params(self, changed: dict) -> None:
-        if {'wd_tolerance', 'command_patience', 'command_patience_s'} & set(changed):
+        if {'wd_tolerance', 'command_patience', 'command_patience_s',
+                'stigmator_tolerance'} & set(changed):
+            self.gate.stigmator_tolerance = self.params['stigmator_tolerance']
             self.gate.tolerance = self.params['wd_tolerance']
             self.gate.patience = self.params['command_patience']
             self.gate.patience_s = self.params['command_patience_s']
@@ -256,7 +279,7 @@ class AutofocusNode(Node):
                 self._abort(f'failed: {reason}', state)
                 return
         verdict = self.gate.admit(self.wd, state.get('focus_step'), self._scan_start(t),
-                                  self._now())
+                                  self._now(), _stigmators(state))
         if verdict is Admit.REFUSED and self.gate.resends == 0:
             # once: the command may have gone to a camera that was restarted since
             self._warn('resend', f'{self.gate.reason}; sent again once')
@@ -291,12 +314,15 @@ class AutofocusNode(Node):
             self._abort(f'failed: {exc}', state)
             return
         self.last_sharpness = s
-        # the pair law fits the frames' spectra: its samples carry the ROI (or the frame)
-        image = crop(arr, roi) if self.mode == 'run' and LAWS[self.method].uses_images \
-            else None
-        sample = Sample(self.wd, s, state.get('focus_step'), image)
+        # the pair law and stigmation fit the frames' spectra: their samples carry the ROI
+        # (or the frame)
+        pairs = self.mode == 'stigmate' or (self.mode == 'run'
+                                             and LAWS[self.method].uses_images)
+        sample = Sample(self.wd, s, state.get('focus_step'), crop(arr, roi) if pairs else None)
         if self.mode == 'track':
             self._track_frame(sample, state, img, ctx)
+        elif self.mode == 'stigmate':
+            self._stigmate_frame(sample, state, img, ctx)
         else:
             self._run_frame(sample, state, img, ctx)
 
@@ -374,6 +400,56 @@ class AutofocusNode(Node):
             return
         self._abort(job.status, state, restore=False)
 
+    def _stigmate_frame(self, sample: Sample, state: dict, img: Image,
+                        ctx: FocusContext) -> None:
+        t = self._now()
+        job = self.job
+        if job is None:                            # first valid frame of a new job
+            stig = _stigmators(state)
+            if stig is None:
+                self._abort('failed: the instrument reports no stigmators (sem/state has no '
+                            'finite stigmator_x, stigmator_y): nothing to stigmate', state)
+                return
+            p = self.params
+            self.start_wd, self.start_stig = sample.wd, stig
+            try:
+                job = self.job = StigmationJob(
+                    ctx, sample.wd, stig, t, half=p['stigmation_half'],
+                    limit=p['stigmator_limit'], tolerance=p['stigmation_tolerance'],
+                    max_pairs=p['stigmation_max_pairs'],
+                    approach_margin=p['approach_margin'], max_step=p['max_wd_step'])
+            except ValueError as exc:
+                self.start_stig = None                 # nothing was changed
+                self._abort(f'failed: {exc}', state)
+                return
+            cmd = job.begin(sample)
+        else:
+            cmd = job.on_sample(sample, t)
+        values = self._stigmation_values(job)
+        if cmd is not None and job.phase != 'return':
+            self._send(cmd)
+            self._report('running', state, **values)
+            return
+        if cmd is not None:                        # failed: back to the start
+            self._send(cmd)
+        self.gate.clear()
+        if job.status == 'converged':
+            self.get_logger().info(
+                f'stigmation converged in {job.frames} frames ({job.pairs} pairs): '
+                f'stigmators [{job.stigmator[0] * 1e6:.3f}, {job.stigmator[1] * 1e6:.3f}] µm, '
+                f'working distance {job.result * 1e3:.4f} mm, residual measured '
+                f'[{job.estimate[0] * 1e6:.3f}, {job.estimate[1] * 1e6:.3f}] '
+                f'± {job.residual_sigma * 1e6:.3f} µm')
+            self._finish('converged', state, frames=job.frames, result=job.result, **values)
+            return
+        self._abort(job.status, state, restore=False, **values)
+
+    def _stigmation_values(self, job: StigmationJob) -> dict:
+        return {'pairs': job.pairs, 'stigmator_x': job.stigmator[0],
+                'stigmator_y': job.stigmator[1], 'astigmatism_x': job.estimate[0],
+                'astigmatism_y': job.estimate[1], 'residual_sigma': job.residual_sigma,
+                'gain': job.gain}
+
     def _make_first_job(self, ctx: FocusContext, sample: Sample, t: float) -> FocusJob:
         method = self.method
         if self.phase == 'execution' and self.init_law is not None:
@@ -395,13 +471,16 @@ class AutofocusNode(Node):
         self.gate.sent(self._publish_command(cmd), self._now())
 
     def _publish_command(self, cmd: Command) -> Command:
-        """Publish a focus step or a WD; the command as sent."""
-        if cmd.step is not None and self.params['use_focus_steps'] and self.job is not None \
-                and self.job.law.uses_steps:
+        """Publish a focus step or a WD (and the stigmators when it has them); the command
+        as sent."""
+        if cmd.stigmator is not None:
+            self.pub_stig.publish(Float64MultiArray(data=[float(v) for v in cmd.stigmator]))
+        if cmd.step is not None and self.params['use_focus_steps'] and \
+                isinstance(self.job, FocusJob) and self.job.law.uses_steps:
             self.pub_step.publish(Int32(data=int(cmd.step)))
             return cmd
         self.pub_wd.publish(Float64(data=float(cmd.wd)))
-        return Command(cmd.wd)
+        return Command(cmd.wd, None, cmd.stigmator)
 
     def _send_wd(self, wd: float) -> None:
         self._send(Command(float(wd)))
@@ -521,12 +600,14 @@ class AutofocusNode(Node):
         p = self.params
         self.method = method or p['method']
         self.mode, self.phase, self.job, self.start_wd = mode, phase, None, None
+        self.start_stig = None
         self.gate.clear()
         self.limits = None if mode == 'track' else RunLimits(self._now(), p['timeout'],
                                                              p['max_frames'])
         self.jobs += 1
         for key in ('frame_age', 'frames_seen', 'levels', 'step_heights', 'windows',
-                    'inclination', 'azimuth', 'plane_rmse', 'total'):
+                    'inclination', 'azimuth', 'plane_rmse', 'total', 'pairs', 'stigmator_x',
+                    'stigmator_y', 'astigmatism_x', 'astigmatism_y', 'residual_sigma', 'gain'):
             self.status.values.pop(key, None)
         self.status.publish('tracking' if mode == 'track' else 'running', 'ok',
                             method=self.method, phase=phase, frames=0, result=math.nan,
@@ -557,6 +638,20 @@ class AutofocusNode(Node):
         self._begin('topography', 'sweep')
         self.sweep = None
         return f'topography sweep started (job {self.jobs})'
+
+    def _start_stigmate(self) -> str:
+        if self.mode != 'idle':
+            self._refuse_busy()
+        if self.roi is not None and self.frame_size is not None:
+            try:
+                check_roi(self.roi, *self.frame_size)
+            except RoiError as exc:
+                raise Refused(str(exc)) from None
+        self._begin('stigmate', 'pairs')
+        return f'stigmation started (job {self.jobs})'
+
+    def _on_stigmate(self, request, response):
+        return serve_trigger(self._start_stigmate, response, self, 'autofocus/stigmate')
 
     def _on_run(self, request, response):
         return serve_trigger(self._start_run, response, self, 'autofocus/run')
@@ -628,28 +723,41 @@ class AutofocusNode(Node):
     def shutdown(self) -> None:
         """SIGINT/SIGTERM: a job that runs is cancelled as by autofocus/cancel (the WD goes
         back to where it started); tracking just stops, the lens where it is."""
-        if self.mode in ('run', 'topography'):
+        if self.mode in ('run', 'topography', 'stigmate'):
             self._cancel('cancelled: the node was stopped')
 
     def _cancel(self, message: str) -> None:
         """End the job as ``message``, the WD back at its start."""
-        if self.mode == 'run' and self.job is not None:
+        if self.mode in ('run', 'stigmate') and self.job is not None:
             self.job.cancel()
         self._abort(message, self.last_state)
 
-    def _abort(self, message: str, state: dict, restore: bool = True) -> None:
-        """Failed, timed out or cancelled: the working distance goes back to where the job
-        started (``restore``), the status says why."""
+    def _abort(self, message: str, state: dict, restore: bool = True, **values) -> None:
+        """Failed, timed out or cancelled: the working distance (and the stigmators) go back
+        to where the job started (``restore``), the status says why."""
         frames = self.job.frames if self.job is not None else 0
         if restore and self.start_wd is not None:
             self.pub_wd.publish(Float64(data=float(self.start_wd)))
+        if restore and self.start_stig is not None:
+            self.pub_stig.publish(Float64MultiArray(data=[float(v) for v in self.start_stig]))
         where = f'; back at {self.start_wd * 1e3:.4f} mm' if self.start_wd is not None else ''
         if message.startswith('failed'):
             self.get_logger().error(f'{self.mode} {message}{where}')
         else:
             self.get_logger().info(f'{self.mode} {message}{where}')
         self.job = None
-        self._finish(message, state, frames=frames, result=math.nan)
+        if self.mode == 'stigmate':               # the stigmators as the job left them
+            values['stigmator_x'], values['stigmator_y'] = self.start_stig or (math.nan,) * 2
+        self._finish(message, state, frames=frames, result=math.nan, **values)
+
+
+def _stigmators(state: dict) -> tuple[float, float] | None:
+    """The frame's two stigmator values, None where the state has no finite ones."""
+    x, y = state.get('stigmator_x', math.nan), state.get('stigmator_y', math.nan)
+    if not (isinstance(x, float) and isinstance(y, float) and math.isfinite(x)
+            and math.isfinite(y)):
+        return None
+    return x, y
 
 
 def _positive_integers(value) -> str | None:

@@ -7,6 +7,7 @@ frames takes a second).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from autofocus_node.depth import TopographySweep
 from autofocus_node.job import Command, FocusJob
 from autofocus_node.laws import LAWS, AdamLaw, FocusContext, Sample, tracking_peak
 from autofocus_node.sharpness import crop, sharpness
+from autofocus_node.stigmation import StigmationJob
 from sem_camera_node.backends.sim import SimBackend, SimSettings, VirtualClock
 from sem_core.optics import depth_of_field, depth_of_field_of_pixel, semi_angle
 from sem_core.paths import shipped
@@ -46,9 +48,9 @@ class Run:
         return self.lens_wd - self.best_focus
 
 
-def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 512,
-            dwell: float = 180e-9, measure: str = 'normalized_variance', wd_min=3e-3,
-            wd_max=50e-3, timeout: float = 600.0, **law_args) -> Run:
+def _start(sem: SimBackend, start_wd: float, size: int, dwell: float, wd_min: float,
+           wd_max: float):
+    """The column at ``start_wd``: its first frame, the DOF and the jobs' context there."""
     sem.set_working_distance(start_wd)
     first = sem.acquire(size, size, dwell)
     dof = depth_of_field(sem.s.aperture, start_wd, first.state.magnification, size,
@@ -56,6 +58,13 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
     ctx = FocusContext(dof, wd_min, wd_max, sem.s.focus_scale,
                        pixel_size=first.state.pixel_size,
                        semi_angle=semi_angle(sem.s.aperture, start_wd))
+    return first, dof, ctx
+
+
+def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 512,
+            dwell: float = 180e-9, measure: str = 'normalized_variance', wd_min=3e-3,
+            wd_max=50e-3, timeout: float = 600.0, **law_args) -> Run:
+    first, dof, ctx = _start(sem, start_wd, size, dwell, wd_min, wd_max)
     rule = LAWS[law](ctx, **law_args)
     job = FocusJob(rule, ctx, start_wd, sem.clock.now(), timeout)
     t0 = sem.clock.now()
@@ -73,6 +82,62 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
     truth = acq.truth or {}                  # the simulator always gives its truth
     return Run(law, job.status, job.frames, job.result, sem.lens_working_distance(),
                truth['best_focus_wd'], dof, sem.clock.now() - t0, job.history)
+
+
+@dataclass
+class StigmationRun:
+    status: str
+    frames: int
+    pairs: int
+    lens_wd: float
+    best_focus: float
+    dof: float
+    astigmatism_start: tuple[float, float]   # the truth's residual at the start [m]
+    astigmatism_end: tuple[float, float]     # … and at the job's last frame [m]
+    sharpness_start: float
+    sharpness_end: float
+    seconds: float           # scan time of all frames (simulated)
+    job: StigmationJob
+
+    @property
+    def error(self) -> float:
+        return self.lens_wd - self.best_focus
+
+    @property
+    def residual_fraction(self) -> float:
+        """|residual astigmatism| at the end over that at the start (truth)."""
+        a0 = math.hypot(*self.astigmatism_start)
+        return math.hypot(*self.astigmatism_end) / a0 if a0 > 0 else math.nan
+
+
+def run_stigmation(sem: SimBackend, start_wd: float, roi=None, size: int = 512,
+                   dwell: float = 180e-9, measure: str = 'normalized_variance',
+                   wd_min=3e-3, wd_max=50e-3, **job_args) -> StigmationRun:
+    """One ``StigmationJob`` closed on the simulated column from ``start_wd`` and its
+    stigmators as they are, judged by the truth (residual astigmatism, best focus)."""
+    first, dof, ctx = _start(sem, start_wd, size, dwell, wd_min, wd_max)
+    t0 = sem.clock.now()
+    job = StigmationJob(ctx, start_wd, sem.stigmator(), t0, **job_args)
+
+    def sample(wd: float, image) -> Sample:
+        return Sample(wd, sharpness(image, measure, roi), None, crop(image, roi))
+
+    truth0 = first.truth or {}
+    s0 = sharpness(first.image, measure, roi)
+    cmd: Command | None = job.begin(sample(start_wd, first.image))
+    acq = first
+    while cmd is not None:
+        sem.set_working_distance(cmd.wd)
+        if cmd.stigmator is not None:
+            sem.set_stigmator(*cmd.stigmator)
+        acq = sem.acquire(size, size, dwell)
+        cmd = job.on_sample(sample(cmd.wd, acq.image), sem.clock.now())
+    truth = acq.truth or {}
+    return StigmationRun(job.status, job.frames, job.pairs, sem.lens_working_distance(),
+                         truth['best_focus_wd'], dof,
+                         (truth0['astigmatism_x'], truth0['astigmatism_y']),
+                         (truth['astigmatism_x'], truth['astigmatism_y']), s0,
+                         sharpness(acq.image, measure, roi), sem.clock.now() - t0, job)
 
 
 def sweep(sem: SimBackend, lo: float, hi: float, step: float, window=(64, 64), size=512):
