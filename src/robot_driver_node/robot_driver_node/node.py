@@ -339,7 +339,13 @@ class RobotDriverNode(Node):
         now, wall = self._now(), time.monotonic()
         if self.t_next is None or self._clock_jumped(now, wall):
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
-        self._wall_last = wall
+        # the wall time of the last tick at which ROS time had moved on: a stall's gap is
+        # judged against it. Not every tick's: this timer wakes in its own thread, and after a
+        # stall (SIGSTOP 1.5 s at factor 10, a fresh clone's suite) it woke before the node's
+        # executor had taken the /clock backlog, so the 15-s gap came 1 ms after that tick,
+        # looked faster than any clock, and was skipped as a jump (j1 151 µm off its ramp)
+        if self.t_next <= now + 1e-9:
+            self._wall_last = wall
         while self.t_next <= now + 1e-9:
             t = self.t_next
             self._control(t)
