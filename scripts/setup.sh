@@ -17,7 +17,8 @@ STAMP="$VENV/.sem_setup_stamp"
 cd "$ROOT"
 
 PACKAGES=(src/sem_core src/sem_ros src/sem_camera_node src/robot_driver_node
-          src/autofocus_node src/visual_servo_node src/calibration_node src/sem_experiments)
+          src/autofocus_node src/visual_servo_node src/calibration_node src/sem_dashboard
+          src/sem_experiments)
 INTERFACES=src/sem_interfaces    # ament_cmake: built with CMake into .venv, not by pip
 EXTRAS=${SEM_SETUP_EXTRAS-fibsem}   # optional extras (requirements-<name>.txt); "" for none
 
@@ -88,6 +89,30 @@ sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Pyth
   echo "setup: sem_interfaces built in $(awk "BEGIN {printf \"%.1f\", $t1 - $t0}") s"
 }
 
+# The browser test (tests/test_dashboard.py) drives Debian's headless Chromium: installed with
+# apt where this runs as root and it is missing (SEM_SETUP_BROWSER=0: never); elsewhere, or
+# when apt cannot have it, the test is skipped saying so.
+install_browser() {
+  if command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1; then
+    return 0
+  fi
+  if [ "${SEM_SETUP_BROWSER:-1}" = 0 ]; then return 0; fi
+  if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null 2>&1; then
+    echo "setup: no chromium/chromedriver here and no root apt-get to install them; the" \
+         "browser test will be skipped (apt-get install chromium chromium-driver)"
+    return 0
+  fi
+  echo "setup: installing Debian's chromium and chromium-driver for the browser test (apt)"
+  if ! { DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
+           chromium chromium-driver ||
+         { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q \
+             --no-install-recommends chromium chromium-driver; }; } > "$VENV/apt-browser.log" 2>&1
+  then
+    echo "setup: apt could not install chromium (log: $VENV/apt-browser.log); the browser" \
+         "test will be skipped"
+  fi
+}
+
 if [ ! -x "$VENV/bin/python" ]; then
   PY=${PYTHON:-}
   if [ -z "$PY" ]; then
@@ -121,6 +146,7 @@ reqs=()
 for f in "${files[@]}"; do reqs+=(-r "$f"); done
 quiet_pip install -q --disable-pip-version-check "${reqs[@]}"
 build_interfaces
+if [ "$DEV" = 1 ]; then install_browser; fi
 echo "setup: installing the workspace packages (editable)"
 editable=()
 for p in "${PACKAGES[@]}"; do editable+=(-e "$p"); done

@@ -38,7 +38,12 @@ NODES = {
     'target_trajectory': ('/visual_servo/target', PointStamped),
     'calibration_node': ('/calibration/status', DiagnosticStatus),
     'sem_clock': ('/clock', Clock),
+    'sem_dashboard': ('/dashboard/status', DiagnosticStatus),
+    'sem_foxglove_bridge': ('/foxglove_bridge/status', DiagnosticStatus),
 }
+# servers on a free port (their defaults, 8080 and 8765, may be taken on a shared machine)
+ARGS = {'sem_dashboard': ' --ros-args -p port:=0',
+        'sem_foxglove_bridge': ' --ros-args -p port:=0'}
 
 
 def _clean_env() -> dict[str, str]:
@@ -96,7 +101,8 @@ def test_every_node_starts_from_the_install_space_outside_the_repository(install
                for name, (topic, kind) in NODES.items()}
     semros = install / 'sem_ros' / 'lib' / 'sem_ros' / 'semros'
     with ProcessGroup(tmp_path / 'logs', _clean_env(), cwd=outside) as group:
-        procs = {name: group.start(name, _sourced(install, f'exec {semros} run {name}'))
+        procs = {name: group.start(name, _sourced(install, f'exec {semros} run {name}'
+                                                           + ARGS.get(name, '')))
                  for name in NODES}
         t_end = time.monotonic() + 60.0
         for name, inbox in inboxes.items():

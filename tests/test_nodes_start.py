@@ -17,13 +17,17 @@ NODES = {
     'autofocus_node': '/autofocus/status',
     'visual_servo_node': '/visual_servo/status',
     'calibration_node': '/calibration/status',
+    'sem_dashboard': '/dashboard/status',
+    'sem_foxglove_bridge': '/foxglove_bridge/status',
 }
+# servers on a free port (their defaults, 8080 and 8765, may be taken on a shared machine)
+ARGS = {'sem_dashboard': ('-p', 'port:=0'), 'sem_foxglove_bridge': ('-p', 'port:=0')}
 
 
 @pytest.mark.parametrize('package', list(NODES))
 def test_node_starts_reports_and_stops(graph, package):
     status = graph.probe.subscribe(NODES[package], DiagnosticStatus, latched=True)
-    proc = graph.start_node(package)
+    proc = graph.start_node(package, *ARGS.get(package, ()))
     msg = status.wait(timeout=30, what=f'status from {package}')
     assert msg.message, 'status message names the state'
     assert proc.running()

@@ -13,12 +13,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = sorted(p.parent.name for p in (ROOT / 'src').glob('*/package.xml'))
 NODE_PACKAGES = {'sem_camera_node', 'robot_driver_node', 'autofocus_node', 'visual_servo_node',
-                 'calibration_node'}
+                 'calibration_node', 'sem_dashboard'}
 CMAKE_PACKAGES = {'sem_interfaces'}     # rosidl, built by scripts/setup.sh with CMake
 # third-party Python modules -> their rosdep keys (what a package.xml names)
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',
           'yaml': 'python3-yaml', 'pinocchio': 'pinocchio', 'matplotlib': 'python3-matplotlib',
-          'rosbags': 'python3-rosbags-pip', 'fibsem': 'python3-fibsem-pip'}
+          'rosbags': 'python3-rosbags-pip', 'fibsem': 'python3-fibsem-pip',
+          'aiohttp': 'python3-aiohttp', 'foxglove': 'python3-foxglove-sdk-pip'}
 ROS = re.compile(r'^(rclpy|ament_index_python|\w+_msgs|\w+_interfaces|std_srvs)$')
 
 
@@ -104,4 +105,4 @@ def test_one_version_for_the_workspace():
         assert xml == setup.group(1), f'{pkg}: package.xml {xml}, setup.py {setup.group(1)}'
     assert len(set(versions.values())) == 1, versions
     assert f'## {versions["sem_core"]} ' in (ROOT / 'CHANGELOG.md').read_text()
-    assert len(PACKAGES) == 9, PACKAGES
+    assert len(PACKAGES) == 10, PACKAGES

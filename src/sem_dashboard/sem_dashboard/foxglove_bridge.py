@@ -1,0 +1,174 @@
+"""sem_foxglove_bridge: the graph live in Foxglove (``ws://127.0.0.1:8765``), on the official
+``foxglove-sdk``.
+
+Reads ``sem/image`` with its ``sem/state``, every node's latched status (``status_topics``)
+and ``/joint_states``; never ``sim/*``. Serves a Foxglove WebSocket server (open it in the
+Foxglove app: "Open connection", Foxglove WebSocket, the URL above) with the channels
+
+- ``/sem/image`` (``foxglove.CompressedImage``, JPEG, at most ``max_fps`` frames a second,
+  frame ``sem_image``) and ``/sem/state`` (JSON: the column state of that frame);
+- ``/statuses`` (``foxglove.Log``: one entry when a node's status message or level changes,
+  named by the node, the level mapped from DiagnosticStatus) and ``/status/<node>`` (JSON:
+  every status as it comes, its values included);
+- ``/joint_states`` (``foxglove.JointStates``) and ``/robot/tcp_pose`` (``foxglove.PoseInFrame``
+  in ``robot_base``: the TCP of those joints through the robot model, ``model_file``; the
+  model's, not the truth).
+
+The recorded bags (MCAP, rosbag2) open in Foxglove as they are (docs/dashboard.md).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import foxglove
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from foxglove.channels import (
+    CompressedImageChannel,
+    JointStatesChannel,
+    LogChannel,
+    PoseInFrameChannel,
+)
+from foxglove.messages import (
+    CompressedImage,
+    JointStates,
+    Log,
+    LogLevel,
+    Pose,
+    PoseInFrame,
+    Quaternion,
+    Timestamp,
+    Vector3,
+)
+from foxglove.messages import JointState as FgJointState
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
+
+from sem_core.kinematics import KinematicModel, ModelError
+from sem_core.paths import shipped
+from sem_core.transforms import quat_from_matrix
+from sem_dashboard.view import encode_frame
+from sem_dashboard.viewer import declare_viewer, level_of, subscribe_statuses
+from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
+from sem_ros.frames import Frame, FrameSync
+from sem_ros.log import RateLimitedLog
+from sem_ros.params import Parameters
+from sem_ros.runner import StartupError, run_node
+from sem_ros.status import StatusPublisher
+
+FG_LEVELS = {'ok': LogLevel.Info, 'warn': LogLevel.Warning, 'error': LogLevel.Error,
+             'stale': LogLevel.Warning}
+
+
+def _stamp(ns: int) -> Timestamp:
+    return Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+class FoxgloveBridge(Node):
+    def __init__(self):
+        super().__init__('sem_foxglove_bridge')
+        self.params = p = Parameters(self)
+        declare_viewer(p, 'the Foxglove WebSocket server', 8765, 1024)
+        p.declare('model_file', 'config/robot_nominal.yaml', 'the robot model whose TCP '
+                  '/robot/tcp_pose shows', read_only=True)
+        try:
+            self.model = KinematicModel.load(shipped(p['model_file'], 'sem_core'))
+        except (OSError, ModelError, KeyError, ValueError) as exc:
+            raise StartupError(f'model_file {p["model_file"]}: {exc}') from None
+        self._warn = RateLimitedLog(self.get_logger().warning)
+        self.ctx = foxglove.Context()
+        self.ch_image = CompressedImageChannel('/sem/image', context=self.ctx)
+        self.ch_state = foxglove.Channel('/sem/state', context=self.ctx)
+        self.ch_log = LogChannel('/statuses', context=self.ctx)
+        self.ch_joints = JointStatesChannel('/joint_states', context=self.ctx)
+        self.ch_tcp = PoseInFrameChannel('/robot/tcp_pose', context=self.ctx)
+        self.ch_status: dict[str, foxglove.Channel] = {}
+        self.last_status: dict[str, tuple[str, str]] = {}
+        self.last_sent = 0.0
+        self.frames_sent = 0
+        try:
+            self.server = foxglove.start_server(name='sem_foxglove_bridge', host=p['host'],
+                                                port=p['port'], context=self.ctx)
+        except Exception as exc:             # the SDK raises its own error types
+            raise StartupError(f'cannot serve Foxglove on {p["host"]}:{p["port"]}: '
+                               f'{exc}') from None
+        self.url = f'ws://{p["host"]}:{self.server.port}'
+        self.get_logger().info(f'Foxglove WebSocket server: {self.url}')
+        self.status = StatusPublisher(self, 'foxglove_bridge/status')
+        self._report()
+        self.create_timer(1.0, self._report)
+        self.sync = FrameSync(self._frame, self._warn, required=('pixel_size',))
+        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(Image, 'sem/image', self.sync.image, qos)
+        self.create_subscription(JointState, 'sem/state', self.sync.state, qos)
+        subscribe_statuses(self, p['status_topics'], self._status)
+        self.create_subscription(JointState, '/joint_states', self._joints, 10)
+
+    def _report(self) -> None:
+        self.status.publish('serving', url=self.url, frames_sent=self.frames_sent)
+
+    def _frame(self, frame: Frame) -> None:
+        wall = time.monotonic()
+        if wall - self.last_sent < 1.0 / self.params['max_fps']:
+            return
+        try:
+            jpeg, _ = encode_frame(frame.image, self.params['max_side'],
+                                   self.params['jpeg_quality'])
+        except ValueError as exc:
+            self._warn('encode', f'a frame was not bridged: {exc}')
+            return
+        self.last_sent = wall
+        self.frames_sent += 1
+        ts = _stamp(frame.stamp_ns)
+        self.ch_image.log(CompressedImage(timestamp=ts, frame_id='sem_image', data=jpeg,
+                                          format='jpeg'), log_time=frame.stamp_ns)
+        self.ch_state.log({k: (v if np.isfinite(v) else None) for k, v in frame.state.items()},
+                          log_time=frame.stamp_ns)
+
+    def _status(self, topic: str, msg: DiagnosticStatus) -> None:
+        level = level_of(msg)
+        now = self.get_clock().now().nanoseconds
+        values = {kv.key: kv.value for kv in msg.values}
+        ch = self.ch_status.get(topic)
+        if ch is None:
+            ch = self.ch_status[topic] = foxglove.Channel(topic, context=self.ctx)
+        ch.log({'name': msg.name, 'level': level, 'message': msg.message, 'values': values},
+               log_time=now)
+        if self.last_status.get(topic) != (msg.message, level):
+            self.last_status[topic] = (msg.message, level)
+            self.ch_log.log(Log(timestamp=_stamp(now), level=FG_LEVELS[level],
+                                message=msg.message, name=msg.name or topic), log_time=now)
+
+    def _joints(self, msg: JointState) -> None:
+        try:
+            q, _ = joint_vectors(msg, self.model.names)
+        except JointStateError as exc:
+            self._warn('joints', f'joint_states not bridged: {exc}')
+            return
+        t = stamp_ns(msg.header.stamp)
+        ts = _stamp(t)
+        self.ch_joints.log(JointStates(timestamp=ts, joints=[
+            FgJointState(name=n, position=float(v)) for n, v in zip(self.model.names, q,
+                                                                     strict=True)]),
+            log_time=t)
+        pose = self.model.tcp_pose(q)
+        x, y, z, w = quat_from_matrix(pose.rotation)
+        p = pose.translation
+        self.ch_tcp.log(PoseInFrame(timestamp=ts, frame_id='robot_base', pose=Pose(
+            position=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            orientation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)))),
+            log_time=t)
+
+    def shutdown(self) -> None:
+        self.server.stop()
+
+
+def main() -> int:
+    return run_node(FoxgloveBridge)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""sem_foxglove_bridge on the simulated graph, read by a websocket client that speaks the
+Foxglove WebSocket protocol as the Foxglove app does: the channels advertised, a
+subscription to each, and messages received on every one (JPEG frames, the column state, the
+statuses as logs, the joint states and the model's TCP pose)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+
+import aiohttp
+import pytest
+from helpers.servers import url_in_log
+
+pytestmark = pytest.mark.graph
+WANTED = ('/sem/image', '/sem/state', '/statuses', '/joint_states', '/robot/tcp_pose',
+          '/sem/status')
+
+
+async def _listen(url: str, seconds: float) -> tuple[dict, dict]:
+    """(advertised channels by topic, messages received by topic) within ``seconds``, or
+    sooner once every wanted topic has three."""
+    channels: dict[str, dict] = {}
+    got: dict[str, list[bytes]] = {}
+    subs: dict[int, str] = {}
+    async with aiohttp.ClientSession() as s, \
+            s.ws_connect(url, protocols=('foxglove.sdk.v1', 'foxglove.websocket.v1')) as ws:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            try:
+                msg = await asyncio.wait_for(ws.receive(), 0.5)
+            except TimeoutError:
+                continue
+            if msg.type == aiohttp.WSMsgType.TEXT:
+                op = json.loads(msg.data)
+                if op.get('op') == 'advertise':
+                    new = []
+                    for ch in op['channels']:
+                        channels[ch['topic']] = ch
+                        if ch['topic'] in WANTED:
+                            sub = len(subs) + 1
+                            subs[sub] = ch['topic']
+                            new.append({'id': sub, 'channelId': ch['id']})
+                    if new:
+                        await ws.send_str(json.dumps({'op': 'subscribe', 'subscriptions': new}))
+            elif msg.type == aiohttp.WSMsgType.BINARY:
+                data = msg.data
+                if data[0] == 0x01:                      # message data
+                    sub, = struct.unpack_from('<I', data, 1)
+                    got.setdefault(subs.get(sub, '?'), []).append(data[13:])
+                if all(len(got.get(t, ())) >= 3 for t in WANTED):
+                    break
+            else:
+                break
+    return channels, got
+
+
+def test_the_bridge_serves_the_graph_to_a_foxglove_client(graph):
+    graph.start_node('sem_camera_node', '-p', 'width:=256', '-p', 'height:=256')
+    graph.start_node('robot_driver_node')
+    proc = graph.start_node('sem_foxglove_bridge', '-p', 'port:=0')
+    url = url_in_log(proc, 'Foxglove WebSocket server: ')
+    channels, got = asyncio.run(_listen(url, 40.0))
+    counts = {t: len(got.get(t, ())) for t in WANTED}
+    print(f'advertised {sorted(channels)}; received {counts}')
+    assert channels['/sem/image']['schemaName'] == 'foxglove.CompressedImage'
+    assert channels['/robot/tcp_pose']['schemaName'] == 'foxglove.PoseInFrame'
+    assert all(n >= 3 for n in counts.values()), counts
+    assert any(b'\xff\xd8\xff' in m for m in got['/sem/image'])          # JPEG frames
+    state = json.loads(got['/sem/state'][-1])
+    assert state['working_distance'] == pytest.approx(9.6e-3) and state['width'] == 256
+    status = json.loads(got['/sem/status'][-1])
+    assert status['message'] == 'scanning' and 'frames' in status['values']
+    assert any(b'scanning' in m for m in got['/statuses'])
