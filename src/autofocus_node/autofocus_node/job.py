@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from autofocus_node.laws import Decision, FocusContext, FocusLaw, Sample, from_below
 
-__all__ = ['Admit', 'Command', 'CommandGate', 'FocusJob', 'RunLimits']
+__all__ = ['Admit', 'Command', 'CommandGate', 'FocusJob', 'FrameJob', 'RunLimits']
 
 
 class Admit(enum.Enum):
@@ -173,8 +173,28 @@ class Command:
     stigmator: tuple[float, float] | None = None   # [m]; None: the stigmators stay
 
 
+class FrameJob:
+    """What every job driven frame by frame keeps (``FocusJob``, ``stigmation.
+    StigmationJob``): its samples (``history``), how many (``frames``), the last commanded
+    working distance (``last``) and its ``phase``, ``done`` once it has ended."""
+
+    history: list[Sample]
+    frames: int
+    last: float | None
+    phase: str
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == 'done'
+
+    def _first(self, first: Sample) -> None:
+        self.history.append(first)
+        self.frames = 1
+        self.last = first.wd
+
+
 @dataclass
-class FocusJob:
+class FocusJob(FrameJob):
     law: FocusLaw
     ctx: FocusContext
     start_wd: float
@@ -192,14 +212,8 @@ class FocusJob:
     _rose: bool = False             # approached from below: the last commands moved up, the
     #                                 latest run of them by at least approach_margin
 
-    @property
-    def finished(self) -> bool:
-        return self.phase == 'done'
-
     def begin(self, first: Sample) -> Command | None:
-        self.history.append(first)
-        self.frames = 1
-        self.last = first.wd
+        self._first(first)
         return self._follow(self.law.start(first))
 
     def on_sample(self, sample: Sample, t: float) -> Command | None:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autofocus_node.job import Command
+from autofocus_node.job import Command, FrameJob
 from autofocus_node.laws import FocusContext, Sample, from_below
 from autofocus_node.pair import PairEstimate, PairOptics, estimate_pair
 
@@ -46,7 +46,7 @@ RANGE = 6.0                # a pair's W* farther than this from its midpoint [DO
 
 
 @dataclass
-class StigmationJob:
+class StigmationJob(FrameJob):
     ctx: FocusContext
     start_wd: float
     start_stigmator: tuple[float, float]
@@ -85,16 +85,10 @@ class StigmationJob:
             raise ValueError(f'the stigmators at the start, {list(self.stigmator)} m, are not '
                              f'finite values within ±{self.limit} m')
 
-    @property
-    def finished(self) -> bool:
-        return self.phase == 'done'
-
     # -- the job's steps -----------------------------------------------------------------
 
     def begin(self, first: Sample) -> Command | None:
-        self.history.append(first)
-        self.frames = 1
-        self.last = first.wd
+        self._first(first)
         self._pair, self._member = [first], True
         below = 2.0 * self.half * self.ctx.dof + 1.5 * self.approach_margin
         return self._send(Command(first.wd - below, None, self.stigmator))
