@@ -58,6 +58,7 @@ from sem_experiments.calibration import sphere_roi
 from sem_experiments.focus_sim import (
     column,
     focus_curve,
+    halving_astigmatism,
     run_law,
     run_stigmation,
     sweep,
@@ -536,29 +537,6 @@ def pair_frames(quick: bool) -> None:
                     for law, v in rmse.items()))
 
 
-def halving_astigmatism(scene: str, mag: float, seed: int = 0) -> float:
-    """The astigmatism [DOF] (along x) that halves the stigmated column's sharpness at focus
-    (normalized variance, the whole frame), by bisection up to the stigmator limit; NaN when
-    the limit does not halve it."""
-    sem = column(scene, mag, seed=seed, stage_drift=0.0, drift_rate=0.0, hysteresis=0.0)
-    first = sem.acquire(SIZE, SIZE, DWELL)
-    best = first.truth['best_focus_wd']
-    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
-    sem.set_working_distance(best)
-
-    def ratio(a: float) -> float:
-        sem.set_stigmator(min(a * dof, sem.s.stigmator_limit), 0.0)
-        return sharpness(sem.acquire(SIZE, SIZE, DWELL).image, 'normalized_variance')
-    s0 = ratio(0.0)
-    lo, hi = 0.0, sem.s.stigmator_limit / dof
-    if ratio(hi) > 0.5 * s0:
-        return math.nan
-    for _ in range(8):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ratio(mid) > 0.5 * s0 else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
 def stigmation(quick: bool) -> None:
     """10. Auto-stigmation (issue 24, item 2) from best focus on the simulated column (lens
     play, drift and noise as shipped), judged by its truth."""
@@ -571,7 +549,7 @@ def stigmation(quick: bool) -> None:
           'median / max [DOF] | CPU per job |')
     print('|---|---|---|---|---|---|---|---|')
     for mag in ((25000.0,) if quick else (6000.0, 12000.0, 25000.0)):
-        half = halving_astigmatism('particles', mag)
+        half = halving_astigmatism('particles', mag, SIZE, DWELL)
         for a_dof in (half, half / 3):
             if not math.isfinite(a_dof):
                 print(f'| ×{mag:g} | no astigmatism within the stigmator limit halves the '

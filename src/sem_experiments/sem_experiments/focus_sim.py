@@ -140,6 +140,31 @@ def run_stigmation(sem: SimBackend, start_wd: float, roi=None, size: int = 512,
                          sharpness(acq.image, measure, roi), sem.clock.now() - t0, job)
 
 
+def halving_astigmatism(scene: str, mag: float, size: int = 512, dwell: float = 180e-9,
+                        seed: int = 0) -> float:
+    """The astigmatism [DOF] (along x) that halves the stigmated column's sharpness at focus
+    (normalized variance, the whole frame), by bisection up to the stigmator limit; NaN when
+    the limit does not halve it."""
+    sem = column(scene, mag, seed=seed, stage_drift=0.0, drift_rate=0.0, hysteresis=0.0)
+    first = sem.acquire(size, size, dwell)
+    assert first.truth is not None                 # the simulator always has it
+    best = first.truth['best_focus_wd']
+    dof = depth_of_field_of_pixel(first.state.pixel_size, best, sem.s.aperture)
+    sem.set_working_distance(best)
+
+    def ratio(a: float) -> float:
+        sem.set_stigmator(min(a * dof, sem.s.stigmator_limit), 0.0)
+        return sharpness(sem.acquire(size, size, dwell).image, 'normalized_variance')
+    s0 = ratio(0.0)
+    lo, hi = 0.0, sem.s.stigmator_limit / dof
+    if ratio(hi) > 0.5 * s0:
+        return math.nan
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ratio(mid) > 0.5 * s0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def sweep(sem: SimBackend, lo: float, hi: float, step: float, window=(64, 64), size=512):
     """A topography sweep from below (lo − 30 µm first) through [lo, hi]."""
     topo = TopographySweep(lo, hi, step, window)

@@ -16,7 +16,7 @@ from sem_experiments.run_report import named
 from sem_ros.conversions import stamp_ns
 from sem_ros.graph import Graph, Inbox, WaitTimeout
 
-__all__ = ['autofocus_finished', 'autofocus_job', 'call', 'job_number', 'number',
+__all__ = ['Progress', 'autofocus_finished', 'autofocus_job', 'call', 'job_number', 'number',
            'ramp_joints', 'servo_ready', 'set_params', 'start_recorder', 'stop_recorder',
            'truth_at_wd', 'values', 'wait_state']
 
@@ -30,6 +30,40 @@ def number(msg: DiagnosticStatus, key: str) -> float:
         return float(values(msg).get(key, 'nan'))
     except ValueError:
         return math.nan
+
+
+class Progress:
+    """A long job's progress in the terminal, fed its statuses (``wait_state``'s
+    ``progress``): a line each time the status value ``done`` passes another ``fraction`` of
+    ``total`` (the value of that name, or a number), and at least every ``every`` s, with the
+    count, the time since the first status and the rate."""
+
+    def __init__(self, say, what: str, done: str = 'frames', total: str | int = 'total',
+                 unit: str = 'frames', fraction: float = 0.1, every: float = 10.0):
+        self.say, self.what, self.done, self.total = say, what, done, total
+        self.unit, self.fraction, self.every = unit, fraction, every
+        self.t0: float | None = None
+        self.t_said = -math.inf
+        self.next = 0.0
+
+    def __call__(self, msg: DiagnosticStatus) -> None:
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now
+        n = number(msg, self.done)
+        total = float(self.total) if isinstance(self.total, (int, float)) \
+            else number(msg, self.total)
+        if not (math.isfinite(n) and n > 0):
+            return
+        if n < self.next and now - self.t_said < self.every:
+            return
+        step = max(1.0, math.ceil(total * self.fraction)) if math.isfinite(total) else 1.0
+        self.next = (math.floor(n / step) + 1) * step
+        self.t_said = now
+        elapsed = now - self.t0
+        rate = f', {n / elapsed:.1f} {self.unit}/s' if elapsed > 0 else ''
+        of = f'/{total:.0f}' if math.isfinite(total) else ''
+        self.say(f'{self.what}: {n:.0f}{of} {self.unit} ({elapsed:.0f} s{rate})')
 
 
 def wait_state(inbox: Inbox, done, timeout: float, what: str, since: int,

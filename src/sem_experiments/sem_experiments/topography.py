@@ -26,6 +26,7 @@ from sem_core.image import image_to_array
 from sem_experiments import ExperimentFailed
 from sem_experiments.run_report import report_dir, run_plot_sections, write_experiment_report
 from sem_experiments.steps import (
+    Progress,
     autofocus_job,
     number,
     start_recorder,
@@ -70,15 +71,8 @@ def sweep(out: Path, name: str, camera: list[str], autofocus: list[str], rtf: fl
             '/sem/image', '/sem/state', '/sim/sem_truth', '/autofocus/status',
             '/autofocus/depth_map'], name=f'recorder_{name}')
         say(f'{name}: topography sweep')
-        shown = {'t': 0.0}
-
-        def progress(m):
-            if time.monotonic() - shown['t'] > 10:
-                shown['t'] = time.monotonic()
-                v = values(m)
-                say(f'{name}: {v.get("frames", "?")}/{v.get("total", "?")} frames')
         msg = autofocus_job(graph, af, f'{name} topography', '/autofocus/topography', 900,
-                            progress)
+                            Progress(say, f'{name} topography'))
         if msg.message != 'converged':
             raise ExperimentFailed(f'{name} topography: {msg.message}')
         try:
