@@ -20,8 +20,9 @@ from geometry_msgs.msg import PointStamped
 from helpers.servers import url_in_log
 from sensor_msgs.msg import JointState
 
+from sem_core.image import scale_bar
 from sem_dashboard.server import STATIC, PageServer
-from sem_dashboard.view import Board, encode_frame, scale_bar
+from sem_dashboard.view import Board, encode_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -105,3 +105,51 @@ def test_the_calibration_report_names_each_figure_and_its_target(tmp_path):
     assert '![Sharpness and working distance](focus.png)' in text
     summary['solve_s'] = 0.0456
     assert '| solve time | 0.046 s |' in write_report(tmp_path, summary).read_text()
+
+
+def test_frames_before_the_clock_and_a_run_from_far_are_drawn_on_their_own_scale(tmp_path):
+    """A first frame stamped 0 (ROS time before the first /clock) is left out, so the time
+    axis starts at the first frame after it (it ran to 1.8·10⁹ s); a run that comes from
+    8 mm away is drawn around its final WD on the µm scale of its last half, with the whole
+    run as an overview; the frames carry their state's pixel size for their scale bars."""
+    from sem_experiments.run_report import _wd_window
+    with BagWriter(tmp_path / 'bag') as w:
+        for topic, kind in (('/sem/state', 'sensor_msgs/msg/JointState'),
+                            ('/sem/image', 'sensor_msgs/msg/Image')):
+            w.add_topic(topic, kind)
+        for k, t in enumerate([0.0] + [1.8e9 + 0.5 * k for k in range(20)]):
+            wd = 9.6e-3 + 8e-3 * 0.5 ** k if k < 14 else 9.6e-3 + (k % 2) * 1e-6
+            w.write('/sem/state', int(5e9 + k * 1e8), serialize(T['sensor_msgs/msg/JointState'](
+                header=header(t), name=['working_distance', 'pixel_size'],
+                position=np.array([wd, 68e-9]), velocity=np.zeros(0), effort=np.zeros(0)),
+                'sensor_msgs/msg/JointState'))
+            w.write('/sem/image', int(5e9 + k * 1e8), serialize(T['sensor_msgs/msg/Image'](
+                header=header(t), height=8, width=12, encoding='mono8', is_bigendian=0,
+                step=12, data=np.zeros(96, np.uint8)), 'sensor_msgs/msg/Image'))
+    run = RunSeries.from_bag(tmp_path / 'bag', n_frames=3)
+    assert run.t0 == 1.8e9 and all(t > 0 for t, _ in run.wd) and len(run.wd) == 20
+    assert all(run.pixel_size[t] == 68e-9 for t, _ in run.frames)
+    lo, hi, off_scale = _wd_window(run, run.wd[-1][1])
+    print(f'WD panel {lo:.1f} to {hi:.1f} µm; earlier samples off that scale: {off_scale}')
+    assert hi - lo < 20 and off_scale
+    assert [n for _, n in write_run_plots(run, tmp_path / 'rep')] == ['focus.png', 'frames.png']
+
+
+def test_a_failed_run_has_a_report_of_what_ran_where_it_stopped_and_why(tmp_path, monkeypatch):
+    import sem_experiments
+    monkeypatch.setitem(sem_experiments.EXPERIMENTS, 'failing',
+                        ('helpers.failing_experiment', 'records, then fails'))
+    monkeypatch.setattr(sem_experiments, 'SAID', [])
+    from helpers import failing_experiment
+    monkeypatch.setattr(failing_experiment, 'add_arguments', lambda p: p.set_defaults(
+        bag_writer=write_bag))
+    out = tmp_path / 'run'
+    assert sem_experiments.main(['failing', '--out', str(out)]) == 1
+    report = (out / 'report' / 'experiment.md').read_text()
+    print(report)
+    assert report.startswith('# failing experiment (FAILED): run')
+    assert '- why: acquisition: visual servo: lost' in report
+    assert 'acquisition: 3/50 configurations' in report.split('- where:')[1].splitlines()[0]
+    assert '| frames_to_focus | 7 |' in report
+    assert '![Sharpness and working distance](bag/focus.png)' in report
+    assert (out / 'report' / 'bag' / 'focus.png').is_file()

@@ -1,4 +1,5 @@
-"""The one conversion between sensor_msgs/Image fields and numpy arrays.
+"""The one conversion between sensor_msgs/Image fields and numpy arrays (and the scale bar
+drawn on a frame, by the lab page and the reports alike).
 
 Works on any object with the fields of sensor_msgs/Image (an rclpy message, a rosbags message
 or a plain namespace), so that nodes, replay tools and offline analysis share it without ROS.
@@ -6,11 +7,13 @@ or a plain namespace), so that nodes, replay tools and offline analysis share it
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['ENCODINGS', 'ImageError', 'ImageFields', 'array_to_fields', 'image_to_array']
+__all__ = ['ENCODINGS', 'ImageError', 'ImageFields', 'array_to_fields', 'image_to_array',
+           'scale_bar']
 
 # encoding -> (dtype, channels)
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {
@@ -82,3 +85,25 @@ def array_to_fields(arr: np.ndarray, encoding: str) -> ImageFields:
     data = np.ascontiguousarray(arr, dtype=dtype.newbyteorder('<')).tobytes()
     h, w = arr.shape
     return ImageFields(h, w, encoding, 0, w * dtype.itemsize, data)
+
+
+SCALE_BAR_STEPS = (1.0, 2.0, 5.0)
+
+
+def scale_bar(pixel_size: float, width_px: int, fraction: float = 0.2) -> dict | None:
+    """A scale bar about ``fraction`` of the frame wide: the largest 1-2-5 length [m] not
+    longer than that, its length in pixels of the frame and its label; None without a
+    pixel size."""
+    if not (pixel_size > 0 and math.isfinite(pixel_size) and width_px > 0):
+        return None
+    target = fraction * width_px * pixel_size
+    exp = math.floor(math.log10(target))
+    length = max(n * 10.0 ** exp for n in SCALE_BAR_STEPS if n * 10.0 ** exp <= target)
+    return {'length': length, 'pixels': length / pixel_size, 'label': _si_length(length)}
+
+
+def _si_length(m: float) -> str:
+    for unit, scale in (('mm', 1e-3), ('µm', 1e-6), ('nm', 1e-9)):
+        if m >= scale:
+            return f'{m / scale:g} {unit}'
+    return f'{m * 1e12:g} pm'

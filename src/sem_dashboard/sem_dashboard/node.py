@@ -28,8 +28,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import SetBool, Trigger
 
+from sem_core.image import scale_bar
 from sem_dashboard.server import PageServer
-from sem_dashboard.view import Board, encode_frame, scale_bar
+from sem_dashboard.view import Board, encode_frame
 from sem_dashboard.viewer import declare_viewer, level_of, subscribe_statuses
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog

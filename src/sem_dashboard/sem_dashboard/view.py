@@ -16,34 +16,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-__all__ = ['Board', 'Curve', 'encode_frame', 'lower_priority', 'scale_bar']
-
-NICE = (1.0, 2.0, 5.0)
-
-
-def scale_bar(pixel_size: float, width_px: int, fraction: float = 0.2) -> dict | None:
-    """A scale bar about ``fraction`` of the frame wide: the largest 1-2-5 length [m] not
-    longer than that, its length in pixels of the frame and its label; None without a
-    pixel size."""
-    if not (pixel_size > 0 and math.isfinite(pixel_size) and width_px > 0):
-        return None
-    target = fraction * width_px * pixel_size
-    exp = math.floor(math.log10(target))
-    length = max(n * 10.0 ** exp for n in NICE if n * 10.0 ** exp <= target)
-    return {'length': length, 'pixels': length / pixel_size, 'label': _si_length(length)}
-
+__all__ = ['Board', 'Curve', 'encode_frame', 'lower_priority']
 
 def lower_priority(increment: int) -> int:
     """Add ``increment`` to this process' nice value (a viewer must not take CPU from the
     loops it shows); the resulting nice value."""
     return os.nice(int(increment)) if increment > 0 else os.nice(0)
-
-
-def _si_length(m: float) -> str:
-    for unit, scale in (('mm', 1e-3), ('µm', 1e-6), ('nm', 1e-9)):
-        if m >= scale:
-            return f'{m / scale:g} {unit}'
-    return f'{m * 1e12:g} pm'
 
 
 def encode_frame(image: np.ndarray, max_side: int = 512, quality: int = 85) -> tuple[bytes,

@@ -62,8 +62,24 @@ def write_summary(out: Path, summary: dict) -> Path:
     return path
 
 
+SAID: list[str] = []          # this run's progress lines (the report of a failed run)
+
+
 def say(text: str) -> None:
-    print(f'[{time.strftime("%H:%M:%S")}] {text}', flush=True)
+    line = f'[{time.strftime("%H:%M:%S")}] {text}'
+    SAID.append(line)
+    print(line, flush=True)
+
+
+def _failure_report(out: Path, name: str, error: str, measured: dict) -> None:
+    """A report also for a run that stopped (what ran, where it stopped, why); a failure to
+    write it is said, not raised over the run's own error."""
+    try:
+        from sem_experiments.run_report import write_failure_report
+        path = write_failure_report(out, f'{name} experiment', list(SAID), error, measured)
+        print(f'[{time.strftime("%H:%M:%S")}] report of the failed run: {path}', flush=True)
+    except Exception as exc:                    # the run's own error comes first
+        print(f'[{time.strftime("%H:%M:%S")}] no report of the failed run: {exc}', flush=True)
 
 
 def _interrupt(signum, frame):
@@ -103,10 +119,12 @@ def main(argv: list[str] | None = None) -> int:
         say(f'FAILED: {exc}')
         write_summary(out, {**exc.measured, 'experiment': name, 'ok': False,
                             'error': str(exc)})
+        _failure_report(out, name, str(exc), exc.measured)
         return 1
     except KeyboardInterrupt:
         say('interrupted; every process was stopped')
         write_summary(out, {'experiment': name, 'ok': False, 'error': 'interrupted'})
+        _failure_report(out, name, 'interrupted (Ctrl-C or SIGTERM)', {})
         return 130
     summary = {'experiment': name, 'ok': True, **summary}
     say(f'summary: {write_summary(out, summary)}')

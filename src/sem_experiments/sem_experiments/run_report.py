@@ -5,8 +5,13 @@
 and ``/autofocus/depth_fit``, and in simulation ``/sim/sem_truth``'s best-focus WD), the
 visual servo's error (``/visual_servo/error``) and a few evenly spaced SEM frames. Times are
 ROS time (the stamp of stamped messages; for the unstamped status, its reception time mapped
-through the recorded ``/clock`` when there is one), from the first frame.
-``write_run_plots`` draws ``focus.png``, ``servo_error.png`` and ``frames.png``.
+through the recorded ``/clock`` when there is one), from the first frame after the clock
+started: a message stamped 0 (ROS time before the first ``/clock``, under ``use_sim_time``)
+carries no time and is left out. ``write_run_plots`` draws ``focus.png`` (the working distance
+around the run's final one, in µm, on the scale of the run's last half; with an overview in mm
+when the run came from much farther), ``servo_error.png`` and ``frames.png`` (each with a
+scale bar from its state's pixel size). ``write_failure_report`` is the report of a run that
+stopped: what ran, where it stopped, why, and the plots of what it recorded.
 """
 
 from __future__ import annotations
@@ -17,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from sem_core.bag import BagReader, deserialize
-from sem_core.image import image_to_array
+from sem_core.image import image_to_array, scale_bar
 
 __all__ = ['RunSeries', 'header_seconds', 'named', 'report_dir', 'run_plot_sections',
-           'write_experiment_report', 'write_run_plots']
+           'write_experiment_report', 'write_failure_report', 'write_run_plots']
 
 TOPICS = ('/clock', '/autofocus/status', '/sem/state', '/autofocus/depth',
           '/autofocus/depth_fit', '/sim/sem_truth', '/visual_servo/error', '/sem/image')
@@ -63,6 +68,7 @@ class RunSeries:
     best_focus: list[tuple[float, float]] = field(default_factory=list)   # simulation truth
     servo: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, z
     frames: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    pixel_size: dict[float, float] = field(default_factory=dict)   # by the frame's stamp
     t0: float = 0.0
 
     @classmethod
@@ -96,6 +102,7 @@ class RunSeries:
                         status.append((m.stamp_ns, s))
                 elif m.topic == '/sem/state':
                     out.wd.append((header_seconds(msg), named(msg, 'working_distance')))
+                    out.pixel_size[header_seconds(msg)] = named(msg, 'pixel_size')
                 elif m.topic == '/sim/sem_truth':
                     out.best_focus.append((header_seconds(msg), named(msg, 'best_focus_wd')))
                 elif m.topic == '/autofocus/depth':
@@ -117,9 +124,46 @@ class RunSeries:
             else:
                 t = ns * 1e-9
             out.sharpness = list(zip(t.tolist(), [s[1] for s in status], strict=True))
-        starts = [s[0][0] for s in (out.wd, out.servo, out.sharpness) if s]
+        out._drop_unstarted()
+        starts = [s[0][0] for s in (out.wd, out.servo, out.sharpness, out.frames) if s]
         out.t0 = min(starts) if starts else 0.0
         return out
+
+    def pixel_size_at(self, t: float) -> float:
+        """The pixel size [m] of the frame stamped ``t``: its state's, else the nearest
+        state's (a frame whose state the recorder missed); NaN without any."""
+        if t in self.pixel_size:
+            return self.pixel_size[t]
+        if not self.pixel_size:
+            return float('nan')
+        return self.pixel_size[min(self.pixel_size, key=lambda s: abs(s - t))]
+
+    def _drop_unstarted(self) -> None:
+        """Leave out what was stamped before the clock started (ROS time 0 under
+        ``use_sim_time``): such a first frame made a report's time axis run to 1.8·10⁹ s."""
+        if not any(t > 0 for series in (self.wd, self.sharpness, self.servo, self.frames)
+                   for t, *_ in series):
+            return
+        for name in ('sharpness', 'wd', 'depth', 'depth_fit', 'best_focus', 'servo', 'frames'):
+            setattr(self, name, [e for e in getattr(self, name) if e[0] > 0])
+
+
+def _wd_window(run: RunSeries, ref: float) -> tuple[float, float, bool]:
+    """The WD panel's limits [µm from ``ref``]: the commanded WD's range over the run's last
+    half (and the truth's best focus there), padded, at least ±2 µm; and whether earlier
+    samples fall outside them (the overview in mm is drawn then)."""
+    t, w = _xy(run.wd, t0=run.t0)
+    d = (w - ref) * 1e6
+    if d.size == 0:
+        return -2.0, 2.0, False
+    late = d[t >= 0.5 * t[-1]] if t[-1] > 0 else d
+    bt, bw = _xy(run.best_focus, t0=run.t0)
+    if bw.size:
+        late = np.concatenate([late, (bw[bt >= 0.5 * t[-1]] - ref) * 1e6])
+    lo, hi = float(np.min(late)), float(np.max(late))
+    pad = max(0.15 * (hi - lo), 1.0)
+    lo, hi = min(lo - pad, -2.0), max(hi + pad, 2.0)
+    return lo, hi, bool(np.any((d < lo) | (d > hi)))
 
 
 def _xy(series, k: int = 1, t0: float = 0.0, scale: float = 1.0):
@@ -137,6 +181,30 @@ def run_plot_sections(bag: Path, rep: Path, sub: str = '') -> list[str]:
         heading = f'{sub}: {title}' if sub else title
         lines += [f'## {heading}', '', f'![{title}]({sub + "/" if sub else ""}{name})', '']
     return lines
+
+
+def write_failure_report(out: Path, title: str, said: list[str], error: str,
+                         measured: dict) -> Path:
+    """The report of a run that stopped: what ran (its progress lines), where it stopped
+    (the last of them before the error), why (``error``), the figures it had measured, and
+    the plots of every bag it recorded that can be read (a bag its recorder left open is
+    read as far as its chunks go)."""
+    rep = report_dir(out)
+    steps = [line for line in said if error not in line]      # not the line saying why
+    lines = ['**The run stopped before its end.**', '', f'- why: {error}',
+             f'- where: {steps[-1] if steps else "before its first step"}', '']
+    if measured:
+        lines += ['| measured before it stopped | |', '|---|---|']
+        lines += [f'| {k} | {v} |' for k, v in sorted(measured.items())]
+        lines.append('')
+    lines += ['## What ran', '', '```', *said, '```', '']
+    for bag in sorted(p for p in out.rglob('*') if p.is_dir() and
+                      any(q.suffix == '.mcap' for q in p.iterdir())):
+        try:
+            lines += run_plot_sections(bag, rep, bag.relative_to(out).as_posix())
+        except Exception as exc:                    # a damaged bag: say so, keep the rest
+            lines += [f'## {bag.relative_to(out)}', '', f'not readable: {exc}', '']
+    return write_experiment_report(out, f'{title} (FAILED)', lines)
 
 
 def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
@@ -158,18 +226,28 @@ def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
         t, s = _xy(run.sharpness, t0=run.t0)
         ax1.plot(t, s, lw=0.6, color='tab:green')
         ax1.set_ylabel('sharpness (autofocus ROI)')
-        ref = run.wd[0][1] if run.wd else 0.0
-        for series, label, style in ((run.wd, 'commanded WD', dict(lw=0.5, color='0.6')),
-                                     (run.depth, 'autofocus/depth', dict(lw=0.7)),
-                                     (run.depth_fit, 'autofocus/depth_fit', dict(lw=0.9)),
-                                     (run.best_focus, 'best focus (truth)',
-                                      dict(lw=0.9, ls='--', color='k'))):
+        # around the final WD, in µm, on the scale of the run's last half (a run from far
+        # away spanned ±8 mm there, and its µm-scale convergence was a flat line)
+        ref = run.wd[-1][1] if run.wd else 0.0
+        lines = ((run.wd, 'commanded WD', dict(lw=0.5, color='0.6')),
+                 (run.depth, 'autofocus/depth', dict(lw=0.7)),
+                 (run.depth_fit, 'autofocus/depth_fit', dict(lw=0.9)),
+                 (run.best_focus, 'best focus (truth)', dict(lw=0.9, ls='--', color='k')))
+        for series, label, style in lines:
             if series:
                 t, w = _xy(series, t0=run.t0)
                 ax2.plot(t, (w - ref) * 1e6, label=label, **style)
+        lo, hi, off_scale = _wd_window(run, ref)
+        ax2.set_ylim(lo, hi)
         ax2.set_ylabel(f'WD − {ref * 1e3:.4f} mm [µm]')
-        ax2.set_xlabel('time [s, ROS time]')
-        ax2.legend(fontsize=8, loc='best')
+        ax2.set_xlabel('time [s from the first frame]')
+        ax2.legend(fontsize=8, loc='lower left')
+        if off_scale:                             # came from farther: the whole run, mm
+            inset = ax2.inset_axes([0.72, 0.55, 0.26, 0.4])
+            t, w = _xy(run.wd, t0=run.t0)
+            inset.plot(t, w * 1e3, lw=0.5, color='0.4')
+            inset.set_title('the whole run [mm]', fontsize=7)
+            inset.tick_params(labelsize=6)
         fig.suptitle('Focus over the run')
         save(fig, 'Sharpness and working distance', 'focus.png')
     if run.servo:
@@ -180,7 +258,7 @@ def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
         z = a[:, 3]
         if np.isfinite(z).any():
             ax.plot(t, z * 1e6, lw=0.6, label='depth z')
-        ax.set_xlabel('time [s, ROS time]')
+        ax.set_xlabel('time [s from the first frame]')
         ax.set_ylabel('visual-servo error [µm]')
         ax.legend(fontsize=8)
         ax.set_title('Visual-servo error (camera frame)')
@@ -195,5 +273,12 @@ def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
         for ax, (t, img) in zip(axes.ravel(), run.frames, strict=False):
             ax.imshow(img, cmap='gray', interpolation='nearest')
             ax.set_title(f't = {t - run.t0:.0f} s', fontsize=9)
+            bar = scale_bar(run.pixel_size_at(t), img.shape[1])
+            if bar is not None:                    # the frame's own pixel size
+                h = img.shape[0]
+                x0, y0 = 0.05 * img.shape[1], 0.93 * h
+                ax.plot([x0, x0 + bar['pixels']], [y0, y0], color='white', lw=3,
+                        solid_capstyle='butt')
+                ax.text(x0, y0 - 0.03 * h, bar['label'], color='white', fontsize=8)
         save(fig, 'Sample SEM frames', 'frames.png')
     return drawn
