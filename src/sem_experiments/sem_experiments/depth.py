@@ -50,6 +50,7 @@ from sem_experiments.run_report import (
     write_experiment_report,
 )
 from sem_experiments.steps import (
+    Progress,
     autofocus_job,
     call,
     job_number,
@@ -225,7 +226,10 @@ def one_run(graph, k, height, dof, top, half_thickness, part_depth, args, truth,
     say(f'{label}: {call(graph, "/depth_control/approach")}')
     end = wait_state(dc, lambda m: job_number(m) > before and
                      (m.message.startswith('done') or m.message.startswith('failed')),
-                     120.0 + 4 * expected, f'{label}: the approach', n0)
+                     120.0 + 4 * expected, f'{label}: the approach', n0,
+                     Progress(say, f'{label}: the approach', every=5.0, text=lambda m: (
+                         f'{m.message}, {(number(m, "estimate") - number(m, "target")) * 1e6:+.1f}'
+                         f' µm to the target, {int(number(m, "passes"))} passes done')))
     track(graph, False)
     if not end.message.startswith('done'):
         raise ExperimentFailed(f'{label}: depth control {end.message}')

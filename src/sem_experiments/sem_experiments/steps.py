@@ -35,13 +35,15 @@ def number(msg: DiagnosticStatus, key: str) -> float:
 class Progress:
     """A long job's progress in the terminal, fed its statuses (``wait_state``'s
     ``progress``): a line each time the status value ``done`` passes another ``fraction`` of
-    ``total`` (the value of that name, or a number), and at least every ``every`` s, with the
-    count, the time since the first status and the rate."""
+    ``total`` (the value of that name, or a number; a ``done`` value of the form ``n/total``
+    carries both), and at least every ``every`` s, with the count, the time since the first
+    status and the rate. With ``text``, every ``every`` s the line ``text(status)`` instead."""
 
     def __init__(self, say, what: str, done: str = 'frames', total: str | int = 'total',
-                 unit: str = 'frames', fraction: float = 0.1, every: float = 10.0):
+                 unit: str = 'frames', fraction: float = 0.1, every: float = 10.0,
+                 text=None):
         self.say, self.what, self.done, self.total = say, what, done, total
-        self.unit, self.fraction, self.every = unit, fraction, every
+        self.unit, self.fraction, self.every, self.text = unit, fraction, every, text
         self.t0: float | None = None
         self.t_said = -math.inf
         self.next = 0.0
@@ -50,9 +52,19 @@ class Progress:
         now = time.monotonic()
         if self.t0 is None:
             self.t0 = now
-        n = number(msg, self.done)
-        total = float(self.total) if isinstance(self.total, (int, float)) \
-            else number(msg, self.total)
+        if self.text is not None:
+            if now - self.t_said >= self.every:
+                self.t_said = now
+                self.say(f'{self.what}: {self.text(msg)} ({now - self.t0:.0f} s)')
+            return
+        raw = values(msg).get(self.done, '')
+        if '/' in raw:                                   # 'n/total'
+            a, _, b = raw.partition('/')
+            n, total = _float(a), _float(b)
+        else:
+            n = number(msg, self.done)
+            total = float(self.total) if isinstance(self.total, (int, float)) \
+                else number(msg, self.total)
         if not (math.isfinite(n) and n > 0):
             return
         if n < self.next and now - self.t_said < self.every:
@@ -64,6 +76,13 @@ class Progress:
         rate = f', {n / elapsed:.1f} {self.unit}/s' if elapsed > 0 else ''
         of = f'/{total:.0f}' if math.isfinite(total) else ''
         self.say(f'{self.what}: {n:.0f}{of} {self.unit} ({elapsed:.0f} s{rate})')
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
 
 
 def wait_state(inbox: Inbox, done, timeout: float, what: str, since: int,

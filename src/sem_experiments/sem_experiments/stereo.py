@@ -25,6 +25,7 @@ from sem_experiments import ExperimentFailed
 from sem_experiments.ibvs import ok, uv
 from sem_experiments.run_report import header_seconds, write_experiment_report
 from sem_experiments.steps import (
+    Progress,
     ramp_joints,
     servo_ready,
     start_recorder,
@@ -72,7 +73,9 @@ def run(args, out: Path, say) -> dict:
         say(ok(graph, '/visual_servo/calibrate'))
         t_cal = time.monotonic()
         done = wait_state(status, lambda m: m.message == 'calibrated' or
-                          m.message.startswith('failed'), 300, 'stereo calibration', n0)
+                          m.message.startswith('failed'), 300, 'stereo calibration', n0,
+                          Progress(say, 'stereo calibration', 'calibration',
+                                   unit='set-points'))
         if done.message != 'calibrated':
             raise ExperimentFailed(f'stereo calibration: {done.message}')
         from visual_servo_node.camera_calibration import StereoCalibration
