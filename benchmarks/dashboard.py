@@ -5,9 +5,11 @@ servo's latency with and without the page open (issue 25: within 5 %).
 
 The graph: sem_camera_node as shipped (the sphere, 512², 180 ns), robot_driver_node and
 visual_servo_node (tracking the sphere after ``set_reference``, not servoing). In each round,
-in this order: without the page; with ``sem_dashboard`` and one page open (a websocket client
-that takes every frame it is sent, as a browser does); with ``sem_foxglove_bridge`` and one
-Foxglove client subscribed to every channel. Measured over ``--seconds`` each:
+in this order: without the page; with a bare reader of ``/sem/image`` (a process whose
+subscription does nothing: what one more reader of the frames costs by itself); with
+``sem_dashboard`` and one page open (a websocket client that takes every frame it is sent, as
+a browser does); with ``sem_foxglove_bridge`` and one Foxglove client subscribed to every
+channel. Measured over ``--seconds`` each:
 
 - the camera's frame period: the median interval between the ``/sem/state`` messages' write
   times (the camera writes a frame's state beside its image);
@@ -26,6 +28,8 @@ import argparse
 import asyncio
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -75,6 +79,19 @@ class Client(threading.Thread):
                     return
 
 
+BARE_READER = '''
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+rclpy.init()
+node = rclpy.create_node('bare_image_reader')
+node.create_subscription(Image, '/sem/image', lambda m: None,
+                         QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+rclpy.spin(node)
+'''
+CONDITIONS = ('no page', 'bare image reader', 'lab page open', 'Foxglove client')
+
+
 def url_in_log(proc, marker: str) -> str:
     t_end = time.monotonic() + 30
     while marker not in proc.log_text():
@@ -122,9 +139,12 @@ def main() -> None:
         obj.wait_count(len(obj) + 5, timeout=30)
         rows = []
         for r in range(args.rounds):
-            for cond in ('no page', 'lab page open', 'Foxglove client'):
-                proc, client = None, None
-                if cond == 'lab page open':
+            for cond in CONDITIONS:
+                proc, client, bare = None, None, None
+                if cond == 'bare image reader':
+                    bare = subprocess.Popen([sys.executable, '-c', BARE_READER], env=g.env)
+                    time.sleep(3.0)                    # matched
+                elif cond == 'lab page open':
                     proc = g.start_node('sem_dashboard', '-p', 'port:=0', name=f'dash{r}')
                     url = url_in_log(proc, 'the lab page: ')
                     client = Client(url.replace('http://', 'ws://') + 'ws', 'page')
@@ -148,13 +168,16 @@ def main() -> None:
                     client.join(5)
                 if proc is not None:
                     proc.stop()
+                if bare is not None:
+                    bare.terminate()
+                    bare.wait(10)
     base = [r for r in rows if r[0] == 'no page']
     bp = float(np.mean([r[1] for r in base]))
     bl = float(np.mean([r[2] for r in base]))
     print('\n| condition | frame period [ms] | × no page | servo latency median / p95 [ms] '
           '| × no page | client messages/s |')
     print('|---|---|---|---|---|---|')
-    for cond in ('no page', 'lab page open', 'Foxglove client'):
+    for cond in CONDITIONS:
         rs = [r for r in rows if r[0] == cond]
         p, lat = float(np.mean([r[1] for r in rs])), float(np.mean([r[2] for r in rs]))
         p95, rate = float(np.mean([r[3] for r in rs])), float(np.mean([r[4] for r in rs]))

@@ -8,10 +8,10 @@ ROS time (the stamp of stamped messages; for the unstamped status, its reception
 through the recorded ``/clock`` when there is one), from the first frame after the clock
 started: a message stamped 0 (ROS time before the first ``/clock``, under ``use_sim_time``)
 carries no time and is left out. ``write_run_plots`` draws ``focus.png`` (the working distance
-around the run's final one, in µm, on the scale of the run's last half; with an overview in mm
-when the run came from much farther), ``servo_error.png`` and ``frames.png`` (each with a
-scale bar from its state's pixel size). ``write_failure_report`` is the report of a run that
-stopped: what ran, where it stopped, why, and the plots of what it recorded.
+around the run's final in-focus one, in µm, on the scale of the run's last half; with the
+whole run in mm below when it came from farther), ``servo_error.png`` and ``frames.png``
+(each with a scale bar from its state's pixel size). ``write_failure_report`` is the report
+of a run that stopped: what ran, where it stopped, why, and the plots of what it recorded.
 """
 
 from __future__ import annotations
@@ -149,17 +149,20 @@ class RunSeries:
 
 
 def _wd_window(run: RunSeries, ref: float) -> tuple[float, float, bool]:
-    """The WD panel's limits [µm from ``ref``]: the commanded WD's range over the run's last
-    half (and the truth's best focus there), padded, at least ±2 µm; and whether earlier
-    samples fall outside them (the overview in mm is drawn then)."""
+    """The WD panel's limits [µm from ``ref``]: the range of the commanded WD over the last
+    quarter of its moves (at least three; the final approach of an autofocus, the dither of
+    tracking) and of the truth's best focus since, padded, at least ±2 µm; and whether other
+    samples fall outside them (the whole run is then drawn in mm below)."""
     t, w = _xy(run.wd, t0=run.t0)
     d = (w - ref) * 1e6
     if d.size == 0:
         return -2.0, 2.0, False
-    late = d[t >= 0.5 * t[-1]] if t[-1] > 0 else d
+    moves = np.flatnonzero(np.diff(d) != 0) + 1
+    first = int(moves[-max(3, len(moves) // 4):][0]) - 1 if len(moves) else 0
+    late = d[max(first, 0):]
     bt, bw = _xy(run.best_focus, t0=run.t0)
     if bw.size:
-        late = np.concatenate([late, (bw[bt >= 0.5 * t[-1]] - ref) * 1e6])
+        late = np.concatenate([late, (bw[bt >= t[max(first, 0)]] - ref) * 1e6])
     lo, hi = float(np.min(late)), float(np.max(late))
     pad = max(0.15 * (hi - lo), 1.0)
     lo, hi = min(lo - pad, -2.0), max(hi + pad, 2.0)
@@ -222,13 +225,19 @@ def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
         plt.close(fig)
         drawn.append((title, name))
     if run.wd or run.sharpness:
-        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        # around the final in-focus WD (the last depth estimate; without one, the last
+        # commanded WD), in µm, on the scale of the run's last half: a run from far away
+        # spanned ±8 mm there, and its µm-scale convergence was a flat line
+        last = run.depth_fit or run.depth or run.wd
+        ref = last[-1][1] if last else 0.0
+        lo, hi, off_scale = _wd_window(run, ref)
+        rows = 3 if off_scale else 2                # came from farther: the whole run, mm
+        fig, axes = plt.subplots(rows, 1, figsize=(9, 6 + 2 * (rows - 2)), sharex=True,
+                                 gridspec_kw={'height_ratios': [1, 1.3, 0.6][:rows]})
+        ax1, ax2 = axes[0], axes[1]
         t, s = _xy(run.sharpness, t0=run.t0)
         ax1.plot(t, s, lw=0.6, color='tab:green')
         ax1.set_ylabel('sharpness (autofocus ROI)')
-        # around the final WD, in µm, on the scale of the run's last half (a run from far
-        # away spanned ±8 mm there, and its µm-scale convergence was a flat line)
-        ref = run.wd[-1][1] if run.wd else 0.0
         lines = ((run.wd, 'commanded WD', dict(lw=0.5, color='0.6')),
                  (run.depth, 'autofocus/depth', dict(lw=0.7)),
                  (run.depth_fit, 'autofocus/depth_fit', dict(lw=0.9)),
@@ -237,17 +246,14 @@ def write_run_plots(run: RunSeries, out_dir: Path) -> list[tuple[str, str]]:
             if series:
                 t, w = _xy(series, t0=run.t0)
                 ax2.plot(t, (w - ref) * 1e6, label=label, **style)
-        lo, hi, off_scale = _wd_window(run, ref)
         ax2.set_ylim(lo, hi)
         ax2.set_ylabel(f'WD − {ref * 1e3:.4f} mm [µm]')
-        ax2.set_xlabel('time [s from the first frame]')
-        ax2.legend(fontsize=8, loc='lower left')
-        if off_scale:                             # came from farther: the whole run, mm
-            inset = ax2.inset_axes([0.72, 0.55, 0.26, 0.4])
+        ax2.legend(fontsize=8, loc='best')
+        if off_scale:
             t, w = _xy(run.wd, t0=run.t0)
-            inset.plot(t, w * 1e3, lw=0.5, color='0.4')
-            inset.set_title('the whole run [mm]', fontsize=7)
-            inset.tick_params(labelsize=6)
+            axes[2].plot(t, w * 1e3, lw=0.5, color='0.4')
+            axes[2].set_ylabel('WD, the whole run [mm]', fontsize=8)
+        axes[-1].set_xlabel('time [s from the first frame]')
         fig.suptitle('Focus over the run')
         save(fig, 'Sharpness and working distance', 'focus.png')
     if run.servo:
