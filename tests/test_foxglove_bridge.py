@@ -15,13 +15,15 @@ import pytest
 from helpers.servers import url_in_log
 
 pytestmark = pytest.mark.graph
-WANTED = ('/sem/image', '/sem/state', '/statuses', '/joint_states', '/robot/tcp_pose',
-          '/sem/status')
+# topic -> messages wanted: three of each stream; /statuses logs only a change of a node's
+# status (the camera's 'scanning' and the robot's 'idle': two, and no more while they last)
+WANTED = {'/sem/image': 3, '/sem/state': 3, '/statuses': 2, '/joint_states': 3,
+          '/robot/tcp_pose': 3, '/sem/status': 3}
 
 
 async def _listen(url: str, seconds: float) -> tuple[dict, dict]:
     """(advertised channels by topic, messages received by topic) within ``seconds``, or
-    sooner once every wanted topic has three."""
+    sooner once every wanted topic has what ``WANTED`` asks."""
     channels: dict[str, dict] = {}
     got: dict[str, list[bytes]] = {}
     subs: dict[int, str] = {}
@@ -50,7 +52,7 @@ async def _listen(url: str, seconds: float) -> tuple[dict, dict]:
                 if data[0] == 0x01:                      # message data
                     sub, = struct.unpack_from('<I', data, 1)
                     got.setdefault(subs.get(sub, '?'), []).append(data[13:])
-                if all(len(got.get(t, ())) >= 3 for t in WANTED):
+                if all(len(got.get(t, ())) >= n for t, n in WANTED.items()):
                     break
             else:
                 break
@@ -67,7 +69,7 @@ def test_the_bridge_serves_the_graph_to_a_foxglove_client(graph):
     print(f'advertised {sorted(channels)}; received {counts}')
     assert channels['/sem/image']['schemaName'] == 'foxglove.CompressedImage'
     assert channels['/robot/tcp_pose']['schemaName'] == 'foxglove.PoseInFrame'
-    assert all(n >= 3 for n in counts.values()), counts
+    assert all(counts[t] >= n for t, n in WANTED.items()), counts
     assert any(b'\xff\xd8\xff' in m for m in got['/sem/image'])          # JPEG frames
     state = json.loads(got['/sem/state'][-1])
     assert state['working_distance'] == pytest.approx(9.6e-3) and state['width'] == 256
