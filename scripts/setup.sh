@@ -103,10 +103,12 @@ install_browser() {
     return 0
   fi
   echo "setup: installing Debian's chromium and chromium-driver for the browser test (apt)"
-  if ! { DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
-           chromium chromium-driver ||
-         { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q \
-             --no-install-recommends chromium chromium-driver; }; } > "$VENV/apt-browser.log" 2>&1
+  # bounded: a mirror that cannot be reached must not hold the set-up
+  if ! { DEBIAN_FRONTEND=noninteractive timeout 300 apt-get install -y -q \
+           --no-install-recommends chromium chromium-driver ||
+         { timeout 300 apt-get update -q && DEBIAN_FRONTEND=noninteractive timeout 300 \
+             apt-get install -y -q --no-install-recommends chromium chromium-driver; }; } \
+       > "$VENV/apt-browser.log" 2>&1
   then
     echo "setup: apt could not install chromium (log: $VENV/apt-browser.log); the browser" \
          "test will be skipped"
