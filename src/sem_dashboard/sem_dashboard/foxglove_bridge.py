@@ -20,7 +20,6 @@ The recorded bags (MCAP, rosbag2) open in Foxglove as they are (docs/dashboard.m
 from __future__ import annotations
 
 import sys
-import time
 
 import foxglove
 import numpy as np
@@ -43,6 +42,7 @@ from foxglove.messages import (
     Vector3,
 )
 from foxglove.messages import JointState as FgJointState
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
@@ -87,7 +87,7 @@ class FoxgloveBridge(Node):
         self.ch_tcp = PoseInFrameChannel('/robot/tcp_pose', context=self.ctx)
         self.ch_status: dict[str, foxglove.Channel] = {}
         self.last_status: dict[str, tuple[str, str]] = {}
-        self.last_sent = 0.0
+        self.newest: Frame | None = None             # the newest frame not yet sent
         self.frames_sent = 0
         try:
             self.server = foxglove.start_server(name='sem_foxglove_bridge', host=p['host'],
@@ -99,7 +99,9 @@ class FoxgloveBridge(Node):
         self.get_logger().info(f'Foxglove WebSocket server: {self.url}')
         self.status = StatusPublisher(self, 'foxglove_bridge/status')
         self._report()
-        self.create_timer(1.0, self._report)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)    # a viewer's pace, whatever ROS time does
+        self.create_timer(1.0, self._report, clock=wall)
+        self.create_timer(1.0 / p['max_fps'], self._send_frame, clock=wall)
         self.sync = FrameSync(self._frame, self._warn, required=('pixel_size',))
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Image, 'sem/image', self.sync.image, qos)
@@ -111,8 +113,13 @@ class FoxgloveBridge(Node):
         self.status.publish('serving', url=self.url, frames_sent=self.frames_sent)
 
     def _frame(self, frame: Frame) -> None:
-        wall = time.monotonic()
-        if wall - self.last_sent < 1.0 / self.params['max_fps']:
+        """A frame arrived: kept, encoded by the timer (``_send_frame``), as the lab page
+        does, not now, while the loops work on the same frame."""
+        self.newest = frame
+
+    def _send_frame(self) -> None:
+        frame, self.newest = self.newest, None
+        if frame is None:
             return
         try:
             jpeg, _ = encode_frame(frame.image, self.params['max_side'],
@@ -120,7 +127,6 @@ class FoxgloveBridge(Node):
         except ValueError as exc:
             self._warn('encode', f'a frame was not bridged: {exc}')
             return
-        self.last_sent = wall
         self.frames_sent += 1
         ts = _stamp(frame.stamp_ns)
         self.ch_image.log(CompressedImage(timestamp=ts, frame_id='sem_image', data=jpeg,
