@@ -6,10 +6,12 @@ servo's latency with and without the page open (issue 25: within 5 %).
 The graph: sem_camera_node as shipped (the sphere, 512², 180 ns), robot_driver_node and
 visual_servo_node (tracking the sphere after ``set_reference``, not servoing). In each round,
 in this order: without the page; with a bare reader of ``/sem/image`` (a process whose
-subscription does nothing: what one more reader of the frames costs by itself); with
-``sem_dashboard`` and one page open (a websocket client that takes every frame it is sent, as
-a browser does); with ``sem_foxglove_bridge`` and one Foxglove client subscribed to every
-channel. Measured over ``--seconds`` each:
+subscription does nothing: what one more reader of the frames costs by itself); with a bare
+reader of ``/sem/preview`` (the camera's binned copy for viewers, written 20 ms after its
+frame); with ``sem_dashboard`` and one page open (it reads the preview, ``frames`` auto;
+the page a websocket client that takes every frame it is sent, as a browser does); with
+``sem_foxglove_bridge`` and one Foxglove client subscribed to every channel. Measured over
+``--seconds`` each:
 
 - the camera's frame period: the median interval between the ``/sem/state`` messages' write
   times (the camera writes a frame's state beside its image);
@@ -80,16 +82,21 @@ class Client(threading.Thread):
 
 
 BARE_READER = '''
+import sys
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 rclpy.init()
 node = rclpy.create_node('bare_image_reader')
-node.create_subscription(Image, '/sem/image', lambda m: None,
+node.create_subscription(Image, sys.argv[1], lambda m: None,
                          QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
-rclpy.spin(node)
+try:
+    rclpy.spin(node)
+except Exception:          # terminated: rclpy's shutdown on SIGTERM
+    pass
 '''
-CONDITIONS = ('no page', 'bare image reader', 'lab page open', 'Foxglove client')
+CONDITIONS = ('no page', 'bare image reader', 'bare preview reader', 'lab page open',
+              'Foxglove client')
 
 
 def url_in_log(proc, marker: str) -> str:
@@ -141,8 +148,10 @@ def main() -> None:
         for r in range(args.rounds):
             for cond in CONDITIONS:
                 proc, client, bare = None, None, None
-                if cond == 'bare image reader':
-                    bare = subprocess.Popen([sys.executable, '-c', BARE_READER], env=g.env)
+                if cond.startswith('bare'):
+                    topic = '/sem/image' if cond == 'bare image reader' else '/sem/preview'
+                    bare = subprocess.Popen([sys.executable, '-c', BARE_READER, topic],
+                                            env=g.env)
                     time.sleep(3.0)                    # matched
                 elif cond == 'lab page open':
                     proc = g.start_node('sem_dashboard', '-p', 'port:=0', name=f'dash{r}')

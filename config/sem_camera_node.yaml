@@ -23,6 +23,9 @@
     astigmatism: [0.0, 0.0]       # the column's own [m of focal difference], hidden: a
     astigmatism_drift: 0.0        # stigmated column by default (e.g. [3.0e-6, -2.0e-6] and
     stigmator_limit: 5.0e-5       # 1.0e-9 m/s to develop stigmation; see docs/simulator.md)
+    preview_rate: 10.0            # /sem/preview for the viewers, frames/s at most (0: none)
+    preview_max_side: 512         # binned down by a whole factor to this longer side [px]
+    preview_delay: 0.02           # [s] after its frame, when the loops are done with it
     # The robot base in the SEM frame (x, y, z, roll, pitch, yaw): the robot hangs beside the
     # column with its rotation stage (j6) horizontal, along the image x axis, and the true
     # TCP at its home joints on the optical axis at 9.6 mm (config/robot_true.yaml).

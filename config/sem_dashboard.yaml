@@ -7,3 +7,4 @@
     max_fps: 10.0                 # frames sent to each page per second at most
     max_side: 512                 # frames downscaled to this longer side [px]
     jpeg_quality: 85
+    frames: auto                  # sem/preview while a camera offers it, else sem/image

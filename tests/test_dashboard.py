@@ -6,7 +6,6 @@ Chromium driven by selenium; skipped, saying why, where either is not installed)
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import shutil
 import time
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from helpers.servers import url_in_log
+from helpers.servers import Page, url_in_log
 from sensor_msgs.msg import JointState
 
 from sem_core.image import scale_bar
@@ -51,6 +50,37 @@ def test_frames_are_downscaled_jpegs_and_16_bit_frames_stretched():
         encode_frame(np.zeros((4, 4, 3), np.uint8))
 
 
+def _image(w: int, h: int, t: int):
+
+    from sem_ros.conversions import image_msg, to_stamp
+    return image_msg(np.zeros((h, w), np.uint8), 'mono8', to_stamp(t), 'sem_image')
+
+
+def _state(w: int, h: int, t: int) -> JointState:
+    from sem_ros.conversions import to_stamp
+    msg = JointState(name=['pixel_size', 'width', 'height'], position=[1e-8, w, h])
+    msg.header.stamp = to_stamp(t)
+    return msg
+
+
+def test_a_viewer_pairs_binned_previews_with_the_frames_state():
+    from sem_ros.frames import FrameSync
+    got, warned = [], []
+    sync = FrameSync(got.append, lambda kind, text: warned.append(text),
+                     required=('pixel_size',), binned=True)
+    sync.state(_state(512, 384, 1))
+    sync.image(_image(170, 128, 1))             # 512 × 384 binned by 3
+    assert [f.binning for f in got] == [3] and not warned
+    sync.state(_state(512, 384, 2))
+    sync.image(_image(200, 128, 2))             # no whole factor gives it
+    assert len(got) == 1 and 'binned by a whole factor' in warned[-1]
+    plain = FrameSync(got.append, lambda kind, text: warned.append(text),
+                      required=('pixel_size',))
+    plain.state(_state(512, 384, 3))
+    plain.image(_image(256, 192, 3))            # the frames themselves: their size only
+    assert len(got) == 1 and '256×192 frame whose state says 512×384' in warned[-1]
+
+
 def test_the_board_keeps_statuses_and_starts_a_curve_per_job():
     b = Board()
     b.clock(0.0)                                      # a clock not started: no origin
@@ -65,66 +95,6 @@ def test_the_board_keeps_statuses_and_starts_a_curve_per_job():
     b.status('/visual_servo/status', 'vs', 'ok', 'servoing', {'error_px': '3.5'}, 103.0)
     assert b.curves['servo'].points[-1] == (3.0, 3.5)  # time from the first frame
     assert b.statuses['/visual_servo/status']['message'] == 'servoing'
-
-
-class Page:
-    """A websocket client of the page, in a thread of its own (the tests are not async)."""
-
-    def __init__(self, url: str):
-        self.url, self.texts, self.frames, self.sent = url, [], [], []
-        self._loop = asyncio.new_event_loop()
-        import threading
-        self._stop = threading.Event()
-        self._ws = None
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-        t_end = time.monotonic() + 10
-        while self._ws is None:
-            assert time.monotonic() < t_end, f'no websocket to {url}'
-            time.sleep(0.02)
-
-    def _run(self):
-        self._loop.run_until_complete(self._main())
-
-    async def _main(self):
-        async with aiohttp.ClientSession() as s, s.ws_connect(self.url) as ws:
-            self._ws = ws
-            while not self._stop.is_set():
-                try:
-                    msg = await asyncio.wait_for(ws.receive(), 0.2)
-                except TimeoutError:
-                    continue
-                if msg.type == aiohttp.WSMsgType.BINARY:
-                    self.frames.append((time.monotonic(), msg.data))
-                elif msg.type == aiohttp.WSMsgType.TEXT:
-                    self.texts.append(json.loads(msg.data))
-                else:
-                    break
-
-    def send(self, cmd: str, **args) -> int:
-        n = len(self.sent) + 1
-        self.sent.append(cmd)
-        text = json.dumps({'id': n, 'cmd': cmd, 'args': args})
-        asyncio.run_coroutine_threadsafe(self._ws.send_str(text), self._loop).result(5)
-        return n
-
-    def reply(self, n: int, timeout: float = 20.0) -> dict:
-        return self.wait(lambda m: m['type'] == 'reply' and m.get('id') == n, timeout,
-                         f'the reply to command {n}')
-
-    def wait(self, pred, timeout: float = 20.0, what: str = 'a message') -> dict:
-        t_end, i = time.monotonic() + timeout, 0
-        while time.monotonic() < t_end:
-            while i < len(self.texts):
-                if pred(self.texts[i]):
-                    return self.texts[i]
-                i += 1
-            time.sleep(0.02)
-        raise AssertionError(f'no {what} within {timeout:g} s; last: {self.texts[-3:]}')
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(5)
 
 
 def test_the_server_keeps_the_last_of_each_kind_for_a_late_page_and_takes_commands():
@@ -211,11 +181,15 @@ def test_the_page_shows_frames_and_runs_an_autofocus_on_the_simulated_graph(grap
     status = graph.probe.subscribe('/autofocus/status', DiagnosticStatus, latched=True)
     state = graph.probe.subscribe('/sem/state', JointState)
     target = graph.probe.subscribe('/visual_servo/target', PointStamped)
-    url, _ = _dashboard(graph, '-p', 'working_distance:=9.9e-3')
+    url, proc = _dashboard(graph, '-p', 'working_distance:=9.9e-3',
+                           '-p', 'preview_max_side:=256')
     status.wait(timeout=30)
     page = Page(url.replace('http://', 'ws://') + 'ws')
     try:
-        first = page.wait(lambda m: m['type'] == 'frame', 30, 'a frame')
+        # the camera's preview, binned by 2: the overlays still in the frame's pixels
+        first = page.wait(lambda m: m['type'] == 'frame' and m['factor'] == 0.5, 30,
+                          'a frame of the preview')
+        assert 'showing /sem/preview' in proc.log_text()
         assert first['width'] == 512 and first['scale_bar']['label'] == '5 µm', first
         assert first['state']['working_distance'] == pytest.approx(9.9e-3)
         state.wait(timeout=10)

@@ -84,3 +84,7 @@ def test_the_experiment_runs_to_its_summary(tmp_path, name):
     if name == 'stereo':                      # (the visual servo's only stereo test)
         assert max(summary['calibration_residual_m']) < 1e-6, summary
         assert max(summary['final_error_px']) < 1.0, summary      # by /sim/sem_truth
+    if name == 'graph':                       # every topic recorded, bar the viewers' copy
+        topics = summary['topics']
+        assert {'/sem/image', '/sem/state', '/joint_states'} <= set(topics), topics
+        assert '/sem/preview' not in topics, topics

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sem_core.image import ImageError, array_to_fields, image_to_array
+from sem_core.image import ImageError, array_to_fields, bin_down, binning_for, image_to_array
 
 
 @pytest.mark.parametrize('encoding,dtype', [('mono8', np.uint8), ('mono16', np.uint16),
@@ -46,3 +46,17 @@ def test_encoding_restriction():
     fields = array_to_fields(np.zeros((2, 2), np.float32), '32FC1')
     with pytest.raises(ImageError, match='accepted: mono8, mono16'):
         image_to_array(fields, encodings=('mono8', 'mono16'))
+
+
+def test_bin_down_averages_whole_blocks_and_keeps_the_dtype():
+    a = np.arange(7 * 9, dtype=np.uint16).reshape(7, 9) * 1000
+    b = bin_down(a, 2)                     # the last row and column fill no block
+    assert b.shape == (3, 4) and b.dtype == np.uint16
+    assert b[0, 0] == round((0 + 1 + 9 + 10) * 1000 / 4)
+    assert bin_down(a, 1) is a
+    assert binning_for(512, 384, 200) == 3 and binning_for(512, 512, 512) == 1
+    assert binning_for(1024, 100, 512) == 2
+    with pytest.raises(ValueError):
+        bin_down(a, 10)
+    with pytest.raises(ValueError):
+        bin_down(np.zeros((4, 4, 3), np.uint8), 2)

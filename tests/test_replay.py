@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
+from helpers.servers import Page, url_in_log
 from std_srvs.srv import Trigger
 
 from autofocus_node.laws import Sample, parabola_peak
@@ -101,16 +102,40 @@ def test_autofocus_finds_the_recorded_best_focus(graph):
 
 def test_tracker_follows_the_recorded_truth(graph):
     """The tracking recording (the sphere still, then a 10 px square) into the visual servo:
-    its object positions move with the recorded truth within 0.5 px."""
+    its object positions move with the recorded truth within 0.5 px. The lab page watches:
+    a bag has no ``/sem/preview`` (nor a camera offering it), so it reads the recorded
+    ``/sem/image`` itself, its frames as recorded with their column state and the tracked
+    object drawn."""
     truth = {key(m.header.stamp): np.array([named(m, 'object_u'), named(m, 'object_v')])
              for _, m in recorded('tracking', '/sim/sem_truth')}
+    recorded_wd = [named(m, 'working_distance') for _, m in recorded('tracking', '/sem/state')]
     obj = graph.probe.subscribe('/visual_servo/object', PointStamped)
     status = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
     # 128² frames of the 10 µm sphere hold 8 corners (256² ones 14): 6 inliers suffice here
     graph.start_node('visual_servo_node', *SIM_TIME, '-p', 'mode:=center_homography',
                      '-p', 'use_depth:=false', '-p', 'feature_radius:=30.0',
                      '-p', 'min_inliers:=6')
+    dash = graph.start_node('sem_dashboard', '-p', 'port:=0')
+    page = Page(url_in_log(dash, 'the lab page: ').replace('http://', 'ws://') + 'ws')
     status.wait(timeout=30, what='visual servo status')
+    try:
+        _track_the_recording(graph, truth, obj)
+        frames = [m for m in page.texts if m['type'] == 'frame']
+        print(f'the page: {len(frames)} replayed frames of {len(recorded_wd)} recorded')
+        assert 'showing /sem/image' in dash.log_text()
+        assert '/sem/preview' not in dash.log_text()
+        assert len(frames) >= 10
+        assert all(m['factor'] == 1.0 and m['width'] == 128 for m in frames)  # as recorded
+        assert all(any(abs(m['state']['working_distance'] - w) < 1e-12 for w in recorded_wd)
+                   for m in frames)
+        assert any(m['object'] is not None for m in frames), 'no tracked object drawn'
+        assert page.wait(lambda m: m['type'] == 'status'
+                         and m['topic'] == '/visual_servo/status', 5, 'the servo status')
+    finally:
+        page.close()
+
+
+def _track_the_recording(graph, truth, obj) -> None:
     player = replay(graph, 'tracking', '--rate', '2', '--topics', '/sem/image', '/sem/state',
                     '/joint_states')
     # the reference on a frame of the first 4 s, while the object is still

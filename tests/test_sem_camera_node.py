@@ -16,7 +16,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64, Float64MultiArray, Int32
 from std_srvs.srv import Trigger
 
-from sem_core.image import image_to_array
+from sem_core.image import bin_down, image_to_array
 from sem_core.transforms import Pose, rpy_matrix
 from sem_ros.conversions import stamp_ns
 
@@ -209,3 +209,38 @@ def test_held_object_follows_tcp_pose_topic(graph):
     err = math.hypot(cents[k][0] - u, cents[k][1] - v)
     print(f'centre dot at {cents[k]}, truth ({u:.2f}, {v:.2f}): {err:.3f} px')
     assert err <= 0.5
+
+
+def test_the_preview_is_the_frame_binned_after_a_delay_at_its_rate(graph):
+    """``sem/preview``: the viewers' copy of a frame, binned by a whole factor to
+    ``preview_max_side``, with the frame's own stamp, written ``preview_delay`` after the
+    frame, at most ``preview_rate`` a second; no such topic with ``preview_rate`` 0."""
+    image = graph.probe.subscribe('/sem/image', Image)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    preview = graph.probe.subscribe('/sem/preview', Image)
+    graph.start_node('sem_camera_node', '-p', 'width:=512', '-p', 'height:=384',
+                     '-p', 'dwell_time:=1e-7', '-p', 'preview_max_side:=200',
+                     '-p', 'preview_rate:=5.0', '-p', 'preview_delay:=0.05')
+    preview.wait_count(6, timeout=60)
+    image.wait_count(len(image) + 2, timeout=30)
+    frames = {stamp_ns(m.header.stamp): m for m in image.messages}
+    states = dict(zip(stamps(state), state.source_ns, strict=True))
+    for msg, written in zip(preview.messages, preview.source_ns, strict=True):
+        t = stamp_ns(msg.header.stamp)
+        assert (msg.width, msg.height, msg.encoding) == (170, 128, 'mono8')   # 512 / 3
+        assert t in states, 'a preview without the state of its stamp'
+        assert (written - states[t]) * 1e-9 >= 0.045
+        if t in frames:
+            want = bin_down(image_to_array(frames[t]), 3)
+            assert np.array_equal(image_to_array(msg), want)
+    gaps = np.diff(np.array(preview.source_ns, dtype=float)) * 1e-9
+    print(f'preview: {len(preview)} messages, gaps {np.round(gaps, 3)} s')
+    assert gaps.min() >= 0.8 / 5.0            # offered 0.9 / rate apart, written a little later
+    assert sum(stamp_ns(m.header.stamp) in frames for m in preview.messages) >= 4
+
+    other = graph.probe.subscribe('/cam2/sem/state', JointState)
+    graph.start_node('sem_camera_node', '-r', '__ns:=/cam2', '-p', 'width:=64',
+                     '-p', 'height:=64', '-p', 'preview_rate:=0.0', name='cam2')
+    other.wait_count(2, timeout=60)
+    assert graph.probe.node.count_publishers('/cam2/sem/preview') == 0
+    assert graph.probe.node.count_publishers('/cam2/sem/image') == 1

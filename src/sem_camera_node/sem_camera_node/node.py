@@ -29,6 +29,7 @@ from sem_camera_node.backends import BackendError, backend_names, create_backend
 from sem_camera_node.backends.fibsem_backend import MANUFACTURERS as FIBSEM_MANUFACTURERS
 from sem_camera_node.backends.sim import SimClock, SimSettings
 from sem_camera_node.scene import SceneError, scene_names
+from sem_core.image import bin_down, binning_for
 from sem_core.optics import SCREEN_WIDTH, FocusStepScale
 from sem_core.paths import shipped
 from sem_core.transforms import Pose
@@ -208,6 +209,13 @@ class SemCameraNode(Node):
                            lo=0.0, hi=100.0, read_only=True)
         rate = p.declare('frame_rate', 33.0, 'optical: camera frame rate [1/s]', lo=0.1,
                          hi=1000.0, read_only=True)
+        p.declare('preview_rate', 10.0, "frames a second at most on sem/preview, the viewers' "
+                  'copy of sem/image (0: no sem/preview; published only while it has a '
+                  'subscriber)', lo=0.0, hi=100.0, read_only=True)
+        p.declare('preview_max_side', 512, 'sem/preview binned down by a whole factor to this '
+                  'longer side at most [px]', lo=16, hi=4096)
+        p.declare('preview_delay', 0.02, 'wall time from a frame to its preview [s]: the '
+                  'loops have the frame to themselves first', lo=0.0, hi=1.0)
         self.publish_truth = p.declare('publish_truth', True, 'publish /sim/sem_truth (sim only)')
         self.frame_id = p.declare('frame_id', 'sem_image', 'header.frame_id of images',
                                   read_only=True)
@@ -261,6 +269,8 @@ class SemCameraNode(Node):
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_image = self.create_publisher(Image, 'sem/image', qos)
         self.pub_state = self.create_publisher(JointState, 'sem/state', qos)
+        self.pub_preview = (self.create_publisher(Image, 'sem/preview', qos)
+                            if p['preview_rate'] > 0 else None)
         self.pub_truth = (self.create_publisher(JointState, 'sim/sem_truth', qos)
                           if self.caps.truth else None)
         self.status = StatusPublisher(self, 'sem/status', hardware_id=self.caps.name)
@@ -290,6 +300,13 @@ class SemCameraNode(Node):
                                f'×{p["magnification"]:g}, '
                                f'{p["width"]}×{p["height"]} px, WD {wd0 * 1e3:.3f} mm')
         self._publishing = threading.Lock()
+        self._preview_cv = threading.Condition()
+        self._preview_next: tuple | None = None     # (image, encoding, stamp, wall time due)
+        self._preview_last = -math.inf              # wall time of the last frame offered
+        self.previews = 0
+        self._preview_thread = threading.Thread(target=self._preview_loop, name='preview',
+                                                daemon=True)
+        self._preview_thread.start()
         self._thread = threading.Thread(target=self._scan_loop, name='scan', daemon=True)
         self._thread.start()
 
@@ -449,16 +466,58 @@ class SemCameraNode(Node):
             truth.header = state.header
             self.pub_truth.publish(truth)
         self.frames += 1
+        self._offer_preview(acq.image, encoding, stamp)
         self.status.publish('scanning', frames=self.frames, frame_period=acq.period,
                             working_distance=s.working_distance,
                             magnification=s.magnification, pixel_size=s.pixel_size,
                             dwell_time=s.dwell_time, refused=self.refused,
                             render_ms=1e3 * sum(acq.timings.values()),
-                            tcp_poses=self.tcp_poses)
+                            tcp_poses=self.tcp_poses, previews=self.previews)
+
+    # -- the viewers' preview ------------------------------------------------------------
+
+    def _offer_preview(self, image: np.ndarray, encoding: str, stamp) -> None:
+        """Hand a frame to the preview thread when a preview is due and somebody reads it."""
+        rate = self.params['preview_rate']
+        now = time.monotonic()
+        # 0.9: a frame a little early still counts (frames every 57 ms and 10 /s: every other)
+        if self.pub_preview is None or now - self._preview_last < 0.9 / rate:
+            return
+        if self.pub_preview.get_subscription_count() == 0:
+            return
+        self._preview_last = now
+        with self._preview_cv:
+            self._preview_next = (image, encoding, stamp, now + self.params['preview_delay'])
+            self._preview_cv.notify()
+
+    def _preview_loop(self) -> None:
+        """``sem/preview``: a frame binned down to ``preview_max_side``, with the frame's own
+        header, published ``preview_delay`` after the frame (when the loops have done with
+        it, so that the viewers' reading does not compete with theirs)."""
+        while not self.stop.is_set():
+            with self._preview_cv:
+                if self._preview_next is None:
+                    self._preview_cv.wait(0.5)
+                item, self._preview_next = self._preview_next, None
+            if item is None:
+                continue
+            image, encoding, stamp, due = item
+            if self.stop.wait(max(0.0, due - time.monotonic())):
+                break
+            h, w = image.shape
+            small = bin_down(image, binning_for(w, h, self.params['preview_max_side']))
+            with self._publishing:
+                if self.stop.is_set():
+                    break
+                self.pub_preview.publish(image_msg(small, encoding, stamp, self.frame_id))
+                self.previews += 1
 
     def shutdown(self) -> None:
         with self._publishing:        # a frame being published is finished, no other starts
             self.stop.set()
+        with self._preview_cv:
+            self._preview_cv.notify()
+        self._preview_thread.join(timeout=1.0)
         self.backend.abort()
         self._thread.join(timeout=1.5)
         if self._thread.is_alive():   # still rendering: it publishes nothing more (stop is set)

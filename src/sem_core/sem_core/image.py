@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['ENCODINGS', 'ImageError', 'ImageFields', 'array_to_fields', 'image_to_array',
-           'scale_bar']
+__all__ = ['ENCODINGS', 'ImageError', 'ImageFields', 'array_to_fields', 'bin_down',
+           'binning_for', 'image_to_array', 'scale_bar']
 
 # encoding -> (dtype, channels)
 ENCODINGS: dict[str, tuple[np.dtype, int]] = {
@@ -85,6 +85,31 @@ def array_to_fields(arr: np.ndarray, encoding: str) -> ImageFields:
     data = np.ascontiguousarray(arr, dtype=dtype.newbyteorder('<')).tobytes()
     h, w = arr.shape
     return ImageFields(h, w, encoding, 0, w * dtype.itemsize, data)
+
+
+def binning_for(width: int, height: int, max_side: int) -> int:
+    """The smallest whole binning that brings the longer side to at most ``max_side``."""
+    return max(1, -(-max(int(width), int(height)) // max(1, int(max_side))))
+
+
+def bin_down(image: np.ndarray, k: int) -> np.ndarray:
+    """The frame averaged over ``k`` × ``k`` blocks (a grey (h, w) array, its dtype kept,
+    rounded; the last rows and columns that fill no block are dropped): a pixel of the result
+    is exactly ``k`` pixels of the frame, so its pixel size is ``k`` times the frame's."""
+    a = np.asarray(image)
+    if a.ndim != 2 or a.size == 0:
+        raise ValueError(f'a frame of shape {a.shape} is not a grey image')
+    k = int(k)
+    if k <= 1:
+        return a
+    h, w = a.shape[0] // k, a.shape[1] // k
+    if h == 0 or w == 0:
+        raise ValueError(f'a {a.shape[1]}×{a.shape[0]} frame is smaller than a {k}×{k} bin')
+    blocks = a[:h * k, :w * k].reshape(h, k, w, k)
+    mean = blocks.mean(axis=(1, 3), dtype=np.float32)
+    if np.issubdtype(a.dtype, np.integer):
+        return np.rint(mean).astype(a.dtype)
+    return mean.astype(a.dtype)
 
 
 SCALE_BAR_STEPS = (1.0, 2.0, 5.0)

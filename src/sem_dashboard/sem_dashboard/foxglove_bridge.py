@@ -1,12 +1,14 @@
 """sem_foxglove_bridge: the graph live in Foxglove (``ws://127.0.0.1:8765``), on the official
 ``foxglove-sdk``.
 
-Reads ``sem/image`` with its ``sem/state``, every node's latched status (``status_topics``)
+Reads ``sem/preview`` (or ``sem/image``: parameter ``frames``) with its ``sem/state``, every
+node's latched status (``status_topics``)
 and ``/joint_states``; never ``sim/*``. Serves a Foxglove WebSocket server (open it in the
 Foxglove app: "Open connection", Foxglove WebSocket, the URL above) with the channels
 
 - ``/sem/image`` (``foxglove.CompressedImage``, JPEG, at most ``max_fps`` frames a second,
-  frame ``sem_image``) and ``/sem/state`` (JSON: the column state of that frame);
+  frame ``sem_image``; the preview's size when it shows the preview) and ``/sem/state``
+  (JSON: the column state of that frame);
 - ``/statuses`` (``foxglove.Log``: one entry when a node's status message or level changes,
   named by the node, the level mapped from DiagnosticStatus) and ``/status/<node>`` (JSON:
   every status as it comes, its values included);
@@ -19,7 +21,9 @@ The recorded bags (MCAP, rosbag2) open in Foxglove as they are (docs/dashboard.m
 
 from __future__ import annotations
 
+import math
 import sys
+import time
 
 import foxglove
 import numpy as np
@@ -44,14 +48,19 @@ from foxglove.messages import (
 from foxglove.messages import JointState as FgJointState
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import JointState
 
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import shipped
 from sem_core.transforms import quat_from_matrix
 from sem_dashboard.view import encode_frame
-from sem_dashboard.viewer import declare_viewer, level_of, subscribe_statuses
+from sem_dashboard.viewer import (
+    FramePacer,
+    FrameSource,
+    declare_viewer,
+    level_of,
+    subscribe_statuses,
+)
 from sem_ros.conversions import JointStateError, joint_vectors, stamp_ns
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog
@@ -59,6 +68,7 @@ from sem_ros.params import Parameters
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
+STATUS_PERIOD = 0.25       # s (wall): statuses bridged at least this often, frames or not
 FG_LEVELS = {'ok': LogLevel.Info, 'warn': LogLevel.Warning, 'error': LogLevel.Error,
              'stale': LogLevel.Warning}
 
@@ -72,6 +82,9 @@ class FoxgloveBridge(Node):
         super().__init__('sem_foxglove_bridge')
         self.params = p = Parameters(self)
         declare_viewer(p, 'the Foxglove WebSocket server', 8765, 1024)
+        p.declare('joint_rate', 30.0, '/joint_states and /robot/tcp_pose bridged this many '
+                  'times a second at most (the driver writes 200)', lo=1.0, hi=1000.0,
+                  read_only=True)
         p.declare('model_file', 'config/robot_nominal.yaml', 'the robot model whose TCP '
                   '/robot/tcp_pose shows', read_only=True)
         try:
@@ -87,7 +100,9 @@ class FoxgloveBridge(Node):
         self.ch_tcp = PoseInFrameChannel('/robot/tcp_pose', context=self.ctx)
         self.ch_status: dict[str, foxglove.Channel] = {}
         self.last_status: dict[str, tuple[str, str]] = {}
-        self.newest: Frame | None = None             # the newest frame not yet sent
+        self.unsent: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
+        self.changes: list = []                          # (Log, time) not yet sent
+        self.statuses_sent = self.joints_sent = -math.inf
         self.frames_sent = 0
         try:
             self.server = foxglove.start_server(name='sem_foxglove_bridge', host=p['host'],
@@ -101,26 +116,19 @@ class FoxgloveBridge(Node):
         self._report()
         wall = Clock(clock_type=ClockType.STEADY_TIME)    # a viewer's pace, whatever ROS time does
         self.create_timer(1.0, self._report, clock=wall)
-        self.create_timer(1.0 / p['max_fps'], self._send_frame, clock=wall)
-        self.sync = FrameSync(self._frame, self._warn, required=('pixel_size',))
-        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Image, 'sem/image', self.sync.image, qos)
-        self.create_subscription(JointState, 'sem/state', self.sync.state, qos)
+        self.create_timer(STATUS_PERIOD, self._statuses_due, clock=wall)
+        self.sync = FrameSync(lambda f: self.pacer.arrived(f), self._warn,
+                              required=('pixel_size',), binned=True)
+        self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
+        self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
         self.create_subscription(JointState, '/joint_states', self._joints, 10)
 
     def _report(self) -> None:
         self.status.publish('serving', url=self.url, frames_sent=self.frames_sent)
 
-    def _frame(self, frame: Frame) -> None:
-        """A frame arrived: kept, encoded by the timer (``_send_frame``), as the lab page
-        does, not now, while the loops work on the same frame."""
-        self.newest = frame
-
-    def _send_frame(self) -> None:
-        frame, self.newest = self.newest, None
-        if frame is None:
-            return
+    def _send_frame(self, frame: Frame) -> None:
+        """A frame to bridge, when the pacer says (``viewer.FramePacer``), as on the page."""
         try:
             jpeg, _ = encode_frame(frame.image, self.params['max_side'],
                                    self.params['jpeg_quality'])
@@ -133,22 +141,43 @@ class FoxgloveBridge(Node):
                                           format='jpeg'), log_time=frame.stamp_ns)
         self.ch_state.log({k: (v if np.isfinite(v) else None) for k, v in frame.state.items()},
                           log_time=frame.stamp_ns)
+        self._send_statuses()
 
     def _status(self, topic: str, msg: DiagnosticStatus) -> None:
+        """Kept, bridged with the next frame or by the timer (``_send_statuses``): statuses
+        come as the loops work on a frame. Every change of a message or level is logged."""
         level = level_of(msg)
         now = self.get_clock().now().nanoseconds
         values = {kv.key: kv.value for kv in msg.values}
-        ch = self.ch_status.get(topic)
-        if ch is None:
-            ch = self.ch_status[topic] = foxglove.Channel(topic, context=self.ctx)
-        ch.log({'name': msg.name, 'level': level, 'message': msg.message, 'values': values},
-               log_time=now)
+        self.unsent[topic] = ({'name': msg.name, 'level': level, 'message': msg.message,
+                               'values': values}, now)
         if self.last_status.get(topic) != (msg.message, level):
             self.last_status[topic] = (msg.message, level)
-            self.ch_log.log(Log(timestamp=_stamp(now), level=FG_LEVELS[level],
-                                message=msg.message, name=msg.name or topic), log_time=now)
+            self.changes.append((Log(timestamp=_stamp(now), level=FG_LEVELS[level],
+                                     message=msg.message, name=msg.name or topic), now))
+
+    def _send_statuses(self) -> None:
+        self.statuses_sent = time.monotonic()
+        unsent, self.unsent = self.unsent, {}
+        changes, self.changes = self.changes, []
+        for topic, (status, t) in unsent.items():
+            ch = self.ch_status.get(topic)
+            if ch is None:
+                ch = self.ch_status[topic] = foxglove.Channel(topic, context=self.ctx)
+            ch.log(status, log_time=t)
+        for entry, t in changes:
+            self.ch_log.log(entry, log_time=t)
+
+    def _statuses_due(self) -> None:
+        if (self.unsent or self.changes) and \
+                time.monotonic() - self.statuses_sent >= STATUS_PERIOD:
+            self._send_statuses()
 
     def _joints(self, msg: JointState) -> None:
+        now = time.monotonic()
+        if now - self.joints_sent < 0.9 / self.params['joint_rate']:
+            return
+        self.joints_sent = now
         try:
             q, _ = joint_vectors(msg, self.model.names)
         except JointStateError as exc:

@@ -1,6 +1,7 @@
 """sem_dashboard: the lab page on localhost (``http://127.0.0.1:<port>/``).
 
-Reads ``sem/image`` with its ``sem/state`` (paired by stamp), every node's latched status
+Reads ``sem/preview`` (or ``sem/image``: parameter ``frames``) with its ``sem/state``
+(paired by stamp), every node's latched status
 (``status_topics``), ``visual_servo/object`` and ``visual_servo/target``, and the autofocus
 node's ``roi`` parameter; never ``sim/*``. Serves the page (``sem_dashboard.server``): the
 live image (at most ``max_fps`` frames a second, downscaled to ``max_side``) with the ROI,
@@ -24,14 +25,18 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import SetBool, Trigger
 
 from sem_core.image import scale_bar
 from sem_dashboard.server import PageServer
 from sem_dashboard.view import Board, encode_frame
-from sem_dashboard.viewer import declare_viewer, level_of, subscribe_statuses
+from sem_dashboard.viewer import (
+    FramePacer,
+    FrameSource,
+    declare_viewer,
+    level_of,
+    subscribe_statuses,
+)
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
@@ -57,6 +62,7 @@ SERVICES = {
 }
 OBJECT_AGE = 1.0           # s (wall): the tracked object is drawn while this fresh
 SERVICE_PATIENCE = 3.0     # s (wall) a command waits for its service to be discovered
+STATUS_PERIOD = 0.25       # s (wall): statuses and curves sent at least this often, frames or not
 
 
 class DashboardNode(Node):
@@ -72,18 +78,18 @@ class DashboardNode(Node):
         self.object: tuple[float, float, float] | None = None     # (u, v, wall time)
         self.target: tuple[float, float] | None = None
         self.frame_size: tuple[int, int] | None = None
-        self.newest: Frame | None = None             # the newest frame not yet sent
         self.frames_sent = 0
+        self.unsent: set[tuple[str, str]] = set()    # ('status', topic) or ('curve', name)
+        self.statuses_sent = -math.inf
         self.commands: deque = deque()               # from the server's thread
         # service calls in flight: (future, handler of its result, wall-time deadline),
         # polled by a timer (a done-callback on a future of the EventsExecutor crashed the
         # process with a segmentation fault)
         self.pending: list = []
         self.waiting: list = []                      # commands whose service is not seen yet
-        self.sync = FrameSync(self._frame, self._warn, required=('pixel_size',))
-        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Image, 'sem/image', self.sync.image, qos)
-        self.create_subscription(JointState, 'sem/state', self.sync.state, qos)
+        self.sync = FrameSync(self._frame, self._warn, required=('pixel_size',), binned=True)
+        self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
+        self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
         self.create_subscription(PointStamped, 'visual_servo/object', self._object, 10)
         self.create_subscription(PointStamped, 'visual_servo/target', self._target, 10)
@@ -106,7 +112,7 @@ class DashboardNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._commands, clock=wall)
         self.create_timer(1.0, self._report, clock=wall)
-        self.create_timer(1.0 / p['max_fps'], self._send_frame, clock=wall)
+        self.create_timer(STATUS_PERIOD, self._statuses_due, clock=wall)
         self.create_timer(1.0, self._poll_roi, clock=wall)
 
     # -- inputs ----------------------------------------------------------------------------
@@ -115,22 +121,21 @@ class DashboardNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _frame(self, frame: Frame) -> None:
-        """A frame arrived: kept, not encoded here (the loops work on the same frame now; the
-        encoding waits for the timer, ``_send_frame``)."""
+        """A frame arrived: sent when the pacer says (``viewer.FramePacer``)."""
         self.board.clock(frame.t)
         h, w = frame.image.shape
-        self.frame_size = (w, h)
-        self.newest = frame
+        self.frame_size = (w * frame.binning, h * frame.binning)
+        self.pacer.arrived(frame)
 
-    def _send_frame(self) -> None:
-        frame, self.newest = self.newest, None
-        if frame is None:
-            return
+    def _send_frame(self, frame: Frame) -> None:
         h, w = frame.image.shape
+        b = frame.binning                 # the overlays are in the frame's pixels
+        w, h = int(frame.state.get('width', w * b)), int(frame.state.get('height', h * b))
         wall = time.monotonic()
         try:
             jpeg, factor = encode_frame(frame.image, self.params['max_side'],
                                         self.params['jpeg_quality'])
+            factor /= b
         except ValueError as exc:
             self._warn('encode', f'a frame was not shown: {exc}')
             return
@@ -148,16 +153,32 @@ class DashboardNode(Node):
             'target': self.target or (0.5 * (w - 1), 0.5 * (h - 1)),
         }
         self.server.send_frame(meta, jpeg)
+        self._send_statuses()
 
     def _status(self, topic: str, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         level = level_of(msg)
         changed = self.board.status(topic, msg.name, level, msg.message, values, self._now())
-        self.server.send({'type': 'status', **self.board.statuses[topic]},
-                         key=f'status:{topic}')
-        for name in changed:
-            self.server.send({'type': 'curve', 'name': name,
-                              **self.board.curves[name].as_dict()}, key=f'curve:{name}')
+        # kept on the board now, sent with the next frame (or by the timer): a node's status
+        # comes as the loops work on a frame, the page's sending waits until they are done
+        self.unsent.add(('status', topic))
+        self.unsent.update(('curve', name) for name in changed)
+
+    def _send_statuses(self) -> None:
+        """Send what changed on the board since the last time, each status and curve once."""
+        self.statuses_sent = time.monotonic()
+        unsent, self.unsent = self.unsent, set()
+        for kind, name in sorted(unsent):
+            if kind == 'status':
+                self.server.send({'type': 'status', **self.board.statuses[name]},
+                                 key=f'status:{name}')
+            else:
+                self.server.send({'type': 'curve', 'name': name,
+                                  **self.board.curves[name].as_dict()}, key=f'curve:{name}')
+
+    def _statuses_due(self) -> None:
+        if self.unsent and time.monotonic() - self.statuses_sent >= STATUS_PERIOD:
+            self._send_statuses()
 
     def _object(self, msg: PointStamped) -> None:
         if math.isfinite(msg.point.x) and math.isfinite(msg.point.y):

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from sem_core.image import bin_down, binning_for
+
 __all__ = ['Board', 'Curve', 'encode_frame', 'lower_priority']
 
 def lower_priority(increment: int) -> int:
@@ -26,9 +28,9 @@ def lower_priority(increment: int) -> int:
 
 def encode_frame(image: np.ndarray, max_side: int = 512, quality: int = 85) -> tuple[bytes,
                                                                                    float]:
-    """A mono8 or mono16 frame as JPEG, its longer side at most ``max_side`` (area
-    downscaling; 16-bit frames stretched to 8 bits between their 0.1 and 99.9 percentiles);
-    with the factor from the frame's pixels to the JPEG's."""
+    """A mono8 or mono16 frame as JPEG, its longer side at most ``max_side`` (binned by a
+    whole factor, ``sem_core.image.bin_down``; 16-bit frames stretched to 8 bits between
+    their 0.1 and 99.9 percentiles); with the factor from the frame's pixels to the JPEG's."""
     a = np.asarray(image)
     if a.ndim != 2 or a.size == 0:
         raise ValueError(f'a frame of shape {a.shape} is not a grey image')
@@ -37,14 +39,12 @@ def encode_frame(image: np.ndarray, max_side: int = 512, quality: int = 85) -> t
         a = np.clip((a.astype(np.float32) - lo) * (255.0 / max(hi - lo, 1.0)), 0, 255)
         a = a.astype(np.uint8)
     h, w = a.shape
-    factor = min(1.0, max_side / max(h, w))
-    if factor < 1.0:
-        a = cv2.resize(a, (max(1, round(w * factor)), max(1, round(h * factor))),
-                       interpolation=cv2.INTER_AREA)
+    k = binning_for(w, h, max_side)
+    a = bin_down(a, k)
     ok, buf = cv2.imencode('.jpg', a, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise ValueError('the frame could not be encoded as JPEG')
-    return buf.tobytes(), factor
+    return buf.tobytes(), 1.0 / k
 
 
 @dataclass

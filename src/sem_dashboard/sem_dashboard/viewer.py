@@ -1,22 +1,30 @@
 """What both viewers of the graph (the lab page, the Foxglove bridge) share: their
-parameters, their lower CPU priority and the statuses they subscribe to."""
+parameters, their lower CPU priority, the frames they show and the statuses they subscribe
+to."""
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
 
 from sem_dashboard.view import lower_priority
+from sem_ros.frames import Frame, FrameSync
 from sem_ros.params import Parameters
 
-__all__ = ['LEVELS', 'STATUS_TOPICS', 'declare_viewer', 'level_of', 'subscribe_statuses']
+__all__ = ['FRAME_SOURCES', 'LEVELS', 'STATUS_TOPICS', 'FramePacer', 'FrameSource',
+           'declare_viewer', 'level_of', 'subscribe_statuses']
 
 STATUS_TOPICS = ['/sem/status', '/robot/status', '/autofocus/status', '/visual_servo/status',
                  '/calibration/status', '/depth_control/status']
 LEVELS = {0: 'ok', 1: 'warn', 2: 'error', 3: 'stale'}    # DiagnosticStatus.level (a byte)
+FRAME_SOURCES = ('auto', 'preview', 'image')
 
 
 def declare_viewer(p: Parameters, what: str, port: int, max_side: int) -> None:
@@ -36,7 +44,52 @@ def declare_viewer(p: Parameters, what: str, port: int, max_side: int) -> None:
               read_only=True)
     p.declare('status_topics', STATUS_TOPICS, 'latched DiagnosticStatus topics shown',
               read_only=True)
+    p.declare('frames', 'auto', "the frames shown: sem/preview (the camera's binned copy for "
+              'viewers, a few a second, sent after the loops have had the frame), sem/image '
+              '(every frame: one more reader of each), or auto: the preview while the graph '
+              'has a publisher of it, else the frames (a replayed bag)', choices=FRAME_SOURCES,
+              read_only=True)
     lower_priority(p['nice'])
+
+
+class FrameSource:
+    """The frames a viewer shows, paired with ``sem/state`` by ``sync`` (built with
+    ``binned=True``): ``sem/preview`` or ``sem/image`` as ``mode`` says; in ``auto`` the
+    choice is made again every second from the graph (a camera started or gone)."""
+
+    PREVIEW, IMAGE = 'sem/preview', 'sem/image'
+
+    def __init__(self, node: Node, mode: str, sync: FrameSync, log: Callable[[str], None]):
+        self.node, self.mode, self.sync, self.log = node, mode, sync, log
+        self.qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.topic: str | None = None
+        self.sub = None
+        node.create_subscription(JointState, 'sem/state', sync.state, self.qos)
+        self._choose()
+        if mode == 'auto':
+            node.create_timer(1.0, self._choose, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def on_preview(self) -> bool:
+        return self.topic == self.PREVIEW
+
+    def _wanted(self) -> str:
+        if self.mode == 'preview':
+            return self.PREVIEW
+        if self.mode == 'image':
+            return self.IMAGE
+        preview = self.node.resolve_topic_name(self.PREVIEW)
+        return self.PREVIEW if self.node.count_publishers(preview) > 0 else self.IMAGE
+
+    def _choose(self) -> None:
+        topic = self._wanted()
+        if topic == self.topic:
+            return
+        if self.sub is not None:
+            self.node.destroy_subscription(self.sub)
+        self.sub = self.node.create_subscription(Image, topic, self.sync.image, self.qos)
+        self.topic = topic
+        self.log(f'showing {self.node.resolve_topic_name(topic)}')
 
 
 def subscribe_statuses(node: Node, topics, on_status: Callable[[str, DiagnosticStatus],
@@ -51,3 +104,32 @@ def subscribe_statuses(node: Node, topics, on_status: Callable[[str, DiagnosticS
 def level_of(msg: DiagnosticStatus) -> str:
     raw = msg.level
     return LEVELS.get(raw[0] if isinstance(raw, bytes) else int(raw), 'stale')
+
+
+class FramePacer:
+    """When a viewer encodes and sends a frame (``send(frame)``), at most ``max_fps`` a second:
+    a preview as it arrives (the camera wrote it after the loops had its frame, so the
+    viewer's work comes when theirs is done); a frame of ``sem/image``, which the loops work
+    on as it arrives, on a steady timer, the newest kept."""
+
+    def __init__(self, node: Node, max_fps: float, source: FrameSource,
+                 send: Callable[[Frame], None]):
+        self.period, self.source, self.send = 1.0 / max_fps, source, send
+        self.newest: Frame | None = None
+        self.last = -math.inf                 # wall time of the last frame sent
+        node.create_timer(self.period, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def arrived(self, frame: Frame) -> None:
+        if not self.source.on_preview:
+            self.newest = frame
+        elif time.monotonic() - self.last >= 0.9 * self.period:   # else dropped: too soon
+            self._send(frame)
+
+    def _tick(self) -> None:
+        frame, self.newest = self.newest, None
+        if frame is not None:
+            self._send(frame)
+
+    def _send(self, frame: Frame) -> None:
+        self.last = time.monotonic()
+        self.send(frame)

@@ -32,6 +32,7 @@ class Frame:
     state: dict[str, float]      # the column state, by name
     stamp_ns: int
     msg: Image
+    binning: int = 1             # frame pixels per image pixel (``sem/preview``: 1 or more)
 
     @property
     def t(self) -> float:
@@ -41,8 +42,12 @@ class Frame:
 class FrameSync:
     def __init__(self, on_frame: Callable[[Frame], None], warn: Callable[[str, str], None],
                  required: Iterable[str] = ('working_distance', 'pixel_size'),
-                 encodings: tuple[str, ...] = ENCODINGS, depth: int = 8):
+                 encodings: tuple[str, ...] = ENCODINGS, depth: int = 8,
+                 binned: bool = False):
+        """``binned``: images may be the frame binned by a whole factor (``sem/preview``,
+        its state the frame's), the factor kept in ``Frame.binning``."""
         self.on_frame, self.warn = on_frame, warn
+        self.binned = binned
         self.required = tuple(required)
         self.encodings = encodings
         self.images: deque[Image] = deque(maxlen=depth)
@@ -87,19 +92,24 @@ class FrameSync:
         if bad:
             self.warn('finite', f'skipping frames: state {", ".join(bad)} not finite')
             return None
+        binning = 1
         if 'width' in state:
             size = (state['width'], state.get('height', 0.0))
             if not all(math.isfinite(v) for v in size):
                 self.warn('size-finite', f'skipping frames: state width × height {size[0]} × '
                                   f'{size[1]} not finite')
                 return None
-            if (int(size[0]), int(size[1])) != (img.width, img.height):
+            w, h = int(size[0]), int(size[1])
+            if self.binned and img.width > 0:
+                binning = max(1, round(w / img.width))
+            if (w // binning, h // binning) != (img.width, img.height):
                 self.warn('size', f'skipping a {img.width}×{img.height} frame whose state '
-                                  f'says {int(size[0])}×{int(size[1])}')
+                                  f'says {w}×{h}' + (' (binned by a whole factor)'
+                                                      if self.binned else ''))
                 return None
         try:
             arr = image_to_array(img, self.encodings)
         except ImageError as exc:
             self.warn('image', f'skipping a bad frame: {exc}')
             return None
-        return Frame(arr, state, t, img)
+        return Frame(arr, state, t, img, binning)

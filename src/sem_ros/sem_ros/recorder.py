@@ -1,6 +1,8 @@
 """``sem_record OUTPUT_DIR [TOPIC ...]``: record topics to a rosbag2 bag (MCAP storage).
 
-With no topic named, every topic discovered is recorded, including topics that appear later.
+With no topic named, every topic discovered is recorded, including topics that appear later,
+except the cameras' ``sem/preview`` (a binned copy of ``sem/image`` for viewers, offered only
+while somebody reads it: name it to record it).
 Messages are stored as the CDR bytes received, stamped with the node's clock at reception (ROS
 time when ``use_sim_time`` is set, like ``ros2 bag record --use-sim-time``: what comes before
 the first ``/clock`` is written with its time), under the type name
@@ -49,6 +51,7 @@ __all__ = ['Recorder', 'main']
 
 PROGRESS_PERIOD = 5.0     # s of wall time between progress lines
 DISCOVERY_PERIOD = 0.25   # s of wall time between graph scans
+VIEWERS_ONLY = '/sem/preview'   # not recorded unless named (any namespace)
 
 
 def rosbags_qos(profile) -> Qos:
@@ -89,6 +92,8 @@ class Recorder(Node):
             if topic in self._subs or topic in self._skipped:
                 continue
             if not self.record_all and topic not in self.wanted:
+                continue
+            if self.record_all and topic.endswith(VIEWERS_ONLY):
                 continue
             self._subscribe(topic, types)
 
