@@ -1,12 +1,14 @@
 """Benchmark: does the lab page slow the loops? The camera's frame period and the visual
 servo's latency with and without the page open (issue 25: within 5 %).
 
-    .venv/bin/python benchmarks/dashboard.py [--seconds 20] [--rounds 2]
+    .venv/bin/python benchmarks/dashboard.py [--seconds 20] [--rounds 2] [--only COND ...]
 
 The graph: sem_camera_node as shipped (the sphere, 512², 180 ns), robot_driver_node and
 visual_servo_node (tracking the sphere after ``set_reference``, not servoing). In each round,
-in this order: without the page; with a bare reader of ``/sem/image`` (a process whose
-subscription does nothing: what one more reader of the frames costs by itself); with a bare
+in this order (each round starting one condition later): without the page; with an idle ROS
+process (a node and nothing else: what one more participant costs); with a bare reader of
+``/sem/image`` (a process whose subscription does nothing: what one more reader of the
+frames costs by itself); with a bare
 reader of ``/sem/preview`` (the camera's binned copy for viewers, written 20 ms after its
 frame); with ``sem_dashboard`` and one page open (it reads the preview, ``frames`` auto;
 the page a websocket client that takes every frame it is sent, as a browser does); with
@@ -95,8 +97,17 @@ try:
 except Exception:          # terminated: rclpy's shutdown on SIGTERM
     pass
 '''
-CONDITIONS = ('no page', 'bare image reader', 'bare preview reader', 'lab page open',
-              'Foxglove client')
+IDLE_PROCESS = '''
+import rclpy
+rclpy.init()
+node = rclpy.create_node('idle_participant')
+try:
+    rclpy.spin(node)
+except Exception:          # terminated: rclpy's shutdown on SIGTERM
+    pass
+'''
+CONDITIONS = ('no page', 'idle ROS process', 'bare image reader', 'bare preview reader',
+              'lab page open', 'Foxglove client')
 
 
 def url_in_log(proc, marker: str) -> str:
@@ -127,7 +138,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=20.0, help='per condition')
     parser.add_argument('--rounds', type=int, default=2)
+    parser.add_argument('--only', nargs='+', choices=CONDITIONS, default=list(CONDITIONS),
+                        help="conditions to run ('no page' always)")
     args = parser.parse_args()
+    conditions = [c for c in CONDITIONS if c == 'no page' or c in args.only]
     logs = tempfile.mkdtemp(prefix='dashboard_bench_')
     with Graph(logs, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '91'))) as g:
         state = g.probe.subscribe('/sem/state', JointState)
@@ -146,9 +160,13 @@ def main() -> None:
         obj.wait_count(len(obj) + 5, timeout=30)
         rows = []
         for r in range(args.rounds):
-            for cond in CONDITIONS:
+            k = r % len(conditions)             # each round starts one condition later
+            for cond in conditions[k:] + conditions[:k]:
                 proc, client, bare = None, None, None
-                if cond.startswith('bare'):
+                if cond == 'idle ROS process':
+                    bare = subprocess.Popen([sys.executable, '-c', IDLE_PROCESS], env=g.env)
+                    time.sleep(3.0)                    # discovered
+                elif cond.startswith('bare'):
                     topic = '/sem/image' if cond == 'bare image reader' else '/sem/preview'
                     bare = subprocess.Popen([sys.executable, '-c', BARE_READER, topic],
                                             env=g.env)
@@ -186,7 +204,7 @@ def main() -> None:
     print('\n| condition | frame period [ms] | × no page | servo latency median / p95 [ms] '
           '| × no page | client messages/s |')
     print('|---|---|---|---|---|---|')
-    for cond in CONDITIONS:
+    for cond in conditions:
         rs = [r for r in rows if r[0] == cond]
         p, lat = float(np.mean([r[1] for r in rs])), float(np.mean([r[2] for r in rs]))
         p95, rate = float(np.mean([r[3] for r in rs])), float(np.mean([r[4] for r in rs]))
