@@ -81,6 +81,30 @@ def test_a_viewer_pairs_binned_previews_with_the_frames_state():
     assert len(got) == 1 and '256×192 frame whose state says 512×384' in warned[-1]
 
 
+def test_a_viewer_sends_a_preview_at_once_and_a_frame_on_its_timer():
+    from types import SimpleNamespace
+
+    from sem_dashboard.viewer import FramePacer
+
+    class Node:
+        def create_timer(self, period, callback, clock=None):
+            self.tick = callback
+
+    node, source, sent = Node(), SimpleNamespace(on_preview=True), []
+    pacer = FramePacer(node, 10.0, source, sent.append)
+    pacer.arrived('p1')
+    pacer.arrived('p2')                 # 0.1 s not over: dropped, the next one comes soon
+    node.tick()
+    assert sent == ['p1']
+    source.on_preview = False           # frames of sem/image: the newest, on the timer
+    pacer.arrived('f1')
+    pacer.arrived('f2')
+    assert sent == ['p1']
+    node.tick()
+    node.tick()
+    assert sent == ['p1', 'f2']
+
+
 def test_the_board_keeps_statuses_and_starts_a_curve_per_job():
     b = Board()
     b.clock(0.0)                                      # a clock not started: no origin

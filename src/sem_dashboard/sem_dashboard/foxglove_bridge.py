@@ -98,7 +98,11 @@ class FoxgloveBridge(Node):
         self.ch_log = LogChannel('/statuses', context=self.ctx)
         self.ch_joints = JointStatesChannel('/joint_states', context=self.ctx)
         self.ch_tcp = PoseInFrameChannel('/robot/tcp_pose', context=self.ctx)
-        self.ch_status: dict[str, foxglove.Channel] = {}
+        # every status channel before the server starts: one created while a client is
+        # connected was advertised and then refused its subscription ("Unknown channel ID")
+        # in 2 of 5 runs (foxglove-sdk 0.30.3)
+        self.ch_status: dict[str, foxglove.Channel] = {
+            topic: foxglove.Channel(topic, context=self.ctx) for topic in p['status_topics']}
         self.last_status: dict[str, tuple[str, str]] = {}
         self.unsent: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
         self.changes: list = []                          # (Log, time) not yet sent

@@ -122,7 +122,7 @@ class FramePacer:
     def arrived(self, frame: Frame) -> None:
         if not self.source.on_preview:
             self.newest = frame
-        elif time.monotonic() - self.last >= 0.9 * self.period:   # else dropped: too soon
+        elif time.monotonic() - self.last >= 0.8 * self.period:   # else dropped: too soon
             self._send(frame)
 
     def _tick(self) -> None:
