@@ -35,6 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from robot_driver_node.backends import JointLimits, RobotError, backend_names, create_backend
 from robot_driver_node.backends.sim import SimRobotConfig
+from robot_driver_node.clock_gaps import ClockGaps
 from robot_driver_node.commands import (
     MAX_TRAJECTORY_BYTES,
     MAX_TRAJECTORY_POINTS,
@@ -169,7 +170,8 @@ class RobotDriverNode(Node):
         self.traj: Trajectory | None = None
         self.t_velocity = -math.inf
         self.t_next: float | None = None
-        self._wall_last = time.monotonic()
+        self._gaps = ClockGaps(CLOCK_JUMP, MAX_CLOCK_RATE)
+        self._gaps.moved(time.monotonic())
         self.t_publish = 0.0
         self.refused = 0
         self._refusal_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
@@ -337,15 +339,18 @@ class RobotDriverNode(Node):
 
     def _tick_locked(self) -> None:
         now, wall = self._now(), time.monotonic()
+        self._gaps.tick(wall)
         if self.t_next is None or self._clock_jumped(now, wall):
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
         # the wall time of the last tick at which ROS time had moved on: a stall's gap is
         # judged against it. Not every tick's: this timer wakes in its own thread, and after a
         # stall (SIGSTOP 1.5 s at factor 10, a fresh clone's suite) it woke before the node's
         # executor had taken the /clock backlog, so the 15-s gap came 1 ms after that tick,
-        # looked faster than any clock, and was skipped as a jump (j1 151 µm off its ramp)
+        # looked faster than any clock, and was skipped as a jump (j1 151 µm off its ramp);
+        # and once more in a later clone (150 µm) when an old /clock came first: so after a
+        # pause of the process the wall time counts from the pause's start (``ClockGaps``)
         if self.t_next <= now + 1e-9:
-            self._wall_last = wall
+            self._gaps.moved(wall)
         while self.t_next <= now + 1e-9:
             t = self.t_next
             self._control(t)
@@ -371,10 +376,10 @@ class RobotDriverNode(Node):
             return False
         if self.t_next == 0.0:
             return True                          # the first /clock: the clock starts
-        jumped = gap < 0 or gap > MAX_CLOCK_RATE * (wall - self._wall_last)
+        jumped = self._gaps.is_jump(gap, wall)
         self.get_logger().warning(
             f'the clock jumped {gap:+.3g} s: the axes go on from where they are' if jumped
-            else f'{gap:.1f} s of ROS time passed in {wall - self._wall_last:.2f} wall s '
+            else f'{gap:.1f} s of ROS time passed in {self._gaps.wall_since(wall):.2f} wall s '
             'since the last control step (this process stalled): caught up step by step')
         return jumped
 
