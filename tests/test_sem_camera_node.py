@@ -223,6 +223,8 @@ def test_the_preview_is_the_frame_binned_after_a_delay_at_its_rate(graph):
                      '-p', 'preview_rate:=5.0', '-p', 'preview_delay:=0.05')
     preview.wait_count(6, timeout=60)
     image.wait_count(len(image) + 2, timeout=30)
+    last = max(stamps(preview))            # the probe's inboxes are read apart: its state too
+    state.wait(lambda m: stamp_ns(m.header.stamp) >= last, timeout=10, what='the states')
     frames = {stamp_ns(m.header.stamp): m for m in image.messages}
     states = dict(zip(stamps(state), state.source_ns, strict=True))
     for msg, written in zip(preview.messages, preview.source_ns, strict=True):

@@ -257,6 +257,7 @@ def test_affine_calibration_then_calibrated_ibvs(graph, tmp_path):
     wait_tcp_poses(graph)
     # the calibration as an action: a first goal cancelled after two set-points (the robot
     # goes back to where it started), then one to the end
+    joints.wait(timeout=30, what='/joint_states at the probe')
     q0 = np.array(joints.last.position)
     run = graph.probe.send_goal('/visual_servo/calibrate', CameraCalibration)
     t_end = time.monotonic() + 60
