@@ -11,7 +11,7 @@ Foxglove app: "Open connection", Foxglove WebSocket, the URL above) with the cha
   (JSON: the column state of that frame);
 - ``/statuses`` (``foxglove.Log``: one entry when a node's status message or level changes,
   named by the node, the level mapped from DiagnosticStatus) and ``/status/<node>`` (JSON:
-  every status as it comes, its values included);
+  each node's newest status with its values, bridged with the next frame or after 0.25 s);
 - ``/joint_states`` (``foxglove.JointStates``) and ``/robot/tcp_pose`` (``foxglove.PoseInFrame``
   in ``robot_base``: the TCP of those joints through the robot model, ``model_file``; the
   model's, not the truth).
@@ -57,6 +57,7 @@ from sem_dashboard.view import encode_frame
 from sem_dashboard.viewer import (
     FramePacer,
     FrameSource,
+    StatusSender,
     declare_viewer,
     level_of,
     subscribe_statuses,
@@ -68,7 +69,6 @@ from sem_ros.params import Parameters
 from sem_ros.runner import StartupError, run_node
 from sem_ros.status import StatusPublisher
 
-STATUS_PERIOD = 0.25       # s (wall): statuses bridged at least this often, frames or not
 FG_LEVELS = {'ok': LogLevel.Info, 'warn': LogLevel.Warning, 'error': LogLevel.Error,
              'stale': LogLevel.Warning}
 
@@ -106,7 +106,7 @@ class FoxgloveBridge(Node):
         self.last_status: dict[str, tuple[str, str]] = {}
         self.unsent: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
         self.changes: list = []                          # (Log, time) not yet sent
-        self.statuses_sent = self.joints_sent = -math.inf
+        self.joints_sent = -math.inf
         self.frames_sent = 0
         try:
             self.server = foxglove.start_server(name='sem_foxglove_bridge', host=p['host'],
@@ -120,7 +120,7 @@ class FoxgloveBridge(Node):
         self._report()
         wall = Clock(clock_type=ClockType.STEADY_TIME)    # a viewer's pace, whatever ROS time does
         self.create_timer(1.0, self._report, clock=wall)
-        self.create_timer(STATUS_PERIOD, self._statuses_due, clock=wall)
+        self.statuses = StatusSender(self, self._send_statuses)
         self.sync = FrameSync(lambda f: self.pacer.arrived(f), self._warn,
                               required=('pixel_size',), binned=True)
         self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
@@ -145,37 +145,29 @@ class FoxgloveBridge(Node):
                                           format='jpeg'), log_time=frame.stamp_ns)
         self.ch_state.log({k: (v if np.isfinite(v) else None) for k, v in frame.state.items()},
                           log_time=frame.stamp_ns)
-        self._send_statuses()
+        self.statuses.send()
 
     def _status(self, topic: str, msg: DiagnosticStatus) -> None:
-        """Kept, bridged with the next frame or by the timer (``_send_statuses``): statuses
-        come as the loops work on a frame. Every change of a message or level is logged."""
+        """Kept, bridged when the StatusSender says. Every change of a message or level is
+        logged."""
         level = level_of(msg)
         now = self.get_clock().now().nanoseconds
         values = {kv.key: kv.value for kv in msg.values}
         self.unsent[topic] = ({'name': msg.name, 'level': level, 'message': msg.message,
                                'values': values}, now)
+        self.statuses.hold()
         if self.last_status.get(topic) != (msg.message, level):
             self.last_status[topic] = (msg.message, level)
             self.changes.append((Log(timestamp=_stamp(now), level=FG_LEVELS[level],
                                      message=msg.message, name=msg.name or topic), now))
 
     def _send_statuses(self) -> None:
-        self.statuses_sent = time.monotonic()
         unsent, self.unsent = self.unsent, {}
         changes, self.changes = self.changes, []
-        for topic, (status, t) in unsent.items():
-            ch = self.ch_status.get(topic)
-            if ch is None:
-                ch = self.ch_status[topic] = foxglove.Channel(topic, context=self.ctx)
-            ch.log(status, log_time=t)
+        for topic, (status, t) in unsent.items():      # each of status_topics has its channel
+            self.ch_status[topic].log(status, log_time=t)
         for entry, t in changes:
             self.ch_log.log(entry, log_time=t)
-
-    def _statuses_due(self) -> None:
-        if (self.unsent or self.changes) and \
-                time.monotonic() - self.statuses_sent >= STATUS_PERIOD:
-            self._send_statuses()
 
     def _joints(self, msg: JointState) -> None:
         now = time.monotonic()

@@ -33,6 +33,7 @@ from sem_dashboard.view import Board, encode_frame
 from sem_dashboard.viewer import (
     FramePacer,
     FrameSource,
+    StatusSender,
     declare_viewer,
     level_of,
     subscribe_statuses,
@@ -62,7 +63,6 @@ SERVICES = {
 }
 OBJECT_AGE = 1.0           # s (wall): the tracked object is drawn while this fresh
 SERVICE_PATIENCE = 3.0     # s (wall) a command waits for its service to be discovered
-STATUS_PERIOD = 0.25       # s (wall): statuses and curves sent at least this often, frames or not
 
 
 class DashboardNode(Node):
@@ -80,7 +80,6 @@ class DashboardNode(Node):
         self.frame_size: tuple[int, int] | None = None
         self.frames_sent = 0
         self.unsent: set[tuple[str, str]] = set()    # ('status', topic) or ('curve', name)
-        self.statuses_sent = -math.inf
         self.commands: deque = deque()               # from the server's thread
         # service calls in flight: (future, handler of its result, wall-time deadline),
         # polled by a timer (a done-callback on a future of the EventsExecutor crashed the
@@ -112,7 +111,7 @@ class DashboardNode(Node):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._commands, clock=wall)
         self.create_timer(1.0, self._report, clock=wall)
-        self.create_timer(STATUS_PERIOD, self._statuses_due, clock=wall)
+        self.statuses = StatusSender(self, self._send_statuses)
         self.create_timer(1.0, self._poll_roi, clock=wall)
 
     # -- inputs ----------------------------------------------------------------------------
@@ -153,20 +152,19 @@ class DashboardNode(Node):
             'target': self.target or (0.5 * (w - 1), 0.5 * (h - 1)),
         }
         self.server.send_frame(meta, jpeg)
-        self._send_statuses()
+        self.statuses.send()
 
     def _status(self, topic: str, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         level = level_of(msg)
         changed = self.board.status(topic, msg.name, level, msg.message, values, self._now())
-        # kept on the board now, sent with the next frame (or by the timer): a node's status
-        # comes as the loops work on a frame, the page's sending waits until they are done
+        # kept on the board now, sent when the StatusSender says
         self.unsent.add(('status', topic))
         self.unsent.update(('curve', name) for name in changed)
+        self.statuses.hold()
 
     def _send_statuses(self) -> None:
         """Send what changed on the board since the last time, each status and curve once."""
-        self.statuses_sent = time.monotonic()
         unsent, self.unsent = self.unsent, set()
         for kind, name in sorted(unsent):
             if kind == 'status':
@@ -175,10 +173,6 @@ class DashboardNode(Node):
             else:
                 self.server.send({'type': 'curve', 'name': name,
                                   **self.board.curves[name].as_dict()}, key=f'curve:{name}')
-
-    def _statuses_due(self) -> None:
-        if self.unsent and time.monotonic() - self.statuses_sent >= STATUS_PERIOD:
-            self._send_statuses()
 
     def _object(self, msg: PointStamped) -> None:
         if math.isfinite(msg.point.x) and math.isfinite(msg.point.y):

@@ -18,13 +18,14 @@ from sem_dashboard.view import lower_priority
 from sem_ros.frames import Frame, FrameSync
 from sem_ros.params import Parameters
 
-__all__ = ['FRAME_SOURCES', 'LEVELS', 'STATUS_TOPICS', 'FramePacer', 'FrameSource',
-           'declare_viewer', 'level_of', 'subscribe_statuses']
+__all__ = ['FRAME_SOURCES', 'LEVELS', 'STATUS_PERIOD', 'STATUS_TOPICS', 'FramePacer',
+           'FrameSource', 'StatusSender', 'declare_viewer', 'level_of', 'subscribe_statuses']
 
 STATUS_TOPICS = ['/sem/status', '/robot/status', '/autofocus/status', '/visual_servo/status',
                  '/calibration/status', '/depth_control/status']
 LEVELS = {0: 'ok', 1: 'warn', 2: 'error', 3: 'stale'}    # DiagnosticStatus.level (a byte)
 FRAME_SOURCES = ('auto', 'preview', 'image')
+STATUS_PERIOD = 0.25       # s (wall): statuses sent at least this often, frames or not
 
 
 def declare_viewer(p: Parameters, what: str, port: int, max_side: int) -> None:
@@ -133,3 +134,27 @@ class FramePacer:
     def _send(self, frame: Frame) -> None:
         self.last = time.monotonic()
         self.send(frame)
+
+
+class StatusSender:
+    """When a viewer sends what its statuses changed (``send()``): with the next frame it
+    sends, or ``STATUS_PERIOD`` after the last time when no frame comes. The nodes write
+    their statuses while the loops work on a frame; the viewer's sending waits until then."""
+
+    def __init__(self, node: Node, send: Callable[[], None]):
+        self.send_all = send
+        self.held = False
+        self.sent = -math.inf                 # wall time of the last sending
+        node.create_timer(STATUS_PERIOD, self._due, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def hold(self) -> None:
+        """Something changed: it goes with the next frame (or the timer)."""
+        self.held = True
+
+    def send(self) -> None:
+        self.sent, self.held = time.monotonic(), False
+        self.send_all()
+
+    def _due(self) -> None:
+        if self.held and time.monotonic() - self.sent >= STATUS_PERIOD:
+            self.send()
