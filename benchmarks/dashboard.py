@@ -83,29 +83,23 @@ class Client(threading.Thread):
                     return
 
 
-BARE_READER = '''
+READER = '''
 import sys
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 rclpy.init()
-node = rclpy.create_node('bare_image_reader')
-node.create_subscription(Image, sys.argv[1], lambda m: None,
-                         QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+node = rclpy.create_node('bare_reader')
+for topic in sys.argv[1:]:     # none: an idle participant
+    node.create_subscription(Image, topic, lambda m: None,
+                             QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
 try:
     rclpy.spin(node)
 except Exception:          # terminated: rclpy's shutdown on SIGTERM
     pass
 '''
-IDLE_PROCESS = '''
-import rclpy
-rclpy.init()
-node = rclpy.create_node('idle_participant')
-try:
-    rclpy.spin(node)
-except Exception:          # terminated: rclpy's shutdown on SIGTERM
-    pass
-'''
+READS = {'idle ROS process': [], 'bare image reader': ['/sem/image'],
+         'bare preview reader': ['/sem/preview']}
 CONDITIONS = ('no page', 'idle ROS process', 'bare image reader', 'bare preview reader',
               'lab page open', 'Foxglove client')
 
@@ -163,12 +157,8 @@ def main() -> None:
             k = r % len(conditions)             # each round starts one condition later
             for cond in conditions[k:] + conditions[:k]:
                 proc, client, bare = None, None, None
-                if cond == 'idle ROS process':
-                    bare = subprocess.Popen([sys.executable, '-c', IDLE_PROCESS], env=g.env)
-                    time.sleep(3.0)                    # discovered
-                elif cond.startswith('bare'):
-                    topic = '/sem/image' if cond == 'bare image reader' else '/sem/preview'
-                    bare = subprocess.Popen([sys.executable, '-c', BARE_READER, topic],
+                if cond in READS:
+                    bare = subprocess.Popen([sys.executable, '-c', READER, *READS[cond]],
                                             env=g.env)
                     time.sleep(3.0)                    # matched
                 elif cond == 'lab page open':
