@@ -237,7 +237,9 @@ def offset_and_servo(graph, tr, joints, status, label, dq=(30 * PX_1X, 0.0)):
     call(graph, '/visual_servo/enable', SetBool, True)
     settle(tr, ref, status)
     final = np.hypot(*(uv(tr.last) - ref))
-    print(f'{label}: {off:.1f} px -> {final:.2f} px')
+    print(f'{label}: {off:.1f} px -> {final:.2f} px (truth; the node says '
+          f'{values(status.last)["error_px"]} px, keyframes {values(status.last)["keyframes"]}, '
+          f'on the reference {values(status.last)["on_reference"]})')
     status.wait(lambda m: m.message == 'converged', since=len(status) - 1, timeout=20)
 
 

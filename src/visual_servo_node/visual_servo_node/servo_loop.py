@@ -142,6 +142,9 @@ class ServoLoop:
         if tracker is not None:
             res = tracker.update(frame.image)
             self.detail['inliers'] = res.inliers
+            if cam == 0:
+                self.detail['keyframes'] = tracker.redetections
+                self.detail['on_reference'] = tracker.key is tracker.reference
             if not res.ok:
                 self.lose(f'camera {cam + 1}: {res.reason}' if len(self.trackers) > 1
                           else res.reason)
@@ -461,6 +464,7 @@ class ServoLoop:
         return self.state.message(self.failure), level, dict(
             mode=self.mode, enabled=self.enabled, depth_input=depth_input,
             frame_input=frame_input, inliers=d.get('inliers', 0),
+            keyframes=d.get('keyframes', 0), on_reference=d.get('on_reference', True),
             error_px=d.get('error_px', math.nan), error_z=d.get('error_z', math.nan),
             frames=self.frames, calibration=d.get('calibration', ''),
             reference=self.reference is not None, joints=bool(self.joint_buffer))
