@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from helpers.servers import Page, url_in_log
+from helpers.servers import Page, readers, url_in_log, wait_until
 from sensor_msgs.msg import JointState
 
 from sem_core.image import scale_bar
@@ -208,6 +208,8 @@ def test_the_page_shows_frames_and_runs_an_autofocus_on_the_simulated_graph(grap
     url, proc = _dashboard(graph, '-p', 'working_distance:=9.9e-3',
                            '-p', 'preview_max_side:=256')
     status.wait(timeout=30)
+    time.sleep(1.0)                       # discovery: a reader would be seen by now
+    assert readers(graph, 'sem_dashboard') == [], 'frames read with no page open'
     page = Page(url.replace('http://', 'ws://') + 'ws')
     try:
         # the camera's preview, binned by 2: the overlays still in the frame's pixels
@@ -237,8 +239,12 @@ def test_the_page_shows_frames_and_runs_an_autofocus_on_the_simulated_graph(grap
         assert not r['ok'] and 'outside the frame' in r['message'], r
         print(f'{len(page.frames)} frames; autofocus {done["values"].get("frames")} frames; '
               f'curve {len(curve["points"])} points')
+        assert readers(graph, 'sem_dashboard') == ['/sem/preview', '/sem/state',
+                                                   '/visual_servo/object']
     finally:
         page.close()
+    wait_until(lambda: readers(graph, 'sem_dashboard') == [], 5, 'the page closed: '
+               'the frames no longer read')
 
 
 def _browser():

@@ -12,7 +12,7 @@ import time
 
 import aiohttp
 import pytest
-from helpers.servers import url_in_log
+from helpers.servers import readers, url_in_log, wait_until
 
 pytestmark = pytest.mark.graph
 # topic -> messages wanted: three of each stream; /statuses logs only a change of a node's
@@ -21,9 +21,10 @@ WANTED = {'/sem/image': 3, '/sem/state': 3, '/statuses': 2, '/joint_states': 3,
           '/robot/tcp_pose': 3, '/sem/status': 3}
 
 
-async def _listen(url: str, seconds: float) -> tuple[dict, dict]:
+async def _listen(url: str, seconds: float, done=lambda: None) -> tuple[dict, dict]:
     """(advertised channels by topic, messages received by topic) within ``seconds``, or
-    sooner once every wanted topic has what ``WANTED`` asks."""
+    sooner once every wanted topic has what ``WANTED`` asks (then ``done()`` is called,
+    still subscribed)."""
     channels: dict[str, dict] = {}
     got: dict[str, list[bytes]] = {}
     subs: dict[int, str] = {}
@@ -53,6 +54,7 @@ async def _listen(url: str, seconds: float) -> tuple[dict, dict]:
                     sub, = struct.unpack_from('<I', data, 1)
                     got.setdefault(subs.get(sub, '?'), []).append(data[13:])
                 if all(len(got.get(t, ())) >= n for t, n in WANTED.items()):
+                    done()
                     break
             else:
                 break
@@ -64,9 +66,19 @@ def test_the_bridge_serves_the_graph_to_a_foxglove_client(graph):
     graph.start_node('robot_driver_node')
     proc = graph.start_node('sem_foxglove_bridge', '-p', 'port:=0')
     url = url_in_log(proc, 'Foxglove WebSocket server: ')
-    channels, got = asyncio.run(_listen(url, 40.0))
+    # discovery: a reader would be seen by now; and the nodes' first statuses (the changes
+    # /statuses logs) came before the client, who gets each node's last when it subscribes
+    time.sleep(1.0)
+    assert readers(graph, 'sem_foxglove_bridge') == [], 'read with no client subscribed'
+    seen = []
+    channels, got = asyncio.run(_listen(url, 40.0, lambda: seen.append(
+        readers(graph, 'sem_foxglove_bridge'))))
     counts = {t: len(got.get(t, ())) for t in WANTED}
     print(f'advertised {sorted(channels)}; received {counts}')
+    # what a client subscribes to is read while it is, and no longer once it has gone
+    assert seen == [['/joint_states', '/sem/preview', '/sem/state']], (seen, counts)
+    wait_until(lambda: readers(graph, 'sem_foxglove_bridge') == [], 5,
+               'the client gone: nothing read')
     assert channels['/sem/image']['schemaName'] == 'foxglove.CompressedImage'
     assert channels['/robot/tcp_pose']['schemaName'] == 'foxglove.PoseInFrame'
     assert all(counts[t] >= n for t, n in WANTED.items()), counts

@@ -1,5 +1,5 @@
 """The viewer nodes in tests: the address one logs once it serves (the lab page, the Foxglove
-bridge), and a websocket client of the lab page."""
+bridge), what it reads of the graph, and a websocket client of the lab page."""
 
 from __future__ import annotations
 
@@ -9,6 +9,27 @@ import threading
 import time
 
 import aiohttp
+
+# the streams a viewer reads only while someone watches
+WATCHED = ('/joint_states', '/sem/image', '/sem/preview', '/sem/state', '/visual_servo/object')
+
+
+def readers(graph, node: str, timeout: float = 10.0) -> list[str]:
+    """Which of the ``WATCHED`` streams the node ``node`` subscribes to now (the graph's
+    view, once the node is discovered)."""
+    t_end = time.monotonic() + timeout
+    while node not in graph.probe.node.get_node_names():
+        assert time.monotonic() < t_end, f'{node} not discovered within {timeout:g} s'
+        time.sleep(0.05)
+    subs = graph.probe.node.get_subscriber_names_and_types_by_node(node, '/')
+    return sorted(t for t, _ in subs if t in WATCHED)
+
+
+def wait_until(pred, timeout: float, what: str) -> None:
+    t_end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < t_end, f'not within {timeout:g} s: {what}'
+        time.sleep(0.05)
 
 
 def url_in_log(proc, marker: str, timeout: float = 30.0) -> str:

@@ -1,9 +1,10 @@
 """sem_foxglove_bridge: the graph live in Foxglove (``ws://127.0.0.1:8765``), on the official
 ``foxglove-sdk``.
 
-Reads ``sem/preview`` (or ``sem/image``: parameter ``frames``) with its ``sem/state``, every
-node's latched status (``status_topics``)
-and ``/joint_states``; never ``sim/*``. Serves a Foxglove WebSocket server (open it in the
+Reads every node's latched status (``status_topics``); while a client subscribes to the
+image or the state, ``sem/preview`` (or ``sem/image``: parameter ``frames``) with its
+``sem/state``; while one subscribes to the joints or the TCP pose, ``/joint_states``; never
+``sim/*``. Serves a Foxglove WebSocket server (open it in the
 Foxglove app: "Open connection", Foxglove WebSocket, the URL above) with the channels
 
 - ``/sem/image`` (``foxglove.CompressedImage``, JPEG, at most ``max_fps`` frames a second,
@@ -104,7 +105,10 @@ class FoxgloveBridge(Node):
         self.ch_status: dict[str, foxglove.Channel] = {
             topic: foxglove.Channel(topic, context=self.ctx) for topic in p['status_topics']}
         self.last_status: dict[str, tuple[str, str]] = {}
-        self.unsent: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
+        self.newest: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
+        self.last_log: dict[str, tuple[Log, int]] = {}   # topic: (its last change, time)
+        self.unsent: dict[str, tuple[dict, int]] = {}    # the newest not yet sent
+        self.subscribed: set[str] = set()                # status channels with a client
         self.changes: list = []                          # (Log, time) not yet sent
         self.joints_sent = -math.inf
         self.frames_sent = 0
@@ -126,7 +130,35 @@ class FoxgloveBridge(Node):
         self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
         self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
-        self.create_subscription(JointState, '/joint_states', self._joints, 10)
+        self.joints_sub = None
+        self.create_timer(0.05, self._watch, clock=wall)
+
+    def _watch(self) -> None:
+        """The frames and the joints are read while a client subscribes to a channel made of
+        them, not otherwise. A client that subscribes to a status channel gets the node's
+        newest status at once (``/statuses``: each node's last change), as a late subscriber
+        of the latched topic would."""
+        for topic, ch in [*self.ch_status.items(), ('/statuses', self.ch_log)]:
+            if not ch.has_sinks():
+                self.subscribed.discard(topic)
+                continue
+            if topic in self.subscribed:
+                continue
+            self.subscribed.add(topic)
+            if topic == '/statuses':
+                self.changes.extend(v for k, v in sorted(self.last_log.items())
+                                    if all(v is not c for c in self.changes))
+            elif topic in self.newest and topic not in self.unsent:
+                self.unsent[topic] = self.newest[topic]
+            self.statuses.hold()
+        self.source.watch(self.ch_image.has_sinks() or self.ch_state.has_sinks())
+        joints = self.ch_joints.has_sinks() or self.ch_tcp.has_sinks()
+        if joints and self.joints_sub is None:
+            self.joints_sub = self.create_subscription(JointState, '/joint_states',
+                                                       self._joints, 10)
+        elif not joints and self.joints_sub is not None:
+            self.destroy_subscription(self.joints_sub)
+            self.joints_sub = None
 
     def _report(self) -> None:
         self.status.publish('serving', url=self.url, frames_sent=self.frames_sent)
@@ -153,13 +185,14 @@ class FoxgloveBridge(Node):
         level = level_of(msg)
         now = self.get_clock().now().nanoseconds
         values = {kv.key: kv.value for kv in msg.values}
-        self.unsent[topic] = ({'name': msg.name, 'level': level, 'message': msg.message,
-                               'values': values}, now)
+        self.unsent[topic] = self.newest[topic] = (
+            {'name': msg.name, 'level': level, 'message': msg.message, 'values': values}, now)
         self.statuses.hold()
         if self.last_status.get(topic) != (msg.message, level):
             self.last_status[topic] = (msg.message, level)
-            self.changes.append((Log(timestamp=_stamp(now), level=FG_LEVELS[level],
-                                     message=msg.message, name=msg.name or topic), now))
+            self.last_log[topic] = (Log(timestamp=_stamp(now), level=FG_LEVELS[level],
+                                        message=msg.message, name=msg.name or topic), now)
+            self.changes.append(self.last_log[topic])
 
     def _send_statuses(self) -> None:
         unsent, self.unsent = self.unsent, {}

@@ -1,9 +1,9 @@
 """sem_dashboard: the lab page on localhost (``http://127.0.0.1:<port>/``).
 
-Reads ``sem/preview`` (or ``sem/image``: parameter ``frames``) with its ``sem/state``
-(paired by stamp), every node's latched status
-(``status_topics``), ``visual_servo/object`` and ``visual_servo/target``, and the autofocus
-node's ``roi`` parameter; never ``sim/*``. Serves the page (``sem_dashboard.server``): the
+Reads every node's latched status (``status_topics``), ``visual_servo/target`` and the
+autofocus node's ``roi`` parameter, and while a page is open ``sem/preview`` (or
+``sem/image``: parameter ``frames``) with its ``sem/state`` (paired by stamp) and
+``visual_servo/object``; never ``sim/*``. Serves the page (``sem_dashboard.server``): the
 live image (at most ``max_fps`` frames a second, downscaled to ``max_side``) with the ROI,
 the tracked object, the target and a scale bar; every status; the curves of a run
 (``sem_dashboard.view``); buttons for the jobs. A command from the page calls the node's own
@@ -90,7 +90,7 @@ class DashboardNode(Node):
         self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
         self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
-        self.create_subscription(PointStamped, 'visual_servo/object', self._object, 10)
+        self.object_sub = None                       # while a page is open, as the frames
         self.create_subscription(PointStamped, 'visual_servo/target', self._target, 10)
         self.pub_target = self.create_publisher(PointStamped, 'visual_servo/target', 10)
         self.clients_ = {name: self.create_client(kind, srv)
@@ -157,7 +157,9 @@ class DashboardNode(Node):
     def _status(self, topic: str, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         level = level_of(msg)
-        changed = self.board.status(topic, msg.name, level, msg.message, values, self._now())
+        now = self._now()
+        self.board.clock(now)          # the plots' origin, when no frame was read before it
+        changed = self.board.status(topic, msg.name, level, msg.message, values, now)
         # kept on the board now, sent when the StatusSender says
         self.unsent.add(('status', topic))
         self.unsent.update(('curve', name) for name in changed)
@@ -238,7 +240,19 @@ class DashboardNode(Node):
         """The server's thread: queued for the node's own (``_commands``)."""
         self.commands.append((client, command))
 
+    def _watch(self) -> None:
+        """The frames and the tracked object are read while a page is open, not otherwise."""
+        open_ = bool(self.server.clients)
+        self.source.watch(open_)
+        if open_ and self.object_sub is None:
+            self.object_sub = self.create_subscription(PointStamped, 'visual_servo/object',
+                                                       self._object, 10)
+        elif not open_ and self.object_sub is not None:
+            self.destroy_subscription(self.object_sub)
+            self.object_sub, self.object = None, None
+
     def _commands(self) -> None:
+        self._watch()
         self._poll()
         while self.commands:
             client, command = self.commands.popleft()

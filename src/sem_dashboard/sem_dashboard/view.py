@@ -87,7 +87,7 @@ class Board:
         'servo': Curve('time [s]', 'error [px]'),
         'calibration': Curve('configurations done', 'centring residual [px]'),
     })
-    t0: float | None = None          # ROS time of the first frame seen (the plots' origin)
+    t0: float | None = None          # ROS time of the first frame or status (the plots' origin)
 
     def status(self, topic: str, name: str, level: str, message: str, values: dict,
                t: float) -> list[str]:
@@ -113,8 +113,8 @@ class Board:
         return changed
 
     def clock(self, t: float) -> None:
-        """A frame's ROS time: the plots' origin is the first one after the clock started
-        (time 0 is a clock that has not)."""
+        """A frame's ROS time, or a status's arrival: the plots' origin is the earliest after
+        the clock started (time 0 is a clock that has not)."""
         if t > 0 and (self.t0 is None or t < self.t0):
             self.t0 = t
 

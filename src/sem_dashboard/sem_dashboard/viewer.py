@@ -56,7 +56,11 @@ def declare_viewer(p: Parameters, what: str, port: int, max_side: int) -> None:
 class FrameSource:
     """The frames a viewer shows, paired with ``sem/state`` by ``sync`` (built with
     ``binned=True``): ``sem/preview`` or ``sem/image`` as ``mode`` says; in ``auto`` the
-    choice is made again every second from the graph (a camera started or gone)."""
+    choice is made again every second from the graph (a camera started or gone).
+
+    Read only while someone watches (``watch(True)``: a page open, a Foxglove client on the
+    image): a viewer nobody looks at subscribes to no frame and no state, so it costs the
+    loops nothing but its presence in the graph (docs/dashboard.md, "Cost to the loops")."""
 
     PREVIEW, IMAGE = 'sem/preview', 'sem/image'
 
@@ -65,14 +69,32 @@ class FrameSource:
         self.qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
         self.topic: str | None = None
         self.sub = None
-        node.create_subscription(JointState, 'sem/state', sync.state, self.qos)
-        self._choose()
+        self.state_sub = None
         if mode == 'auto':
             node.create_timer(1.0, self._choose, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def on_preview(self) -> bool:
         return self.topic == self.PREVIEW
+
+    @property
+    def watching(self) -> bool:
+        return self.state_sub is not None
+
+    def watch(self, on: bool) -> None:
+        """Subscribe to the frames and their state (``on``), or to neither."""
+        if on == self.watching:
+            return
+        if on:
+            self.state_sub = self.node.create_subscription(JointState, 'sem/state',
+                                                           self.sync.state, self.qos)
+            self._choose()
+            return
+        for sub in (self.sub, self.state_sub):
+            if sub is not None:
+                self.node.destroy_subscription(sub)
+        self.sub = self.state_sub = self.topic = None
+        self.log('nobody watches: no frames read')
 
     def _wanted(self) -> str:
         if self.mode == 'preview':
@@ -83,6 +105,8 @@ class FrameSource:
         return self.PREVIEW if self.node.count_publishers(preview) > 0 else self.IMAGE
 
     def _choose(self) -> None:
+        if not self.watching:
+            return
         topic = self._wanted()
         if topic == self.topic:
             return
