@@ -48,24 +48,6 @@ def test_tracker_follows_shift_and_rotation_to_sub_pixel():
     assert res.inliers >= 12
 
 
-def test_tracker_goes_back_to_the_reference_when_the_object_looks_as_it_did():
-    """Turned by 30° the object takes new keyframes (chained: each carries the error of its
-    registration); turned back, the reference's own features hold again and are the
-    keyframe: the tracked point is where the reference says, not where the chain left it."""
-    tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
-    path = [1.5 * k for k in range(1, 21)] + [1.5 * k for k in range(19, -1, -1)]
-    for angle in path[:20]:
-        assert tr.update(texture(angle=angle)).ok
-    assert tr.redetections >= 1 and tr.key is not tr.reference
-    for angle in path[20:]:
-        res = tr.update(texture(angle=angle))
-        assert res.ok, res.reason
-    print(f'{tr.redetections} keyframes, {tr.returns} returns; back at 0°: '
-          f'{np.hypot(*(np.array(res.centre) - 127.5)):.4f} px off')
-    assert tr.returns >= 1 and tr.key is tr.reference
-    assert np.hypot(*(np.array(res.centre) - 127.5)) < 0.02
-
-
 def test_tracker_reports_lost_when_the_texture_goes():
     tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
     res = tr.update(np.full((256, 256), 90, np.uint8))

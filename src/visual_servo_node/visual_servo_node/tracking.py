@@ -27,13 +27,6 @@ What keeps the tracked point on the object:
   reference frame (KLT from the current frame to the reference, checked forward and back and
   against the homography), and where that fails (a turned object) from the inverse
   homography.
-- **Back to the reference**: while on a later keyframe, the reference's own features are
-  looked for in every frame (KLT from the reference, started where the homography puts
-  them); once most of them (``RETURN_SHARE``) hold again under one affine map, the reference
-  is the keyframe again. A chained keyframe's features carry the error of their
-  registration (up to the RANSAC threshold each: an edge feature seen over another
-  background), and a servo or a rotation that brings the object back to where and how it
-  was at the reference should end on the reference's own features, not on that error.
 """
 
 from __future__ import annotations
@@ -46,7 +39,6 @@ import numpy as np
 __all__ = ['HomographyTracker', 'TrackResult', 'object_mask']
 
 KLT_WINDOW = (21, 21)
-RETURN_SHARE = 0.7       # of the reference's features, to take the reference back as keyframe
 
 
 @dataclass(frozen=True)
@@ -186,13 +178,11 @@ class HomographyTracker:
         self.key = ref                       # the keyframe features are tracked from
         self.key_pts = pts                   # (n, 2) their positions in the keyframe
         self.ref_pts = pts.copy()            # … and in the reference frame
-        self.ref0 = pts.copy()               # the reference's own features
         self.cur_pts = pts.copy()            # … and in the last frame
         self.H = np.eye(3)
         self.centre = tuple(self.centre_ref)
         self.key_count = len(pts)            # features the keyframe started with
         self.redetections = 0                # keyframes after the reference
-        self.returns = 0                     # times the reference became the keyframe again
         self.registered = 0                  # of their features, placed on the reference
 
     def _detect(self, img: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
@@ -228,47 +218,12 @@ class HomographyTracker:
             return TrackResult(False, centre, n_in, H, f'{n_in} inliers (< {self.min_inliers})')
         if not (0 <= centre[0] < w and 0 <= centre[1] < h):
             return TrackResult(False, centre, n_in, H, 'object left the frame')
-        if self.key is not self.reference:
-            back = self._back_to_reference(img, H)
-            if back is not None:
-                H, n_in = back
-                c = H @ np.array([*self.centre_ref, 1.0])
-                self.H, self.centre = H, (float(c[0]), float(c[1]))
-                return TrackResult(True, self.centre, n_in, H)
         self.H, self.centre = H, centre
         self.key_pts, self.ref_pts, self.cur_pts = (self.key_pts[keep], self.ref_pts[keep],
                                                     nxt[keep])
         if n_in < max(1.5 * self.min_inliers, 0.6 * self.key_count):
             self._new_keyframe(img, H)
         return TrackResult(True, centre, n_in, H)
-
-    def _back_to_reference(self, img: np.ndarray, H: np.ndarray) -> tuple[np.ndarray,
-                                                                            int] | None:
-        """(H, inliers) registered on the reference's own features, which are the keyframe's
-        again, when at least ``RETURN_SHARE`` of them hold under one affine map; else None."""
-        need = max(1.5 * self.min_inliers, RETURN_SHARE * len(self.ref0))
-        guess = cv2.transform(self.ref0.reshape(-1, 1, 2), H[:2]).astype(np.float32)
-        nxt, st, _ = cv2.calcOpticalFlowPyrLK(
-            self.reference, img, self.ref0.reshape(-1, 1, 2), guess, winSize=KLT_WINDOW,
-            maxLevel=1, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        nxt = nxt.reshape(-1, 2)
-        good = st.reshape(-1).astype(bool) & np.all(np.isfinite(nxt), axis=1)
-        if good.sum() < need:
-            return None
-        A, inl = cv2.estimateAffine2D(self.ref0[good], nxt[good], method=cv2.RANSAC,
-                                      ransacReprojThreshold=self.ransac_px)
-        if A is None or not np.all(np.isfinite(A)):
-            return None
-        keep = np.zeros(len(nxt), bool)
-        keep[np.flatnonzero(good)[inl.reshape(-1).astype(bool)]] = True
-        if keep.sum() < need:
-            return None
-        self.key = self.reference
-        self.key_pts, self.ref_pts = self.ref0[keep], self.ref0[keep]
-        self.cur_pts = nxt[keep]
-        self.key_count = len(self.ref0)
-        self.returns += 1
-        return np.vstack([A, [0.0, 0.0, 1.0]]), int(keep.sum())
 
     def _new_keyframe(self, img: np.ndarray, H: np.ndarray) -> None:
         """The current frame becomes the keyframe: new features on the object's region as it
