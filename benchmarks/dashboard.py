@@ -199,31 +199,34 @@ def toggle(g, state, obj, kind: str, cycles: int, half: float) -> None:
     browser = Browser() if kind == 'browser' else None
     time.sleep(3.0)
     ratios, periods, opened, closed, rates = [], [], [], [], []
+
+    def open_half(c: int):
+        """Open the page (or start the node); (its count of frames or messages, close)."""
+        if node_only:
+            node, _ = start_viewer(g, 'page', f'page{c}')
+            time.sleep(2.0)                              # started, in the graph
+            return (lambda: 0), node.stop
+        if browser is not None:
+            browser.open(url)
+            return browser.frames, browser.close
+        client = Client(url, kind)
+        client.start()
+
+        def close() -> None:
+            client.stop.set()
+            client.join(15)                              # closed before the next half
+        return (lambda: client.binary), close
+
     for c in range(cycles):
         got = {}
         for is_open in ((True, False) if c % 2 else (False, True)):
-            client = None
-            if is_open and node_only:
-                proc, _ = start_viewer(g, 'page', f'page{c}')
-                time.sleep(2.0)                          # started, in the graph
-            elif is_open and browser is not None:
-                browser.open(url)
-            elif is_open:
-                client = Client(url, kind)
-                client.start()
+            count, close = open_half(c) if is_open else ((lambda: 0), None)
             time.sleep(1.0)                              # subscribed, or unsubscribed
-            b0 = client.binary if client else browser.frames() if is_open and browser else 0
+            n0 = count()
             got[is_open] = measure(state, obj, half)
-            if is_open:
-                n = client.binary if client else browser.frames() if browser else 0
-                rates.append((n - b0) / half)
-            if is_open and browser is not None:
-                browser.close()
-            if client is not None:
-                client.stop.set()
-                client.join(15)                          # closed before the next half
-            if is_open and node_only:
-                proc.stop()
+            if close is not None:
+                rates.append((count() - n0) / half)
+                close()
         ratios.append(got[True][1] / got[False][1])
         periods.append(got[True][0] / got[False][0])
         opened.append(got[True][1])

@@ -59,6 +59,7 @@ from sem_dashboard.viewer import (
     FramePacer,
     FrameSource,
     StatusSender,
+    Watched,
     declare_viewer,
     level_of,
     subscribe_statuses,
@@ -104,7 +105,6 @@ class FoxgloveBridge(Node):
         # in 2 of 5 runs (foxglove-sdk 0.30.3)
         self.ch_status: dict[str, foxglove.Channel] = {
             topic: foxglove.Channel(topic, context=self.ctx) for topic in p['status_topics']}
-        self.last_status: dict[str, tuple[str, str]] = {}
         self.newest: dict[str, tuple[dict, int]] = {}    # topic: (newest status, time)
         self.last_log: dict[str, tuple[Log, int]] = {}   # topic: (its last change, time)
         self.unsent: dict[str, tuple[dict, int]] = {}    # the newest not yet sent
@@ -130,7 +130,7 @@ class FoxgloveBridge(Node):
         self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
         self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
-        self.joints_sub = None
+        self.joints_sub = Watched(self, JointState, '/joint_states', self._joints, 10)
         self.create_timer(0.05, self._watch, clock=wall)
 
     def _watch(self) -> None:
@@ -146,19 +146,13 @@ class FoxgloveBridge(Node):
                 continue
             self.subscribed.add(topic)
             if topic == '/statuses':
-                self.changes.extend(v for k, v in sorted(self.last_log.items())
-                                    if all(v is not c for c in self.changes))
+                unsent = {id(c) for c in self.changes}
+                self.changes.extend(v for v in self.last_log.values() if id(v) not in unsent)
             elif topic in self.newest and topic not in self.unsent:
                 self.unsent[topic] = self.newest[topic]
             self.statuses.hold()
         self.source.watch(self.ch_image.has_sinks() or self.ch_state.has_sinks())
-        joints = self.ch_joints.has_sinks() or self.ch_tcp.has_sinks()
-        if joints and self.joints_sub is None:
-            self.joints_sub = self.create_subscription(JointState, '/joint_states',
-                                                       self._joints, 10)
-        elif not joints and self.joints_sub is not None:
-            self.destroy_subscription(self.joints_sub)
-            self.joints_sub = None
+        self.joints_sub.watch(self.ch_joints.has_sinks() or self.ch_tcp.has_sinks())
 
     def _report(self) -> None:
         self.status.publish('serving', url=self.url, frames_sent=self.frames_sent)
@@ -185,11 +179,11 @@ class FoxgloveBridge(Node):
         level = level_of(msg)
         now = self.get_clock().now().nanoseconds
         values = {kv.key: kv.value for kv in msg.values}
+        last = self.newest.get(topic, ({}, 0))[0]
         self.unsent[topic] = self.newest[topic] = (
             {'name': msg.name, 'level': level, 'message': msg.message, 'values': values}, now)
         self.statuses.hold()
-        if self.last_status.get(topic) != (msg.message, level):
-            self.last_status[topic] = (msg.message, level)
+        if (last.get('message'), last.get('level')) != (msg.message, level):
             self.last_log[topic] = (Log(timestamp=_stamp(now), level=FG_LEVELS[level],
                                         message=msg.message, name=msg.name or topic), now)
             self.changes.append(self.last_log[topic])

@@ -34,6 +34,7 @@ from sem_dashboard.viewer import (
     FramePacer,
     FrameSource,
     StatusSender,
+    Watched,
     declare_viewer,
     level_of,
     subscribe_statuses,
@@ -90,7 +91,8 @@ class DashboardNode(Node):
         self.source = FrameSource(self, p['frames'], self.sync, self.get_logger().info)
         self.pacer = FramePacer(self, p['max_fps'], self.source, self._send_frame)
         subscribe_statuses(self, p['status_topics'], self._status)
-        self.object_sub = None                       # while a page is open, as the frames
+        self.object_sub = Watched(self, PointStamped, 'visual_servo/object', self._object, 10,
+                                  on_drop=self._forget_object)   # while a page is open
         self.create_subscription(PointStamped, 'visual_servo/target', self._target, 10)
         self.pub_target = self.create_publisher(PointStamped, 'visual_servo/target', 10)
         self.clients_ = {name: self.create_client(kind, srv)
@@ -244,12 +246,10 @@ class DashboardNode(Node):
         """The frames and the tracked object are read while a page is open, not otherwise."""
         open_ = bool(self.server.clients)
         self.source.watch(open_)
-        if open_ and self.object_sub is None:
-            self.object_sub = self.create_subscription(PointStamped, 'visual_servo/object',
-                                                       self._object, 10)
-        elif not open_ and self.object_sub is not None:
-            self.destroy_subscription(self.object_sub)
-            self.object_sub, self.object = None, None
+        self.object_sub.watch(open_)
+
+    def _forget_object(self) -> None:
+        self.object = None
 
     def _commands(self) -> None:
         self._watch()

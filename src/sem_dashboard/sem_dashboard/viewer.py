@@ -19,7 +19,8 @@ from sem_ros.frames import Frame, FrameSync
 from sem_ros.params import Parameters
 
 __all__ = ['FRAME_SOURCES', 'LEVELS', 'STATUS_PERIOD', 'STATUS_TOPICS', 'FramePacer',
-           'FrameSource', 'StatusSender', 'declare_viewer', 'level_of', 'subscribe_statuses']
+           'FrameSource', 'StatusSender', 'Watched', 'declare_viewer', 'level_of',
+           'subscribe_statuses']
 
 STATUS_TOPICS = ['/sem/status', '/robot/status', '/autofocus/status', '/visual_servo/status',
                  '/calibration/status', '/depth_control/status']
@@ -53,6 +54,23 @@ def declare_viewer(p: Parameters, what: str, port: int, max_side: int) -> None:
     lower_priority(p['nice'])
 
 
+class Watched:
+    """A subscription that exists only while someone watches (``watch(True)``)."""
+
+    def __init__(self, node: Node, kind, topic: str, callback, qos, on_drop=None):
+        self.node, self.args, self.on_drop = node, (kind, topic, callback, qos), on_drop
+        self.sub = None
+
+    def watch(self, on: bool) -> None:
+        if on and self.sub is None:
+            self.sub = self.node.create_subscription(*self.args)
+        elif not on and self.sub is not None:
+            self.node.destroy_subscription(self.sub)
+            self.sub = None
+            if self.on_drop is not None:
+                self.on_drop()
+
+
 class FrameSource:
     """The frames a viewer shows, paired with ``sem/state`` by ``sync`` (built with
     ``binned=True``): ``sem/preview`` or ``sem/image`` as ``mode`` says; in ``auto`` the
@@ -69,7 +87,7 @@ class FrameSource:
         self.qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
         self.topic: str | None = None
         self.sub = None
-        self.state_sub = None
+        self.state = Watched(node, JointState, 'sem/state', sync.state, self.qos)
         if mode == 'auto':
             node.create_timer(1.0, self._choose, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -79,21 +97,18 @@ class FrameSource:
 
     @property
     def watching(self) -> bool:
-        return self.state_sub is not None
+        return self.state.sub is not None
 
     def watch(self, on: bool) -> None:
         """Subscribe to the frames and their state (``on``), or to neither."""
         if on == self.watching:
             return
+        self.state.watch(on)
         if on:
-            self.state_sub = self.node.create_subscription(JointState, 'sem/state',
-                                                           self.sync.state, self.qos)
             self._choose()
             return
-        for sub in (self.sub, self.state_sub):
-            if sub is not None:
-                self.node.destroy_subscription(sub)
-        self.sub = self.state_sub = self.topic = None
+        self.node.destroy_subscription(self.sub)
+        self.sub = self.topic = None
         self.log('nobody watches: no frames read')
 
     def _wanted(self) -> str:
