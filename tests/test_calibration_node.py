@@ -136,9 +136,9 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     converge, 10 averaged): the CSV and the bag are written, the calibrated model is ≥ 10 ×
     better than the nominal one in open loop over the full ranges (against the simulator's
     truth), and the open-loop rotation with it (sinusoids of 60 s over the full ranges) drifts
-    ≥ 10 × less than the nominal model's open-loop error. The acquisition (of 19) is
-    cancelled in the leg after its 18th configuration: the robot holds, the data set keeps
-    what was recorded and is what the solve uses.
+    ≥ 10 × less than the nominal model's open-loop error. The acquisition (of 22) is
+    cancelled in the leg after its 18th recorded configuration: the robot holds, the data set
+    keeps what was recorded and is what the solve uses.
 
     10 averaged frames (5 s): the depth residual recorded is the last autofocus/depth_fit, a
     parabola through the last 10 depth samples (10 s); with 5 frames the recorded depths were
@@ -166,7 +166,7 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     )
 
     half = [float(r) / 2 for r in PAPER_RANGES]
-    st = start_graph(graph, tmp_path, 19, 8.0, extra={'calibration_node': [
+    st = start_graph(graph, tmp_path, 22, 8.0, extra={'calibration_node': [
         '-p', f'ranges:={half!r}', '-p', 'converge_frames:=3', '-p', 'average_frames:=10',
         '-p', 'validate_period:=60.0', '-p', 'validate_nominal:=false']})
     for node, inbox in st.items():
@@ -177,16 +177,16 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     n0 = len(cal)
     print(call(graph, '/calibration/acquire', retry_on='no joint_states'))
 
-    def eighteen(m) -> bool:
+    def eighteen(m) -> bool:           # recorded; a configuration skipped (a loaded CI
         return not m.message.startswith('acquiring') or \
-            number(m, 'configurations_done') + number(m, 'skipped') >= 18
+            number(m, 'configurations_done') >= 18       # machine skipped 3 of 18) is extra
 
-    # /calibration/cancel in the leg after the 18th configuration: the robot halts and holds,
+    # /calibration/cancel in the leg after the 18th record: the robot halts and holds,
     # what was recorded stays in the data set, the bag is closed
     started = wait_state(cal, lambda m: m.message.startswith('acquiring'), 60,
                          'acquisition start', n0)
     last = wait_state(cal, eighteen, 600, '18 configurations', cal.messages.index(started))
-    assert last.message.startswith('acquiring'), last.message
+    assert last.message.startswith('acquiring'), (last.message, dict(values(last)))
     joints = graph.probe.subscribe('/joint_states', JointState)
     res = graph.probe.call('/calibration/cancel', Trigger)
     assert res.success and res.message == 'acquiring cancelled', res.message
@@ -208,7 +208,11 @@ def test_acquisition_solve_and_validation_on_the_simulated_graph(graph, tmp_path
     assert shown and not any(v == 0.0 for v in shown), shown
     done = int(number(end, 'configurations_done'))
     print(f'cancelled after {done} configurations ({int(number(end, "skipped"))} skipped)')
-    assert done >= 16, done                            # the solver needs > 15
+    for proc in graph.processes.processes:
+        if proc.name == 'calibration_node':
+            print(*[line for line in proc.log_text().splitlines() if 'skipped' in line
+                    and 'recorded' not in line], sep='\n')
+    assert done >= 18, done                            # the solver needs > 15
     q = load_dataset(tmp_path / 'point_link.csv', JOINTS)
     assert q.shape == (done, 6)
     joints.wait_count(len(joints) + 10, timeout=30)        # the stop has reached the axes

@@ -64,13 +64,17 @@ def test_the_approach_lands_on_the_near_edge_of_the_dof_and_a_cancel_holds_the_r
     """Refused until reference_depth and dof are set; then in passes (fast, stopped DOF/2 short,
     then slow) the true depth ends within 1.5 µm of the target (tolerance 1 µm, a 0.3 s late
     sensor); a second approach cancelled while lowering sends zero and the robot holds; the
-    outcome stays on the latched status; SIGTERM exits 0."""
+    outcome stays on the latched status; SIGTERM exits 0.
+
+    The fast pass at 10 µm/s: the sensor's 0.3 s, its 0.1 s period and the node's reaction
+    carry the robot ~5 µm past its DOF/2 (13 µm) stop. At 20 µm/s a loaded CI machine's
+    delays carried it the whole 13 µm, onto the target in one pass."""
     true_q = graph.probe.subscribe('/sim/joint_states', JointState)
     status = graph.probe.subscribe('/depth_control/status', DiagnosticStatus, latched=True)
     cmds = graph.probe.subscribe('/velocity_controller/commands', Float64MultiArray)
     graph.start_node('robot_driver_node')
     node = graph.start_node('depth_control', '-p', 'settle_fits:=3', '-p', 'gain:=2.0',
-                            '-p', 'max_speed:=20e-6', '-p', 'stale:=1.0')
+                            '-p', 'max_speed:=10e-6', '-p', 'stale:=1.0')
     status.wait(timeout=30, what='depth control status')
     true_q.wait_count(5, timeout=30)
     sensor = TrueDepth(graph, true_q)

@@ -343,11 +343,19 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     the clock and was skipped, the trajectory jumped 15 s ahead and the axes chased it at their
     velocity limits; in a calibration test on two busy cores the true TCP left its point by
     1.27 mm.) Of the backlog only the last second's states are published (publishing them
-    all made a driver at factor 8 fall further behind), so the stamps have one gap of about
-    14 s, and every state on either side of it is on the ramp."""
+    all made a driver at factor 8 fall further behind), so the stamps have one gap of the
+    ROS time the stall lasted less about 1 s, and every state on either side of it is on the
+    ramp. The stall's ROS time is read from /clock: a starved clock at factor 10 gave 11.7 s
+    instead of 15 s on a loaded CI machine."""
     import signal
 
+    from rosgraph_msgs.msg import Clock
+
+    def clock_now() -> float:
+        return stamp_ns(clock.last.clock) * 1e-9
+
     true = graph.probe.subscribe('/sim/joint_states', JointState)
+    clock = graph.probe.subscribe('/clock', Clock)
     graph.probe.publisher(TRAJ, JointTrajectory)
     graph.start_node('sem_clock', '-p', 'real_time_factor:=10.0', '-p', "pace_topics:=['']")
     proc = graph.start_node('robot_driver_node', '-p', 'use_sim_time:=true',
@@ -359,19 +367,26 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     moving = true.wait(lambda m: m.position[0] > 5e-6, timeout=30, what='the ramp under way')
     t_start = t_of(moving) - moving.position[0] / 1e-5          # the ramp runs at 10 µm/s
     true.wait(lambda m: t_of(m) > t_start + 8.0, timeout=30)
+    clock.wait(timeout=30, what='/clock at the probe')
     proc.signal(signal.SIGSTOP)
+    t_stop = clock_now()
     try:
         time.sleep(1.5)
     finally:
+        t_cont = clock_now()
         proc.signal(signal.SIGCONT)
+    stall = t_cont - t_stop
     true.wait(lambda m: t_of(m) > t_start + 41.0, timeout=60, what='the end of the ramp')
     msgs = [m for m in true.messages if t_start + 1.0 < t_of(m) < t_start + 39.0]
     ts = np.array([t_of(m) for m in msgs])
     j1 = np.array([m.position[0] for m in msgs])
     err = np.abs(j1 - 1e-5 * (ts - t_start))
     gap = float(np.max(np.diff(ts)))
-    print(f'largest gap between stamps {gap:.3f} s of ROS time; j1 off the ramp by at most '
-          f'{err.max() * 1e6:.2f} µm over {len(ts)} states')
-    assert 12.0 < gap < 30.0, gap            # the stall (longer on a busy machine), less 1 s
+    print(f'stalled for {stall:.3f} s of ROS time; largest gap between stamps {gap:.3f} s; '
+          f'j1 off the ramp by at most {err.max() * 1e6:.2f} µm over {len(ts)} states')
+    assert stall > 5.0, stall                # 1.5 wall s at factor 10, however starved
+    # the stall less the second published; at least what /clock showed between the signals
+    # (the driver resumes later, never earlier), less a 20 Hz period and the probe's delay
+    assert stall - 1.3 < gap < stall + 15.0, (gap, stall)
     assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
     assert proc.running()

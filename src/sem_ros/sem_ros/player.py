@@ -177,7 +177,16 @@ def main(argv: list[str] | None = None) -> int:
             if clock_pub is not None:
                 clock_pub.publish(ClockMsg(clock=to_stamp(msg.stamp_ns)))
             pubs[msg.topic].publish(msg.data)
-            late = max(late, time.monotonic() - target)
+            behind = time.monotonic() - target
+            if sent == 0 and behind > 0.0:
+                # The schedule starts when the first message is out: a slow first publish
+                # (the transport's first use, on a loaded machine) would otherwise shorten
+                # the gaps after it until the player caught up (a CI run replayed a bag's
+                # span 2.7 % short).
+                t_wall0 += behind
+                next_clock += behind
+            else:
+                late = max(late, behind)
             sent += 1
         # Reliable delivery: stay until every subscriber acknowledged what was sent.
         for name, pub in pubs.items():
