@@ -454,7 +454,8 @@ def other_column_run(law: str, offset_dof: float, seed: int, **law_args):
 
     cmd = job.begin(sample())
     while cmd is not None and job.frames < 2000:
-        col.set_wd(cmd.wd)                   # the law gets the WD the column reports
+        for wd in (*cmd.via, cmd.wd):        # in order; the law gets the WD the column
+            col.set_wd(wd)                   # reports
         cmd = job.on_sample(sample(), 0.0)
     return job.status, job.frames, col.focus - col.best_focus, dof
 

@@ -92,9 +92,10 @@ def test_the_simulated_column_shares_the_conventions():
 def test_the_pair_law_focuses_within_an_eighth_of_the_dof(scene, mag, offset):
     """The pair law closed on the simulated column (its lens play of 5 µm included) from
     within ±2 DOF: converged, the lens within DOF/8 of best focus (the simulator's truth), in
-    at most 8 frames. Measured (seed 0): 8, 5, 7 and 8 frames; 0.01, 0.06, 0.10 and 0.08 DOF
-    (it settles only when two pairs from below agree, for the spot's scale). The model law
-    from the same starts took 7-8 frames."""
+    at most 5 frames (the start, the probe, a focus pair, the check). Measured (seed 0): 5
+    frames each; -0.002, -0.014, +0.120 and +0.109 DOF (the sphere's frames hold more than one
+    depth). Before the approach from below cost no frame: 8, 5, 7 and 8 frames, 0.01, 0.06,
+    0.10 and 0.08 DOF. The model law from the same starts took 7-8 frames."""
     sem = column(scene, mag, seed=0)
     first = sem.acquire(512, 512, 180e-9)
     dof = depth_of_field_of_pixel(first.state.pixel_size, first.truth['best_focus_wd'],
@@ -104,7 +105,7 @@ def test_the_pair_law_focuses_within_an_eighth_of_the_dof(scene, mag, offset):
           f'lens {run.error / run.dof:+.3f} DOF from best focus')
     assert run.status == 'converged'
     assert abs(run.error) <= run.dof / 8
-    assert run.frames <= 8
+    assert run.frames <= 5
 
 
 def test_far_from_focus_the_pair_law_hands_over_to_the_model_law():
@@ -159,19 +160,22 @@ def test_a_result_at_the_frame_just_approached_from_below_ends_the_job():
     down = FocusJob(Stub(ctx, [9.6e-3, -9.6e-3]), ctx, 9.65e-3, 0.0, 1e9)
     down.begin(Sample(9.65e-3, 1.0))
     cmd = down.on_sample(Sample(9.6e-3, 2.0), 0.0)
-    assert cmd is not None and cmd.wd < 9.6e-3            # below, then up to the result
+    # below, then up to the result, in one frame: the lower WD commanded just before it
+    assert cmd is not None and cmd.wd == 9.6e-3 and cmd.via == (9.6e-3 - down.approach_margin,)
+    assert down.on_sample(Sample(9.6e-3, 2.0), 0.0) is None
+    assert down.status == 'converged' and down.frames == 3
 
 
 def test_the_pair_law_measures_a_spot_wider_than_nominal():
     """A column whose spot grows 1.3× faster with defocus than θ/2 (κ = 1.69: the other
-    column's blur scale): the first estimates overshoot by that factor, and from the second
-    clean pair on the law fits κ with W*; it still ends within DOF/8 (no hysteresis here).
-    Measured: κ 1.63, 0.00 DOF, 6 frames."""
+    column's blur scale), from 3 DOF above focus: the first estimates overshoot by that
+    factor, the focus pairs about them miss, and from the second on the law fits κ with W*;
+    it ends within DOF/8 (no hysteresis here). Measured: κ 1.60, 0.000 DOF, 9 frames."""
     col = Discs(scale=1.3)
     ctx = FocusContext(DOF, 3e-3, 50e-3, pixel_size=PX, semi_angle=THETA)
     law = PairLaw(ctx, margin=0.5 * DOF)
-    job = FocusJob(law, ctx, BEST + 1.5 * DOF, 0.0, 1e9, approach_margin=0.5 * DOF)
-    wd = BEST + 1.5 * DOF
+    job = FocusJob(law, ctx, BEST + 3.0 * DOF, 0.0, 1e9, approach_margin=0.5 * DOF)
+    wd = BEST + 3.0 * DOF
     cmd = job.begin(Sample(wd, 0.0, None, col.frame(wd)))
     while cmd is not None and job.frames < 30:
         cmd = job.on_sample(Sample(cmd.wd, 0.0, None, col.frame(cmd.wd)), 0.0)

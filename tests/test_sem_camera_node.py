@@ -246,3 +246,34 @@ def test_the_preview_is_the_frame_binned_after_a_delay_at_its_rate(graph):
     other.wait_count(2, timeout=60)
     assert graph.probe.node.count_publishers('/cam2/sem/preview') == 0
     assert graph.probe.node.count_publishers('/cam2/sem/image') == 1
+
+
+def test_working_distances_between_two_frames_are_applied_in_their_order(graph):
+    """A lower WD and then the target, sent back to back (as the autofocus approaches a WD
+    from below): the lens crosses both, so it focuses on the lower side of its play (the
+    simulator's truth, `lens_wd`); had only the newest been applied, moving down from above
+    would leave it on the upper side. The frame's state shows the target."""
+    truth = graph.probe.subscribe('/sim/sem_truth', JointState)
+    state = graph.probe.subscribe('/sem/state', JointState)
+    graph.start_node('sem_camera_node', '-p', 'width:=64', '-p', 'height:=64',
+                     '-p', 'hysteresis:=5e-6')
+    state.wait_count(3, timeout=60)
+    wd_pub = graph.probe.publisher('/sem/working_distance_cmd', Float64)
+    graph.probe.wait_for_subscriber('/sem/working_distance_cmd')
+    target = 9.6e-3
+    results = []
+    for via in ([], [target - 20e-6]):
+        wd_pub.publish(Float64(data=target + 100e-6))              # from above, first
+        truth.wait(lambda m: state_of(m)['lens_wd'] > target + 90e-6, since=len(truth),
+                   timeout=30, what='the lens above')
+        for wd in (*via, target):
+            wd_pub.publish(Float64(data=wd))
+        n = len(state)
+        st = state.wait(lambda m: state_of(m)['working_distance'] == target, since=n,
+                        timeout=30, what='a frame at the target')
+        same = truth.wait(lambda m, st=st: m.header.stamp == st.header.stamp, since=0,
+                          timeout=10, what='the truth of that frame')
+        results.append(state_of(same)['lens_wd'] - target)
+    print(f'lens − target: directly {results[0] * 1e6:+.2f} µm, by way of 20 µm below '
+          f'{results[1] * 1e6:+.2f} µm')
+    assert abs(results[0] - 2.5e-6) < 1e-9 and abs(results[1] + 2.5e-6) < 1e-9, results

@@ -3,7 +3,9 @@
 - Commands stay within [wd_min, wd_max] and move at most ``max_step`` per frame.
 - The result is approached from below (smaller working distance first, by at least
   ``approach_margin``), so the objective lens ends on the same side of its hysteresis
-  however the law got there; one frame at the result checks it.
+  however the law got there; one frame at the result checks it. The lower WD is commanded
+  just before the result (``Command.via``), so the approach costs no frame of its own; a law
+  asks the same for any frame (``Decision.below``).
 - ``converged`` only when the law found a bracketed peak; on failure, time-out or cancel the
   working distance goes back to where the run started and the status says why.
 
@@ -171,6 +173,9 @@ class Command:
     wd: float
     step: int | None = None
     stigmator: tuple[float, float] | None = None   # [m]; None: the stigmators stay
+    via: tuple[float, ...] = ()      # WDs commanded first, in order, with no frame at them
+    #                                  (the instrument applies every command in its order:
+    #                                  a WD approached from below by way of a lower one)
 
 
 class FrameJob:
@@ -229,6 +234,8 @@ class FocusJob(FrameJob):
                 return self._send(self._approach.pop(0))
             self.status, self.phase = 'converged', 'done'
             return None
+        if self._approach:           # the lower frame of a law's approach from below (a path
+            return self._send(self._approach.pop(0))     # beyond max_step): not the law's
         if t - self.t_start > self.timeout:
             return self._fail(f'timeout after {self.timeout:g} s ({self.frames} frames)')
         return self._follow(self.law.update(sample))
@@ -256,14 +263,31 @@ class FocusJob(FrameJob):
                 self.status, self.phase = 'converged', 'done'
                 return None
             self.phase = 'approach'
-            below = max(target - self.approach_margin, self.ctx.wd_min)
-            self._approach = [target]
-            if self.last is not None and self.last >= target:
-                return self._send(below)
-            return self._send(self._approach.pop(0))
+            self._approach = []
+            return self._send_below(target)
         if d.wd is None:
             return self._fail('the law gave neither a working distance nor a result')
+        if d.below:
+            return self._send_below(d.wd)
         return self._send(d.wd, d.step)
+
+    def _send_below(self, wd: float) -> Command:
+        """``wd`` approached from below: directly when the move is (``from_below``), else by
+        way of ``approach_margin`` below it, commanded just before it; as two frames only when
+        that path would break ``max_step``."""
+        lo, hi = self.ctx.wd_min, self.ctx.wd_max
+        target = min(max(wd, lo), hi)
+        if self.last is None or from_below(target - self.last, self.approach_margin,
+                                           self._rose):
+            return self._send(target)
+        below = max(target - self.approach_margin, lo)
+        if abs(below - self.last) > self.max_step or target - below > self.max_step:
+            self._approach.append(target)
+            return self._send(below)
+        self._rose = from_below(below - self.last, self.approach_margin, self._rose)
+        self.last = below
+        cmd = self._send(target)
+        return Command(cmd.wd, cmd.step, cmd.stigmator, via=(below,))
 
     def _send(self, wd: float, step: int | None = None, clip_step: bool = True) -> Command:
         lo, hi = self.ctx.wd_min, self.ctx.wd_max

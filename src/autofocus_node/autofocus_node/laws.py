@@ -72,6 +72,8 @@ class Decision:
     step: int | None = None           # … or next focus step (then wd is its WD)
     result: float | None = None       # converged: in-focus working distance
     failure: str | None = None
+    below: bool = False               # scan at wd approached from below (the job commands
+    #                                   a lower WD first where the move would not be)
 
     @staticmethod
     def at_step(step: int, scale: FocusStepScale) -> Decision:
@@ -553,23 +555,22 @@ class PairLaw(FocusLaw):
     """Ours: the in-focus working distance from pairs of frames (``autofocus_node.pair``).
 
     Lens hysteresis makes a frame's commanded WD differ from where the lens focuses by up to
-    half its play, depending on the direction of the last move; two frames both reached by
-    moving up by at least ``margin`` (the job's ``approach_margin``) are offset alike, so
-    their estimate is as good as the spectra. The law:
+    half its play, depending on the direction of the last move; two frames both approached
+    from below (``Decision.below``: the job commands a WD ``margin`` lower just before, at no
+    frame's cost, where the move itself would not be from below) are offset alike, so their
+    estimate is as good as the spectra. A pair's estimate Ŵ is made for the nominal spot; a
+    column whose spot variance per defocus² is κ times the nominal gives
+    m − Ŵ = κ (m − W*) about the pair's midpoint m (``pair.calibrated_focus``), so a pair
+    centred on focus is right whatever the spot. The law:
 
-    1. probes ``probe`` DOF (and at least two margins) below the start; the start frame and
-       the probe give a first, rough estimate e₀ (the start's side of the play is unknown);
-    2. from the probe, only up: a frame ``margin`` (at least probe/2 DOF) below e₀ (and a
-       margin above the probe), then one at e₀ (``PARTNER`` DOF above that at least); that
-       pair gives e₁;
-    3. every later frame approached from below pairs with the nearest other such frame at
-       least ``PARTNER`` DOF away. When the estimate is within ``tolerance`` DOF of the frame
-       just scanned, the result is the estimate (a small move up, the job's check frame) or,
-       when it lies below, that frame itself; when it lies farther above, the next frame is
-       there; farther below, the next frames are a margin below a point ``PARTNER`` DOF below it,
-       that point (a fresh partner, from below), and the estimate. From the second such pair
-       on, the estimate also fits the spot's scale κ (``_calibrated``): a column whose spot
-       grows faster or slower with defocus than the nominal θ/2 is measured, not assumed.
+    1. probes ``probe`` DOF below the start, from below; the start frame and the probe give
+       a first, rough estimate e₀ (the start's side of the play is unknown);
+    2. a focus pair: two frames ``HALF`` DOF below and above the estimate, both from below;
+       its estimate is W*, with κ fitted too once two focus pairs' midpoints lie apart;
+    3. when that estimate lies within twice ``tolerance`` DOF of the pair's midpoint (a κ of
+       1.7 then moves it by at most a tenth of a DOF), the result is the estimate (the job's
+       check frame there, from below: five frames in all); otherwise another focus pair
+       about it.
 
     A pair that carries no signal (both far out of focus, beyond the pair's range), or an
     estimate less certain than a DOF, hands the run over to the model law (``coarse``) with
@@ -579,7 +580,7 @@ class PairLaw(FocusLaw):
 
     name = 'pair'
     uses_images = True
-    PARTNER = 0.75                  # least distance of a pair's two frames [DOF]
+    HALF = 0.75                      # a focus pair's frames below and above its centre [DOF]
 
     def __init__(self, ctx: FocusContext, probe: float = 3.0, tolerance: float = 0.125,
                  max_frames: int = 12, margin: float = 20e-6, coarse=None):
@@ -592,20 +593,24 @@ class PairLaw(FocusLaw):
     def _reset(self, samples: list[Sample]) -> None:
         self.samples = samples
         self.delegate: FocusLaw | None = None
-        self.plan: list[float] = []
-        self.up = [False] * len(samples)     # per sample: approached from below (from_below)
+        self.up = [False] * len(samples)     # per sample: approached from below
         self.spectra: dict[int, tuple | None] = {}   # per sample index, computed once
-        self.clean: list[tuple[float, float, float]] = []   # (midpoint, Ŵ, σ) from below
+        self.pairs: list[tuple[float, float, float]] = []   # focus pairs: (m, Ŵ, σ)
         self.rough: tuple[float, float, float] | None = None  # the start and the probe's
         self.kappa = 1.0
+        self._below_next = False             # the frame asked for comes from below
+        self._plan: list[float] = []
 
     def _clip(self, wd: float) -> float:
         return float(np.clip(wd, self.ctx.wd_min, self.ctx.wd_max))
 
+    def _below(self, wd: float) -> Decision:
+        self._below_next = True
+        return Decision(wd=self._clip(wd), below=True)
+
     def start(self, first: Sample) -> Decision:
         self._reset([first])
-        below = max(self.probe * self.ctx.dof, 2.0 * self.margin)
-        return Decision(wd=self._clip(first.wd - below))
+        return self._below(first.wd - self.probe * self.ctx.dof)
 
     def _spectrum(self, k: int):
         if k not in self.spectra:
@@ -632,16 +637,6 @@ class PairLaw(FocusLaw):
             return None
         return est
 
-    def _calibrated(self, latest: float) -> float:
-        """W* from every clean pair (and the rough one) with the spot's scale κ fitted too
-        (``pair.calibrated_focus``); without a fit, the latest pair's estimate as it is."""
-        records = self.clean + ([self.rough] if self.rough is not None else [])
-        fit = calibrated_focus(records, self.ctx.dof)
-        if fit is None:
-            return latest
-        wd, self.kappa = fit
-        return wd
-
     def _hand_over(self) -> Decision:
         law = self.coarse(self.ctx)
         d = law.start(self.samples[0])
@@ -652,62 +647,46 @@ class PairLaw(FocusLaw):
         self.delegate = law
         return d
 
+    def _focus_pair(self, centre: float) -> Decision:
+        h = self.HALF * self.ctx.dof
+        self._plan = [centre + h]
+        return self._below(centre - h)
+
     def update(self, sample: Sample) -> Decision:
         if self.delegate is not None:
             return self.delegate.update(sample)
         self.samples.append(sample)
-        dof, m = self.ctx.dof, self.margin
-        self.up.append(from_below(sample.wd - self.samples[-2].wd, m, self.up[-1]))
-        if self.plan:
-            return Decision(wd=self.plan.pop(0))
+        self.up.append(self._below_next or
+                       from_below(sample.wd - self.samples[-2].wd, self.margin, self.up[-1]))
+        self._below_next = False
+        if self._plan:                           # the focus pair's upper frame
+            return self._below(self._plan.pop(0))
         n = len(self.samples)
         if n == 2:                               # the start and the probe: e₀
             est = self._pair(0, 1)
             if est is None:
                 return self._hand_over()
-            e0 = self._clip(est.wd)
-            # a pair for the spot's scale too, its start frame's side of the play unknown:
-            # as uncertain as half the margin on top of its own
-            self.rough = (0.5 * (self.samples[0].wd + sample.wd), est.wd,
-                          math.hypot(est.wd_sigma, 0.5 * m))
-            # up from the probe by a margin at least, then up again to e₀ (by PARTNER DOF
-            # at least: a pair needs that much between its frames)
-            low = max(e0 - max(m, 0.5 * self.probe * dof), sample.wd + m)
-            top = max(e0, low + self.PARTNER * dof)
-            self.plan = [self._clip(top)]
-            return Decision(wd=self._clip(low))
-        if not self.up[-1]:
+            self.rough = (0.5 * (self.samples[0].wd + sample.wd), est.wd, est.wd_sigma)
+            return self._focus_pair(est.wd)
+        if not (self.up[-1] and self.up[-2]):
             return self._hand_over()
-        # the partner: of the other frames approached from below, the nearest to this one
-        # that is at least PARTNER DOF away (nearer focus the Gaussian spot model holds
-        # better; farther apart the estimate is more precise)
-        others = [k for k in range(1, n - 1) if self.up[k]
-                  and abs(self.samples[k].wd - sample.wd) >= self.PARTNER * dof]
-        if not others:
-            return self._hand_over()
-        k = min(others, key=lambda i: abs(self.samples[i].wd - sample.wd))
-        est = self._pair(k, n - 1)
+        est = self._pair(n - 2, n - 1)
         if est is None:
             return self._hand_over()
-        self.clean.append((0.5 * (self.samples[k].wd + sample.wd), est.wd, est.wd_sigma))
-        e = self._clip(self._calibrated(est.wd))
-        # settled only once two pairs from below agree (one pair cannot tell a spot wider than
-        # the nominal from a larger defocus: its estimate and the frame it put there agree
-        # whatever the spot)
-        if len(self.clean) >= 2 and abs(e - sample.wd) <= self.tolerance * dof:
-            # settled: the result is e, one small move up from here (the job's check frame),
-            # or this frame itself when e lies below it (a move down would need the approach)
-            return Decision(result=max(e, sample.wd))
-        if n >= self.max_frames:
+        mid = 0.5 * (self.samples[n - 2].wd + sample.wd)
+        self.pairs.append((mid, est.wd, est.wd_sigma))
+        fit = calibrated_focus(self.pairs, self.ctx.dof)
+        if fit is not None:
+            wd, self.kappa = fit
+        else:
+            wd = est.wd
+        e = self._clip(wd)
+        if abs(e - mid) <= 2.0 * self.tolerance * self.ctx.dof:
+            return Decision(result=e)
+        if n + 2 > self.max_frames:
             # not settling (a frame of several depths: no one spot fits both spectra)
             return self._hand_over()
-        if e > sample.wd:
-            return Decision(wd=e)                # still from below: the next pair
-        # below: down past it by a margin, then up to PARTNER DOF below it and up to it (a
-        # fresh pair near focus, both frames from below)
-        part = self.PARTNER * dof
-        self.plan = [self._clip(e - part), e]
-        return Decision(wd=self._clip(e - part - m))
+        return self._focus_pair(e)
 
 
 LAWS = {'servo': ServoLaw, 'adam': AdamLaw, 'search': SearchLaw, 'model': ModelLaw,

@@ -121,8 +121,8 @@ class AutofocusNode(Node):
         p.declare('model_max_jump', 40.0, 'largest model jump [DOF]', lo=1.0, hi=500.0)
         p.declare('pair_probe', 3.0, 'the pair law\'s probe below the start [DOF]', lo=0.5,
                   hi=50.0)
-        p.declare('pair_tolerance', 0.125, 'the pair law stops when two estimates agree '
-                  'this closely [DOF]', lo=0.01, hi=2.0)
+        p.declare('pair_tolerance', 0.125, 'the pair law stops when a focus pair\'s estimate '
+                  'lies within twice this of the pair\'s centre [DOF]', lo=0.01, hi=2.0)
         p.declare('stigmation_half', 1.0, 'stigmation: a pair\'s frames lie 2·half DOF apart '
                   '[DOF]', lo=0.25, hi=5.0)
         p.declare('stigmation_tolerance', 0.1, 'stigmation stops when a check pair measures '
@@ -475,12 +475,14 @@ class AutofocusNode(Node):
         as sent."""
         if cmd.stigmator is not None:
             self.pub_stig.publish(Float64MultiArray(data=[float(v) for v in cmd.stigmator]))
+        for wd in cmd.via:                      # the camera applies them in this order
+            self.pub_wd.publish(Float64(data=float(wd)))
         if cmd.step is not None and self.params['use_focus_steps'] and \
                 isinstance(self.job, FocusJob) and self.job.law.uses_steps:
             self.pub_step.publish(Int32(data=int(cmd.step)))
             return cmd
         self.pub_wd.publish(Float64(data=float(cmd.wd)))
-        return Command(cmd.wd, None, cmd.stigmator)
+        return Command(cmd.wd, None, cmd.stigmator, cmd.via)
 
     def _send_wd(self, wd: float) -> None:
         self._send(Command(float(wd)))

@@ -40,6 +40,7 @@ from sem_ros.status import StatusPublisher
 
 STATE_NAMES = ['working_distance', 'magnification', 'pixel_size', 'dwell_time', 'focus_step',
                'beam_current', 'aperture', 'width', 'height', 'stigmator_x', 'stigmator_y']
+WD_QUEUE = 8          # working-distance commands kept between two frames (the newest)
 TRUTH_NAMES = ['best_focus_wd', 'object_depth', 'object_u', 'object_v', 'lens_wd',
                'drift_x', 'drift_y', 'astigmatism_x', 'astigmatism_y', 'stage_x', 'stage_y']
 # Parameters the scan loop takes over between frames (the rest are fixed at start).
@@ -284,7 +285,10 @@ class SemCameraNode(Node):
         self.params.on_change(self._on_params)
 
         self._lock = threading.Lock()
-        self._pending_wd: float | None = None
+        # working distances commanded since the last frame, applied in order between frames
+        # (a lens crosses each one: approaching a WD from below by way of a lower one costs
+        # no frame); at most WD_QUEUE, the oldest dropped beyond
+        self._pending_wd: list[float] = []
         self._pending_stig: tuple[float, float] | None = None
         self._pending_params: dict = {}
         self._degauss = False
@@ -330,7 +334,7 @@ class SemCameraNode(Node):
                          f'[{lo}, {hi}] m; the working distance stays where it is')
             return
         with self._lock:
-            self._pending_wd = wd
+            self._queue_wd(wd)
             self._last_step = None
 
     def _on_step(self, msg: Int32) -> None:
@@ -346,8 +350,11 @@ class SemCameraNode(Node):
                          f'[wd_min, wd_max] = [{lo}, {hi}] m')
             return
         with self._lock:
-            self._pending_wd = wd
+            self._queue_wd(wd)
             self._last_step = step
+
+    def _queue_wd(self, wd: float) -> None:
+        self._pending_wd = [*self._pending_wd, wd][-WD_QUEUE:]
 
     def _on_stigmator(self, msg: Float64MultiArray) -> None:
         values = list(msg.data)
@@ -404,12 +411,12 @@ class SemCameraNode(Node):
 
     def _between_frames(self) -> None:
         with self._lock:
-            wd, self._pending_wd = self._pending_wd, None
+            wds, self._pending_wd = self._pending_wd, []
             stig, self._pending_stig = self._pending_stig, None
             changed, self._pending_params = self._pending_params, {}
             degauss, self._degauss = self._degauss, False
         try:
-            if wd is not None:
+            for wd in wds:
                 self.backend.set_working_distance(wd)
             if stig is not None:
                 self.backend.set_stigmator(*stig)

@@ -76,7 +76,8 @@ def run_law(sem: SimBackend, law: str, start_wd: float, roi=None, size: int = 51
     cmd: Command | None = job.begin(sample(start_wd, first.image))
     acq = first
     while cmd is not None:
-        sem.set_working_distance(cmd.wd)
+        for wd in (*cmd.via, cmd.wd):            # in order, as the camera node applies them
+            sem.set_working_distance(wd)
         acq = sem.acquire(size, size, dwell)
         cmd = job.on_sample(sample(cmd.wd, acq.image, cmd.step), sem.clock.now())
     truth = acq.truth or {}                  # the simulator always gives its truth
@@ -127,7 +128,8 @@ def run_stigmation(sem: SimBackend, start_wd: float, roi=None, size: int = 512,
     cmd: Command | None = job.begin(sample(start_wd, first.image))
     acq = first
     while cmd is not None:
-        sem.set_working_distance(cmd.wd)
+        for wd in (*cmd.via, cmd.wd):
+            sem.set_working_distance(wd)
         if cmd.stigmator is not None:
             sem.set_stigmator(*cmd.stigmator)
         acq = sem.acquire(size, size, dwell)

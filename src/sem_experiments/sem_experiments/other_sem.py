@@ -160,7 +160,7 @@ class OtherSemNode(Node):
         self.create_subscription(Float64, 'sem/working_distance_cmd', self._on_wd, 10)
         self.create_subscription(Int32, 'sem/focus_step_cmd', self._on_step, 10)
         self.lock = threading.Lock()
-        self.pending: tuple[str, float] | None = None
+        self.pending: list[tuple[str, float]] = []     # every command since the last frame
         self.frame_start = self.get_clock().now()
         self.create_timer(1.0 / self.rate, self._frame)
 
@@ -170,7 +170,7 @@ class OtherSemNode(Node):
             return
         if not self.frozen:
             with self.lock:
-                self.pending = ('wd', msg.data)
+                self.pending.append(('wd', msg.data))
 
     def _on_step(self, msg: Int32) -> None:
         wd = self.column.wd_of_step(msg.data)
@@ -179,7 +179,7 @@ class OtherSemNode(Node):
             return
         if not self.frozen:
             with self.lock:
-                self.pending = ('step', msg.data)
+                self.pending.append(('step', msg.data))
 
     def _frame(self) -> None:
         """The frame scanned since the last tick, then the next frame's settings."""
@@ -199,9 +199,9 @@ class OtherSemNode(Node):
         self.pub_state.publish(state)
         self.pub_image.publish(msg)
         with self.lock:
-            pending, self.pending = self.pending, None
-        if pending is not None:
-            (c.set_wd if pending[0] == 'wd' else c.set_step)(pending[1])
+            pending, self.pending = self.pending, []
+        for kind, value in pending[-8:]:              # in order: the lens crosses each
+            (c.set_wd if kind == 'wd' else c.set_step)(value)
         self.frame_start = now
 
 
