@@ -51,10 +51,10 @@ def test_tracker_follows_shift_and_rotation_to_sub_pixel():
 def test_a_keyframe_registered_a_pixel_off_does_not_move_the_tracked_point():
     """A keyframe's features are placed on the reference by registration, which a frame
     sheared by the scan of a moving object can put a pixel off; the reference's own features
-    are exact. With enough of those still tracked the point follows them: here the keyframe's
-    features are all registered 1 px off along x and y (a servo held an object 1.41 px from
-    its target by the simulator's truth that way), and the point stays within 0.1 px of the
-    truth; fitted to every inlier it was 1.21 px off."""
+    are exact. At rest, with enough of those still tracked, the point follows them: here the
+    keyframe's features are all registered 1 px off along x and y (a servo held an object
+    1.41 px from its target by the simulator's truth that way), and the point at rest is within
+    0.1 px of the truth; fitted to every inlier (as while it moves) it was 1.21 px off."""
     tr = HomographyTracker(texture(), (127.5, 127.5), 80.0, max_features=100)
     res = tr.update(texture((4.0, 0.0)))
     assert res.ok, res.reason
@@ -65,10 +65,13 @@ def test_a_keyframe_registered_a_pixel_off_does_not_move_the_tracked_point():
     new = tr.gen == 1
     assert tr.redetections == 1 and new.sum() > (~new).sum() >= tr.min_inliers
     tr.ref_pts[new] += np.float32([1.0, 1.0])                  # registered a pixel off
-    for k in range(5):
+    for k in (*range(5), 4, 4):                # moving, then at rest
         res = tr.update(texture((4.0 + k, 2.0)))
         assert res.ok, res.reason
+        if k == 3:
+            moving = np.array(res.centre)
     want = np.array([127.5 + 4.0 + 4, 127.5 + 2.0])
+    print(f'while moving: {np.hypot(*(moving - want + [1.0, 0.0])):.3f} px from the truth')
     print(f'{(~new).sum()} exact and {new.sum()} keyframe features; the point '
           f'{np.hypot(*(np.array(res.centre) - want)):.3f} px from the truth')
     assert np.hypot(*(np.array(res.centre) - want)) < 0.1

@@ -27,24 +27,31 @@ What keeps the tracked point on the object:
   reference frame (KLT from the current frame to the reference, checked forward and back and
   against the homography), and where that fails (a turned object) from the inverse
   homography.
-- **The exact features first**: a feature's reference position is exact for the features
-  taken on the reference and only as good as that registration for a keyframe's (a keyframe
-  scanned while the object moved is sheared by the scan, and its features' positions on the
-  reference can be off by a pixel). Each feature keeps its generation (0: the reference's,
-  k: the k-th keyframe's); the homography is fitted, among RANSAC's inliers, to the oldest
-  generations that still count ``min_inliers`` features, the newer ones then only tracked and
-  counted. (A servo whose tracker had made one keyframe held the object 1.41 px from its
-  target by the simulator's truth while the tracker said 0.03 px.)
+- **The exact features first, at rest**: a feature's reference position is exact for the
+  features taken on the reference and only as good as that registration for a keyframe's (a
+  keyframe scanned while the object moved is sheared by the scan, and its features' positions
+  on the reference can be off by a pixel). Each feature keeps its generation (0: the
+  reference's, k: the k-th keyframe's). While the object stands still (its all-inlier centre
+  moved less than ``STILL_PX`` since the last frame), the centre reported is that of an affine
+  map fitted, among RANSAC's inliers, to the oldest generations that still count
+  ``min_inliers`` features. The homography kept (for the keyframes' guesses) and the centre
+  while moving stay those of every inlier: fitted to the few oldest features during the
+  calibration's turns, a loaded test machine lost the object for 3 and 15 configurations,
+  against none with every inlier. (A servo whose tracker had made one keyframe held the
+  object 1.41 px from its target by the simulator's truth while the tracker said 0.03 px.)
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 __all__ = ['HomographyTracker', 'TrackResult', 'object_mask']
+
+STILL_PX = 0.3        # a centre that moved less than this since the last frame: at rest [px]
 
 KLT_WINDOW = (21, 21)
 
@@ -187,6 +194,7 @@ class HomographyTracker:
         self.key_pts = pts                   # (n, 2) their positions in the keyframe
         self.ref_pts = pts.copy()            # … and in the reference frame
         self.gen = np.zeros(len(pts), int)   # … and the keyframe that took each (0: reference)
+        self._centre_all: tuple[float, float] | None = None   # the last all-inlier centre
         self.cur_pts = pts.copy()            # … and in the last frame
         self.H = np.eye(3)
         self.centre = tuple(self.centre_ref)
@@ -227,23 +235,24 @@ class HomographyTracker:
             return TrackResult(False, centre, n_in, H, f'{n_in} inliers (< {self.min_inliers})')
         if not (0 <= centre[0] < w and 0 <= centre[1] < h):
             return TrackResult(False, centre, n_in, H, 'object left the frame')
-        exact = self._oldest(keep)
+        still = self._centre_all is not None and \
+            math.hypot(centre[0] - self._centre_all[0], centre[1] - self._centre_all[1]) < STILL_PX
+        self._centre_all = centre
+        self.H, self.centre = H, centre
+        exact = self._oldest(keep) if still else None
         if exact is not None:
             A2, _ = cv2.estimateAffine2D(self.ref_pts[exact], nxt[exact], method=cv2.RANSAC,
                                          ransacReprojThreshold=self.ransac_px)
             if A2 is not None and np.all(np.isfinite(A2)):
-                H = np.vstack([A2, [0.0, 0.0, 1.0]])
-                c = H @ np.array([*self.centre_ref, 1.0])
-                centre = (float(c[0] / c[2]), float(c[1] / c[2]))
-                if not (0 <= centre[0] < w and 0 <= centre[1] < h):
-                    return TrackResult(False, centre, n_in, H, 'object left the frame')
-        self.H, self.centre = H, centre
+                c = A2 @ np.array([*self.centre_ref, 1.0])
+                if 0 <= c[0] < w and 0 <= c[1] < h:
+                    self.centre = (float(c[0]), float(c[1]))
         self.key_pts, self.ref_pts, self.cur_pts = (self.key_pts[keep], self.ref_pts[keep],
                                                     nxt[keep])
         self.gen = self.gen[keep]
         if n_in < max(1.5 * self.min_inliers, 0.6 * self.key_count):
             self._new_keyframe(img, H)
-        return TrackResult(True, centre, n_in, H)
+        return TrackResult(True, self.centre, n_in, H)
 
     def _oldest(self, keep: np.ndarray) -> np.ndarray | None:
         """Of the inliers ``keep``, those of the oldest generations that number
