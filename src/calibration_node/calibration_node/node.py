@@ -836,8 +836,12 @@ class CalibrationNode(Node):
         kind, value = step.kind, step.value
         acquiring = self.acq is not None and self.dataset_out is not None
         if acquiring:           # the acquisition's state as its last ``step`` left it
-            self.values.update(phase=self.acq.phase,
-                               depth_axis='driven' if self.acq.depth_axis else 'held')
+            axis = 'driven' if self.acq.depth_axis else 'held'
+            if self.values.get('depth_axis') != axis:
+                # the depth error shown was the other state's (held, the servo's reads 0):
+                # nothing of this one until the next servo frame
+                self.values['depth_error'] = math.nan
+            self.values.update(phase=self.acq.phase, depth_axis=axis)
         if kind == 'poll':
             yield
             self._check_servo()
