@@ -20,6 +20,7 @@ arrives and between frames.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -286,8 +287,7 @@ class FocusJob(FrameJob):
             return self._send(below)
         self._rose = from_below(below - self.last, self.approach_margin, self._rose)
         self.last = below
-        cmd = self._send(target)
-        return Command(cmd.wd, cmd.step, cmd.stigmator, via=(below,))
+        return dataclasses.replace(self._send(target), via=(below,))
 
     def _send(self, wd: float, step: int | None = None, clip_step: bool = True) -> Command:
         lo, hi = self.ctx.wd_min, self.ctx.wd_max

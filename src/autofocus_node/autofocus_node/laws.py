@@ -596,7 +596,6 @@ class PairLaw(FocusLaw):
         self.up = [False] * len(samples)     # per sample: approached from below
         self.spectra: dict[int, tuple | None] = {}   # per sample index, computed once
         self.pairs: list[tuple[float, float, float]] = []   # focus pairs: (m, Ŵ, σ)
-        self.rough: tuple[float, float, float] | None = None  # the start and the probe's
         self.kappa = 1.0
         self._below_next = False             # the frame asked for comes from below
         self._plan: list[float] = []
@@ -666,7 +665,6 @@ class PairLaw(FocusLaw):
             est = self._pair(0, 1)
             if est is None:
                 return self._hand_over()
-            self.rough = (0.5 * (self.samples[0].wd + sample.wd), est.wd, est.wd_sigma)
             return self._focus_pair(est.wd)
         if not (self.up[-1] and self.up[-2]):
             return self._hand_over()
