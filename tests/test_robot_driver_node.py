@@ -362,7 +362,9 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
                             '-p', 'publish_rate:=20.0')
     true.wait(lambda m: t_of(m) > 1e9, timeout=30, what='/sim/joint_states in simulated time')
     graph.probe.wait_for_subscriber(TRAJ)
-    ramp = [(10.0 * k, [0.1e-3 * k, 0, 0, 0, 0, 0.02 * k]) for k in range(1, 5)]
+    # an 80-s ramp: however late the probe sees the states (a CI run's probe lagged so far that
+    # a 40-s ramp ended before the stall), the stall falls inside it
+    ramp = [(10.0 * k, [0.1e-3 * k, 0, 0, 0, 0, 0.02 * k]) for k in range(1, 9)]
     graph.probe.publish(TRAJ, make_trajectory(0.0, ramp))       # stamp zero: starts on arrival
     moving = true.wait(lambda m: m.position[0] > 5e-6, timeout=30, what='the ramp under way')
     t_start = t_of(moving) - moving.position[0] / 1e-5          # the ramp runs at 10 µm/s
@@ -376,17 +378,25 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
         t_cont = clock_now()
         proc.signal(signal.SIGCONT)
     stall = t_cont - t_stop
-    true.wait(lambda m: t_of(m) > t_start + 41.0, timeout=60, what='the end of the ramp')
-    msgs = [m for m in true.messages if t_start + 1.0 < t_of(m) < t_start + 39.0]
+    true.wait(lambda m: t_of(m) > t_start + 81.0, timeout=60, what='the end of the ramp')
+    # the states from 5 s before the stall to 20 s after it, in the order of their stamps (a
+    # starved driver also skips up to 9 s between two ticks, a gap of under 8 s in the states)
+    lo, hi = max(t_start + 1.0, t_stop - 5.0), min(t_start + 79.0, t_cont + 20.0)
+    msgs = sorted((m for m in true.messages if lo < t_of(m) < hi), key=t_of)
     ts = np.array([t_of(m) for m in msgs])
     j1 = np.array([m.position[0] for m in msgs])
     err = np.abs(j1 - 1e-5 * (ts - t_start))
-    gap = float(np.max(np.diff(ts)))
-    print(f'stalled for {stall:.3f} s of ROS time; largest gap between stamps {gap:.3f} s; '
-          f'j1 off the ramp by at most {err.max() * 1e6:.2f} µm over {len(ts)} states')
+    i = int(np.argmax(np.diff(ts)))
+    gap = float(ts[i + 1] - ts[i])
+    print(f'stalled from {t_stop - t_start:.3f} to {t_cont - t_start:.3f} s of the ramp '
+          f'({stall:.3f} s of ROS time); largest gap between stamps {gap:.3f} s, from '
+          f'{ts[i] - t_start:.3f} to {ts[i + 1] - t_start:.3f} s; j1 off the ramp by at most '
+          f'{err.max() * 1e6:.2f} µm over {len(ts)} states')
     assert stall > 5.0, stall                # 1.5 wall s at factor 10, however starved
+    assert t_cont + 2.0 < t_start + 79.0, 'the stall came after the ramp'
     # the stall less the second published; at least what /clock showed between the signals
     # (the driver resumes later, never earlier), less a 20 Hz period and the probe's delay
     assert stall - 1.3 < gap < stall + 15.0, (gap, stall)
+    assert ts[i] < t_cont and ts[i + 1] > t_stop, 'the largest gap is not the stall'
     assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
     assert proc.running()
