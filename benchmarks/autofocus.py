@@ -30,7 +30,9 @@ virtual clock), with the simulator's truth as the reference, all in one run:
 10. (``--only stigmation``) auto-stigmation (``autofocus_node.stigmation``) from focus, on
    the particles at three magnifications with an astigmatism that halves the sharpness and
    one of a third of it, in six directions: frames, the truth's residual astigmatism over the
-   start's, the lens' final distance from best focus, CPU time per job.
+   start's, the lens' final distance from best focus, CPU time per job;
+11. (``--only calibration``) the pair law where the main job spends frames: its global
+   autofocus and a calibration record's depth, beside the laws they use now.
 Frame times are the scan times of the frames the law used (57 ms each at 512², 180 ns).
 """
 
@@ -581,19 +583,77 @@ def stigmation(quick: bool) -> None:
                   f'{np.median(cpu) * 1e3:.0f} ms |', flush=True)
 
 
+def where_frames_are_precious(quick: bool) -> None:
+    """11. (``--only calibration``) issue 24's item 5: the pair law where the main job spends
+    frames, on its own column (the sphere at ×4000, 256², 7.5 µs). (a) Its global autofocus
+    (whole frame, normalized variance) from the camera's shipped WD and 20 µm either side,
+    pair against model, the law it ships with. (b) A calibration record's depth: the pair law
+    run on the still sphere in the record's ROI (36 px at the centre) from within ±0.2 DOF,
+    against the tracking depth fit the records take (20 samples, pull 0.2, 30 frames), both
+    judged by the lens' final distance from best focus (the fit: its peak's)."""
+    seeds = range(3) if quick else range(8)
+    size, dwell = 256, 7.5e-6
+    roi = sphere_roi(size, size)
+    print('\n### 11. The pair law where the main job spends frames (sphere ×4000, 256², '
+          f'7.5 µs; {len(seeds)} seeds per row)\n')
+    print('| job | law | frames median / max | lens − best focus: mean / std / max |·| [µm] '
+          '| failed |')
+    print('|---|---|---|---|---|')
+    for law in ('pair', 'model'):
+        frames, errs, failed = [], [], 0
+        for seed in seeds:
+            for start in (9.58e-3, 9.6e-3, 9.62e-3):
+                r = run_law(column('sphere', 4000.0, seed=seed), law, start, size=size,
+                            dwell=dwell)
+                frames.append(r.frames)
+                if r.status == 'converged':
+                    errs.append(r.error)
+                else:
+                    failed += 1
+        e = np.array(errs or [math.nan]) * 1e6
+        print(f'| global autofocus, from 9.58/9.60/9.62 mm | {law} | {np.median(frames):.0f} / '
+              f'{max(frames)} | {np.mean(e):+.2f} / {np.std(e):.2f} / {np.max(np.abs(e)):.2f} '
+              f'| {failed} |', flush=True)
+    rng = np.random.default_rng(0)
+    frames = {'pair': [], 'tracking fit': []}
+    errs = {'pair': [], 'tracking fit': []}
+    for seed in seeds:
+        off = rng.uniform(-0.2, 0.2)
+        sem = column('sphere', 4000.0, seed=200 + seed)
+        first = sem.acquire(size, size, dwell)
+        best = first.truth['best_focus_wd']
+        dof = 4 * first.state.pixel_size * best / sem.s.aperture
+        r = run_law(sem, 'pair', best + off * dof, roi=roi, size=size, dwell=dwell,
+                    measure='brenner')
+        frames['pair'].append(r.frames)
+        errs['pair'].append(r.error if r.status == 'converged' else math.nan)
+        law, best, dof = track_still(column('sphere', 4000.0, seed=200 + seed), 29, off, 0.2,
+                                     roi=tuple(roi))
+        peak = tracking_peak(law.samples, 20, dof)
+        frames['tracking fit'].append(30)
+        errs['tracking fit'].append(math.nan if peak is None else peak - best)
+    for name in frames:
+        e = np.array(errs[name]) * 1e6
+        print(f'| a calibration record, from ±0.2 DOF | {name} | {np.median(frames[name]):.0f} '
+              f'/ {max(frames[name])} | {np.nanmean(e):+.2f} / {np.nanstd(e):.2f} / '
+              f'{np.nanmax(np.abs(e)):.2f} | {int(np.isnan(e).sum())} |', flush=True)
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='one row of each table')
     parser.add_argument('--only', choices=['depth_fit', 'accuracy', 'other_sem', 'depth_control',
-                                               'focus_curve', 'pair', 'stigmation'],
+                                               'focus_curve', 'pair', 'stigmation',
+                                               'calibration'],
                         help='run only this part')
     args = parser.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
     if args.only in ('accuracy', 'other_sem', 'depth_control', 'focus_curve', 'pair',
-                     'stigmation'):
+                     'stigmation', 'calibration'):
         if args.only == 'pair':
             pair_frames(args.quick)
+        elif args.only == 'calibration':
+            where_frames_are_precious(args.quick)
         elif args.only == 'stigmation':
             stigmation(args.quick)
         elif args.only == 'accuracy':
@@ -619,6 +679,7 @@ def main() -> None:
         other_sem(args.quick)
         pair_frames(args.quick)
         stigmation(args.quick)
+        where_frames_are_precious(args.quick)
     print(f'\n(benchmark took {time.time() - t0:.0f} s)')
 
 

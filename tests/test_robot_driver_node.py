@@ -400,3 +400,47 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     assert ts[i] < t_cont and ts[i + 1] > t_stop, 'the largest gap is not the stall'
     assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
     assert proc.running()
+
+
+def test_a_stalled_driver_holds_the_simulation_clock(graph):
+    """sem_clock paces on /joint_states by default: the driver stopped (SIGSTOP) for 1.5 wall
+    s under a clock at 10× real time holds simulated time about max_lag (2 s) after its last
+    state, not 15 s on, so it has 2 s to catch up instead of 15. (A CI run's calibration test
+    at 8× on two loaded cores: the driver's catch-ups of 13-20 s of ROS time took 1.6-2.5
+    wall s each, during which the clock ran as far again; the servo's frames found no joint
+    states near them and the object was lost.) When the driver runs again, so does time."""
+    import signal
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+
+    clock = graph.probe.subscribe('/clock', Clock)
+    status = graph.probe.subscribe('/clock/status', DiagnosticStatus, latched=True)
+    joints = graph.probe.subscribe('/joint_states', JointState)
+    graph.start_node('sem_clock', '-p', 'real_time_factor:=10.0')
+    proc = graph.start_node('robot_driver_node', '-p', 'use_sim_time:=true',
+                            '-p', 'publish_rate:=20.0')
+    joints.wait(lambda m: t_of(m) > 1e9, timeout=30, what='/joint_states in simulated time')
+    t_end = time.monotonic() + 30.0
+    while 'pacing on /joint_states' not in graph.logs().get('sem_clock.log', ''):
+        assert time.monotonic() < t_end, graph.logs().get('sem_clock')
+        time.sleep(0.2)
+
+    def sim() -> float:
+        return stamp_ns(clock.last.clock) * 1e-9
+
+    n = len(status)
+    last = t_of(joints.wait(lambda m: True, since=len(joints), timeout=10))
+    proc.signal(signal.SIGSTOP)
+    try:
+        time.sleep(1.5)                  # less than max_hold (2 wall s): still held
+        held = sim()
+    finally:
+        proc.signal(signal.SIGCONT)
+    held_by = status.wait(lambda m: m.message == 'held', since=n, timeout=5,
+                          what='the clock held').values
+    print(f'1.5 wall s stopped: the clock at {held - last:.3f} s past the last joint state')
+    assert held - last < 3.0, held - last            # max_lag 2 s, the probe's delays
+    assert {kv.key: kv.value for kv in held_by}['held_by'] == '/joint_states'
+    joints.wait(lambda m: t_of(m) > held + 5.0, timeout=10, what='time running on')
+    assert proc.running()

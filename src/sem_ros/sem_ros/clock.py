@@ -5,7 +5,8 @@ Simulated time starts at the wall time of start-up (so bag stamps read as dates)
 ``publish_rate`` Hz of wall time. Every simulated node runs with ``use_sim_time: true``.
 
 Pacing (``sem_core.pacing.PacedClock``): the header stamps of the ``pace_topics`` (by
-default the camera's frames and the tracked object) hold simulated time back while they are
+default the camera's frames, the tracked object and the robot's joint states: the simulated
+column, the loop and the simulated robot) hold simulated time back while they are
 more than ``max_lag`` behind it, so that a machine that cannot keep up slows the simulation
 down instead of starving its control loops; a topic silent for ``max_hold`` wall seconds
 holds nothing. ``clock/status`` reports the wall time held and the real-time factor reached.
@@ -49,7 +50,8 @@ class SimClock(Node):
                         lo=0.01, hi=1000.0)
         rate = p.declare('publish_rate', 200.0, '/clock messages per wall second',
                          lo=1.0, hi=5000.0)
-        p.declare('pace_topics', ['/sem/state', '/visual_servo/object'], 'header-stamped '
+        p.declare('pace_topics', ['/sem/state', '/visual_servo/object', '/joint_states'],
+                  'header-stamped '
                   'topics whose stamps hold simulated time back (none: [\'\'])',
                   read_only=True)
         max_lag = p.declare('max_lag', 2.0, 'simulated time runs at most this far ahead of '
