@@ -4,7 +4,10 @@
 /**:
   ros__parameters:
     use_sim_time: true
-    method: model
+    method: pair                  # the global autofocus: 5 frames where model took 7-8, and
+                                  # nearer best focus (+4.07 ± 0.29 µm against +7.99 ± 5.63 µm,
+                                  # 24 runs each; benchmarks/autofocus.py --only calibration).
+                                  # The records keep the tracking fit (±0.06 µm; pair ±4.67)
     track_alpha: 0.1              # tracking steps of 0.1 DOF: the object is nearly still
     track_dither: 0.5             # probes at ±0.5 DOF: the depth fit's static scatter 0.22 µm
                                   # against 0.51 µm at ±0.3 (ROS-free probe); in one experiment

@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='point-link configurations to acquire (default 50)')
     parser.add_argument('--real-time-factor', type=float, default=6.0,
                         help='simulated seconds per wall second (default 6; the clock '
-                             'waits for the camera and tracker when the machine cannot '
-                             'keep up)')
+                             'waits for the camera, tracker and robot when the machine '
+                             'cannot keep up)')
     parser.add_argument('--stop-after', choices=STAGES, default='validate',
                         help='last stage to run (default: all)')
 
