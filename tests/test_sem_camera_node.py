@@ -38,16 +38,33 @@ def median_period(inbox, since: int = 0) -> float:
     return float(np.median(np.diff(t)))
 
 
+def check_period(image, status, since: int, expected: float, label: str) -> None:
+    """The frames' stamps are spaced by the scan time: never less, and no more unless the
+    camera could not keep up: its render alone took 3/4 of the scan or more (wall time), on a
+    machine loaded by other work (a fresh clone's run beside a busy loop: 54.8 ms for 16.9)."""
+    got = median_period(image, since=since)
+    render = [float(dict((kv.key, kv.value) for kv in m.values).get('render_ms', 'nan'))
+              for m in status.messages[-10:]]
+    render_s = float(np.nanmedian(render)) * 1e-3 if render else math.nan
+    print(f'{label}: period {got * 1e3:.3f} ms, expected {expected * 1e3:.3f} ms, render '
+          f'{render_s * 1e3:.2f} ms')
+    assert got > 0.95 * expected, (got, expected)            # never faster than the scan
+    if render_s < 0.75 * expected:
+        assert got < 1.05 * expected, (got, expected, render_s)
+    else:
+        print(f'{label}: the render took {render_s / expected:.2f} of the scan: a machine '
+              'too busy to keep its pace; only the lower bound is checked')
+
+
 def test_frame_period_in_ros_time(graph):
+    from diagnostic_msgs.msg import DiagnosticStatus
     image = graph.probe.subscribe('/sem/image', Image)
     state = graph.probe.subscribe('/sem/state', JointState)
+    status = graph.probe.subscribe('/sem/status', DiagnosticStatus, latched=True)
     graph.start_node('sem_camera_node', '-p', 'width:=256', '-p', 'height:=256',
                      '-p', 'dwell_time:=1.8e-7')
     image.wait_count(15, timeout=60)
-    expected = 256 * (256 * 180e-9 + 20e-6)
-    got = median_period(image, since=2)
-    print(f'180 ns: period {got * 1e3:.3f} ms, expected {expected * 1e3:.3f} ms')
-    assert abs(got / expected - 1) < 0.05
+    check_period(image, status, 2, 256 * (256 * 180e-9 + 20e-6), '180 ns')
 
     result = graph.probe.set_parameters(NODE, dwell_time=720e-9)
     assert result[0].successful, result[0].reason
@@ -55,10 +72,7 @@ def test_frame_period_in_ros_time(graph):
                        timeout=20, what='a frame at 720 ns')
     start = stamps(image).index(stamp_ns(first.header.stamp))
     image.wait_count(start + 12, timeout=60)
-    expected = 256 * (256 * 720e-9 + 20e-6)
-    got = median_period(image, since=start)
-    print(f'720 ns: period {got * 1e3:.3f} ms, expected {expected * 1e3:.3f} ms')
-    assert abs(got / expected - 1) < 0.05
+    check_period(image, status, start, 256 * (256 * 720e-9 + 20e-6), '720 ns')
 
 
 def test_frames_follow_simulated_time(graph):

@@ -219,7 +219,7 @@ def _print_summary(s: dict, say) -> None:
             f'{v * 1e6:.2f} µm'
     say('summary: frames to focus {}, configurations used {} of {}, r.m.s. residual {}, '
         'open-loop max error nominal {} → calibrated {}; {:.0f} s wall ({:.0f} s of it with '
-        'the clock held for the camera or tracker)'.format(
+        'the clock held for the camera, tracker or robot)'.format(
             s.get('frames_to_focus', '–'), s.get('configurations_used', '–'),
             s.get('configurations_requested'), um('rms_residual_m'),
             um('open_loop_max_error_nominal_m'), um('open_loop_max_error_calibrated_m'),
@@ -254,7 +254,7 @@ def write_report(out: Path, s: dict) -> Path:
             ('solve time', sec('solve_s', 3), '≤ 0.5 s for 50 configurations'),
             ('real-time factor', s.get('real_time_factor'), ''),
             ('wall time', f'{s.get("wall_s", 0.0):.0f} s', '≤ 600 s with the set-up'),
-            ('of it, the clock held for the camera or tracker',
+            ('of it, the clock held for the camera, tracker or robot',
              f'{s.get("clock_held_s", 0.0):.0f} s', '')]
     lines = ['| figure | value | target |', '|---|---|---|']
     lines += [f'| {k} | {v} | {t} |' for k, v, t in rows]
