@@ -36,6 +36,7 @@ BACKGROUND_YIELD = 0.02       # nothing hit: the chamber far below
 BACKGROUND_DEPTH = 0.05       # m: depth given to rays that hit nothing (far below)
 NO_LEVEL = np.int8(-2)        # blur level of pixels outside a depth band's coverage
 BAND_BLOCK = 8                # px: blocks whose band extremes locate each depth band
+FILL_SIGMA_BLOCKS = math.sqrt(3.0) / 2.0   # the hole-fill's σ on 2 × 2 blocks (2 px in all)
 GAUSSIAN_FULL = 3.0           # px: Gaussians up to this σ at full resolution (the blur
                               # levels 2 and 2.8 px too: a block level's kernel is not quite
                               # Gaussian, a kink in the Brenner curve of 2.7 % at σ = 2 px)
@@ -238,8 +239,9 @@ class Renderer:
         ident = g.ident[region]
         # yield · sec^n = yield · exp(-n · ln cos); at grazing incidence the escape volume
         # saturates, so the secant is capped at SECANT_CAP.
-        log_cos = np.log(np.maximum(g.cos_tilt[region], np.float32(1.0 / SECANT_CAP)))
-        yld = t[:, 0].take(ident) * np.exp(-t[:, 1].take(ident) * log_cos)
+        # (OpenCV's exp and log: 3-5× numpy's on float32 here, to ~1e-7 relative)
+        log_cos = cv2.log(np.maximum(g.cos_tilt[region], np.float32(1.0 / SECANT_CAP)))
+        yld = t[:, 0].take(ident) * cv2.exp(-t[:, 1].take(ident) * log_cos)
         yld *= 1.0 + t[:, 2].take(ident) * g.tex[region]
         edges = self._edge_map(ident, g.owner[region], g.dz[region], v)
         if edges is not None:
@@ -293,7 +295,7 @@ class Renderer:
         clear[:-1, :][ey] = 0
         dist = cv2.distanceTransform(clear, cv2.DIST_L2, 3)
         width_px = max(v.edge_width / v.pixel_size, 0.5)
-        return np.exp(dist * np.float32(-1.0 / width_px))
+        return cv2.exp(dist * np.float32(-1.0 / width_px))
 
     # -- 3: depth-dependent defocus ----------------------------------------------------
 
@@ -390,7 +392,10 @@ class Renderer:
             if n_cover > n_own:
                 # Hidden parts take the band's mean spot and a colour filled in from around
                 # them (regularised normalised convolution at 2 px: it tends to the band's
-                # mean colour far from any of its pixels).
+                # mean colour far from any of its pixels), done on 2 × 2 blocks (σ 0.87
+                # blocks, the round trip's ~1 px² making up the 4 px²; half the full
+                # resolution's time in a frame of the moving cantilever): it is only ever
+                # seen through a spot, under an occluder's edge.
                 ownf = own.astype(np.float32)
                 hid = cover & ~own
                 mlo, mfr = _levels(np.array([(s4b * ownf).sum() / n_own], np.float32))
@@ -399,9 +404,11 @@ class Renderer:
                 colour = y * ownf
                 mean = np.float32(float(colour.sum()) / n_own)
                 eps = np.float32(1e-3)
-                fill = self._gaussian(colour, 2.0)
-                fill += eps * mean
-                fill /= self._gaussian(ownf, 2.0) + eps
+                cb, ob = (self._gaussian(_block_mean(im, 2), FILL_SIGMA_BLOCKS)
+                          for im in (colour, ownf))
+                cb += eps * mean
+                cb /= ob + eps
+                fill = _upsample(cb, 2, y.shape)
                 fill += ownf * (y - fill)
             else:
                 fill = y
@@ -473,7 +480,7 @@ class Renderer:
                            minlength=256 * nb).reshape(256, nb)
         step = 2.0 ** round(math.log2(depth))         # a band's depth (as _bands has it)
         out = band
-        for k in range(1, 256):                       # 0: no object
+        for k in (np.flatnonzero(hist[1:].any(axis=1)) + 1).tolist():   # 0: no object
             present = np.flatnonzero(hist[k])
             if present.size < 2:
                 continue

@@ -59,6 +59,34 @@ MATERIALS = {
 }
 
 
+def periodic_warp(img: np.ndarray, m: np.ndarray, shape: tuple[int, int], interp: int,
+                  tiles: dict) -> np.ndarray:
+    """``cv2.warpAffine`` (inverse map ``m``, output ``shape``) of a periodic image: what
+    ``BORDER_WRAP`` gives, faster. OpenCV's wrapping border is ~15× slower than a constant
+    one (4.2 against 0.24 ms for 546² from 1024², one core), so the map is moved by whole
+    periods to read from the first one, and where it reads more than the image holds, from
+    a 2 × 2 tiling of it (made once, kept in ``tiles``); only a reach beyond that wraps."""
+    h, w = shape
+    cx = m[0, 0] * np.array([0, w - 1, 0, w - 1]) + m[0, 1] * np.array([0, 0, h - 1, h - 1])
+    cy = m[1, 0] * np.array([0, w - 1, 0, w - 1]) + m[1, 1] * np.array([0, 0, h - 1, h - 1])
+    ny, nx = img.shape[:2]
+    x0, y0 = float(cx.min() + m[0, 2]), float(cy.min() + m[1, 2])
+    m = m.copy()
+    m[0, 2] -= math.floor(x0 / nx) * nx
+    m[1, 2] -= math.floor(y0 / ny) * ny
+    need_x = float(m[0, 2] + cx.max()) + 2.0          # the last column read, and its right
+    need_y = float(m[1, 2] + cy.max()) + 2.0
+    src = img
+    if need_x >= nx or need_y >= ny:
+        src = tiles.get('2x2')
+        if src is None:
+            src = tiles['2x2'] = np.tile(img, (2, 2))
+    border = cv2.BORDER_CONSTANT if need_x < src.shape[1] and need_y < src.shape[0] \
+        else cv2.BORDER_WRAP
+    return cv2.warpAffine(src, m, (w, h), flags=interp | cv2.WARP_INVERSE_MAP,
+                          borderMode=border)
+
+
 @dataclass
 class Hit:
     """First-surface hits of one object over a pixel window (arrays of the window's shape)."""
@@ -90,6 +118,7 @@ class Texture:
         while self.levels[-1].shape[0] > 8:
             self.levels.append(cv2.pyrDown(self.levels[-1], borderType=cv2.BORDER_WRAP))
         self.texel = period / n   # metres per texel at level 0
+        self._tiles: dict[int, dict] = {}   # per level, its 2 × 2 tiling once a warp needs it
 
     def sample(self, a: np.ndarray, b: np.ndarray, footprint: float) -> np.ndarray:
         """Texture at surface coordinates (a, b) [m], filtered for a pixel of ``footprint`` m."""
@@ -111,9 +140,7 @@ class Texture:
         n = img.shape[0]
         m = np.array([[pa[1], pa[2], pa[0] % (n / scale)],
                       [pb[1], pb[2], pb[0] % (n / scale)]]) * scale
-        return cv2.warpAffine(img, m, (shape[1], shape[0]),
-                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_WRAP)
+        return periodic_warp(img, m, shape, cv2.INTER_LINEAR, self._tiles.setdefault(level, {}))
 
 
 @dataclass
@@ -127,6 +154,7 @@ class Pattern:
 
     sloped: bool = False   # rounded features: normals from the height gradient
     wrap: bool = False     # repeated beyond its extent (a tile) instead of edge-replicated
+    _tiles: dict = field(default_factory=dict, repr=False, compare=False)  # periodic_warp's
 
     def warp(self, pa, pb, shape):
         """Height, material and (if sloped) height gradient where the plane coordinates
@@ -135,18 +163,19 @@ class Pattern:
         m = np.array([[pa[1] / r, pa[2] / r, (pa[0] - self.origin[0]) / r - 0.5],
                       [pb[1] / r, pb[2] / r, (pb[0] - self.origin[1]) / r - 0.5]])
         size = (shape[1], shape[0])
-        border = cv2.BORDER_WRAP if self.wrap else cv2.BORDER_REPLICATE
 
-        def warp(img, interp):
+        def warp(img, interp, name):
+            if self.wrap:
+                return periodic_warp(img, m, shape, interp, self._tiles.setdefault(name, {}))
             return cv2.warpAffine(img, m, size, flags=interp | cv2.WARP_INVERSE_MAP,
-                                  borderMode=border)
+                                  borderMode=cv2.BORDER_REPLICATE)
 
-        h = warp(self.height, cv2.INTER_LINEAR)
-        mat = warp(self.material, cv2.INTER_NEAREST)
+        h = warp(self.height, cv2.INTER_LINEAR, 'height')
+        mat = warp(self.material, cv2.INTER_NEAREST, 'material')
         if not self.sloped:
             return h, mat, None, None
         gy, gx = self._grad
-        return h, mat, warp(gx, cv2.INTER_LINEAR), warp(gy, cv2.INTER_LINEAR)
+        return h, mat, warp(gx, cv2.INTER_LINEAR, 'gx'), warp(gy, cv2.INTER_LINEAR, 'gy')
 
     def __post_init__(self):
         if self.sloped:
