@@ -372,7 +372,7 @@ class Renderer:
             if out is None:
                 # The farthest band lies behind everything: beyond its spot's reach from
                 # its own pixels it is its mean colour (what its hole-fill tends to).
-                mean_far = float((yld[r0:r1, c0:c1] * mine).sum()) / n_own
+                mean_far = _masked_mean(yld[r0:r1, c0:c1], mine)
                 out = np.full((h, w), mean_far, np.float32)
                 first = True
             else:
@@ -398,11 +398,11 @@ class Renderer:
                 # seen through a spot, under an occluder's edge.
                 ownf = own.astype(np.float32)
                 hid = cover & ~own
-                mlo, mfr = _levels(np.array([(s4b * ownf).sum() / n_own], np.float32))
+                mlo, mfr = _levels(np.array([_masked_mean(s4b, own)], np.float32))
                 klo = klo * own + mlo[0] * hid
                 fr = fr * ownf + mfr[0] * hid
                 colour = y * ownf
-                mean = np.float32(float(colour.sum()) / n_own)
+                mean = np.float32(_masked_mean(y, own))
                 eps = np.float32(1e-3)
                 cb, ob = (self._gaussian(_block_mean(im, 2), FILL_SIGMA_BLOCKS)
                           for im in (colour, ownf))
@@ -602,6 +602,12 @@ def _line_kernel(var: float, ex: float, ey: float) -> tuple[np.ndarray, float]:
 def _level_sigma(k: int) -> float:
     """σ [px] of blur level k: 0, then σ_k² = 0.25·2^(k−1) px²."""
     return 0.0 if k <= 0 else 0.5 * 2 ** ((k - 1) / 2)
+
+
+def _masked_mean(a: np.ndarray, mask: np.ndarray) -> float:
+    """The mean of float32 ``a`` where the bool ``mask`` is set (OpenCV's masked mean: one
+    pass, no product array; the mask has at least one pixel)."""
+    return float(cv2.mean(a, mask.view(np.uint8))[0])
 
 
 def _block_extremes(a: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
