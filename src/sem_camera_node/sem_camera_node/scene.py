@@ -78,9 +78,9 @@ def periodic_warp(img: np.ndarray, m: np.ndarray, shape: tuple[int, int], interp
     need_y = float(m[1, 2] + cy.max()) + 2.0
     src = img
     if need_x >= nx or need_y >= ny:
-        src = tiles.get('2x2')
-        if src is None:
-            src = tiles['2x2'] = np.tile(img, (2, 2))
+        if '2x2' not in tiles:
+            tiles['2x2'] = np.tile(img, (2, 2))
+        src = tiles['2x2']
     border = cv2.BORDER_CONSTANT if need_x < src.shape[1] and need_y < src.shape[0] \
         else cv2.BORDER_WRAP
     return cv2.warpAffine(src, m, (w, h), flags=interp | cv2.WARP_INVERSE_MAP,
