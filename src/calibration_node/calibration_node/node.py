@@ -249,6 +249,7 @@ class CalibrationNode(Node):
         self.q: np.ndarray | None = None          # joint_states (the drives' encoders)
         self.stage: np.ndarray | None = None      # the axes behind their play (estimated)
         self.pixel_size = math.nan
+        self.servo_said = 'nothing yet'               # its last status, for the logs
         self.servo_state: ServoState | None = None     # the servo's last status word …
         self.servo_detail = ''                            # … and what it said after it
         self.servo_status_t: float | None = None     # ROS time of its last status
@@ -317,6 +318,9 @@ class CalibrationNode(Node):
 
     def _servo_status(self, msg: DiagnosticStatus) -> None:
         self.servo_status_t = self._now()
+        self.servo_said = msg.message + ''.join(
+            f', {kv.key} {kv.value}' for kv in msg.values
+            if kv.key in ('frames', 'error_px', 'inliers', 'keyframes', 'depth_input'))
         self.servo_state, self.servo_detail = ServoState.parse(msg.message)
         self.servo_reference = any(kv.key == 'reference' and kv.value == 'True'
                                    for kv in msg.values)
@@ -828,6 +832,7 @@ class CalibrationNode(Node):
             except StopIteration as stop:
                 return stop.value
             except ProcedureFailed as exc:
+                self.get_logger().error(f'{exc} (the servo last said: {self.servo_said})')
                 raise JobFailed(str(exc)) from None
             result = yield from self._step(step)
 
@@ -856,7 +861,7 @@ class CalibrationNode(Node):
             if kind == 'recorded':
                 self._recorded(value)
             else:
-                log.warning(value)
+                log.warning(f'{value} (the servo last said: {self.servo_said})')
             self.values.update(configurations_done=len(self.acq.recorded),
                                skipped=len(self.acq.skipped))
         elif kind == 'prepare':
