@@ -116,9 +116,45 @@ def test_a_frame_ahead_of_its_joint_states_waits_for_them():
     loop, out, clock = servoing()
     n = len(out.sent)
     frame = feed(loop, clock, 10, shift=(2.0, 1.0), joints=False)   # 0.7 s past the joints
-    assert len(out.sent) == n and loop.pending is not None and loop.pending[0] is frame
+    assert len(out.sent) == n and [p[0] for p in loop.pending] == [frame]
     loop.joints(frame.t + 0.01, np.zeros(6), np.zeros(6))
-    assert len(out.sent) == n + 1 and np.any(out.sent[-1]) and loop.pending is None
+    assert len(out.sent) == n + 1 and np.any(out.sent[-1]) and loop.pending == []
+
+
+def test_joint_states_a_frame_behind_still_let_every_frame_command():
+    """Frames every 0.5 s (the calibration's 256² at 7.5 µs), the joints 0.6 s behind them
+    (the driver's /clock late on a loaded machine: beyond the 0.5 s the newest joints are
+    held for): each frame waits in order for its joints and commands when they come, 0.9 s
+    after its stamp, within the 1 s of two periods. (A newer frame used to replace the one
+    waiting, so no frame ever commanded and the servo said nothing: a fresh clone's
+    calibration test waited 180 s for a servo error.)"""
+    T2 = 0.5
+    loop, out, clock, p = loop_with()
+
+    def frame(k):
+        f = FakeFrame(k * T2, texture((2.0, 1.0) if k >= 4 else (0.0, 0.0)), {'pixel_size': PX})
+        if loop.frame(0, f):
+            loop.servo(0, f)
+
+    for k in range(4):                               # the period known, the reference taken
+        clock.t = k * T2 + 0.25
+        loop.joints((k - 1) * T2 - 0.1, np.zeros(6), np.zeros(6))
+        frame(k)
+    loop.set_reference()
+    loop.enable(build_law('center_homography', p, MODEL, Path('-'), Path('-')))
+    n, errors = len(out.sent), len(out.errors)
+    for k in range(4, 14):
+        clock.t = k * T2 + 0.2
+        loop.joints((k - 1) * T2 - 0.1, np.zeros(6), np.zeros(6))
+        clock.t = k * T2 + 0.25                      # frame k: its joints more than 0.5 s off
+        frame(k)
+        clock.t = k * T2 + 0.4                       # joints that reach the frame before
+        loop.joints((k - 1) * T2 + 0.01, np.zeros(6), np.zeros(6))
+    commanded = len(out.errors) - errors
+    print(f'{commanded} of 10 frames commanded, {len(loop.pending)} waiting; said: '
+          f'{out.said[-1:] if out.said else None}')
+    assert commanded == 9 and len(out.sent) - n == 9 and len(loop.pending) == 1
+    assert all(np.any(q) for q in out.sent[n:])
 
 
 def test_a_lost_object_sends_zero_and_waits_for_a_new_reference():

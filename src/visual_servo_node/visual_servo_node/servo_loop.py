@@ -28,6 +28,8 @@ from visual_servo_node.loop import FrameClock, JointBuffer, ServoState
 from visual_servo_node.servo import Command, Measurement, ServoLaw, image_to_camera
 from visual_servo_node.tracking import HomographyTracker
 
+MAX_PENDING = 4          # frames that may wait for their joint_states at once
+
 __all__ = ['JOB_FRAME_SILENCE', 'Outputs', 'ServoLoop']
 
 JOINT_HISTORY_S = 5.0     # s: long enough for slow frames at a high real-time factor; a frame
@@ -74,7 +76,7 @@ class ServoLoop:
         self.failure = ''                                          # why, when FAILED
         self.detail: dict = {}
         self.last_cmd: tuple[np.ndarray, float, int] | None = None   # (qdot, frame t, cam)
-        self.pending: tuple[Any, float] | None = None   # a frame waiting for its joint_states
+        self.pending: list[tuple[Any, float]] = []      # frames waiting for their joint_states
         self.converged_frames = 0
         self.job: Any = None                             # the node's calibration job, if any
         self.frames = 0
@@ -90,9 +92,8 @@ class ServoLoop:
         self.play.joints(q, t)
         if self.job is not None:
             self.job.walk.joints(q, qd, t)
-        if self.pending is not None and t >= self.pending[0].t:
-            frame, T = self.pending
-            self.pending = None
+        while self.pending and t >= self.pending[0][0].t:
+            frame, T = self.pending.pop(0)
             self._servo_pending(frame, T)
 
     def depth_input(self, value: float, t: float) -> None:
@@ -174,11 +175,19 @@ class ServoLoop:
         q = self.joint_buffer.at(frame.t)
         if q is None and self.joint_buffer.lags(frame.t):
             # The drive's joint_states lag the frame (a loaded machine, a high real-time
-            # factor): the frame waits for them (joints) rather than being dropped; a newer
-            # frame replaces it, and one gone stale meanwhile commands nothing.
-            self.pending = (frame, T)
+            # factor): the frame waits for them (joints) rather than being dropped, in order
+            # with the others waiting; one gone stale meanwhile commands nothing. (A newer
+            # frame used to replace the one waiting: with the joints more than a frame
+            # period behind, no frame was ever commanded and nothing said why — a fresh
+            # clone's calibration test waited 180 s for a servo error.)
+            self.pending.append((frame, T))
+            if len(self.pending) > MAX_PENDING:
+                old = self.pending.pop(0)[0]
+                self.out.warn('joints', f'joint_states lag the frames by more than '
+                                        f'{MAX_PENDING} frames ({frame.t - old.t:.3f} s): the '
+                                        'oldest frame waiting for them is dropped')
             return
-        self.pending = None
+        self.pending = [p for p in self.pending if p[0].t > frame.t]
         if q is None:
             self.out.warn('joints', 'no joint_states near the frame time: no command')
             self.zero_once()
