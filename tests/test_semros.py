@@ -87,8 +87,10 @@ def test_every_verb_on_a_live_robot(graph, tmp_path):
 
     bag = tmp_path / 'bag'
     rec = graph.processes.start('recorder', [SEMROS, 'bag', 'record', str(bag), '/joint_states'])
-    t_end = time.monotonic() + 30
-    while not bag.is_dir() and time.monotonic() < t_end:
+    # recording once it says so (the bag's directory comes first: a fresh clone's suite
+    # beside a busy loop stopped the recorder 12 ms after its "recording", 0 messages)
+    t_end = time.monotonic() + 60
+    while 'recording /joint_states' not in rec.log_text() and time.monotonic() < t_end:
         time.sleep(0.2)
     time.sleep(3.0)
     stopped = rec.stop(timeout=20)
