@@ -71,8 +71,20 @@ def test_the_bridge_serves_the_graph_to_a_foxglove_client(graph):
     time.sleep(1.0)
     assert readers(graph, 'sem_foxglove_bridge') == [], 'read with no client subscribed'
     seen = []
-    channels, got = asyncio.run(_listen(url, 40.0, lambda: seen.append(
-        readers(graph, 'sem_foxglove_bridge'))))
+
+    def subscribed():
+        # the bridge shows the preview where a camera publishes one; it looks again every
+        # second, so a bridge that had not yet discovered the camera's preview when the
+        # client came (a loaded suite) reads /sem/image for up to a second first
+        want = ['/joint_states', '/sem/preview', '/sem/state']
+        t_end = time.monotonic() + 5.0
+        now = readers(graph, 'sem_foxglove_bridge')
+        while now != want and time.monotonic() < t_end:
+            time.sleep(0.1)
+            now = readers(graph, 'sem_foxglove_bridge')
+        seen.append(now)
+
+    channels, got = asyncio.run(_listen(url, 40.0, subscribed))
     counts = {t: len(got.get(t, ())) for t in WANTED}
     print(f'advertised {sorted(channels)}; received {counts}')
     # what a client subscribes to is read while it is, and no longer once it has gone

@@ -380,8 +380,14 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
     stall = t_cont - t_stop
     true.wait(lambda m: t_of(m) > t_start + 81.0, timeout=60, what='the end of the ramp')
     # the states from 5 s before the stall to 20 s after it, in the order of their stamps (a
-    # starved driver also skips up to 9 s between two ticks, a gap of under 8 s in the states)
-    lo, hi = max(t_start + 1.0, t_stop - 5.0), min(t_start + 79.0, t_cont + 20.0)
+    # starved driver also skips up to 9 s between two ticks, a gap of under 8 s in the states),
+    # and at least the last state before the stall: a CI run's driver, starved just before
+    # the SIGSTOP, had not stepped for 6 s of ROS time, and a window from 5 s before the stall
+    # left out the gap's start
+    before = [t_of(m) for m in true.messages if t_start + 1.0 < t_of(m) < t_stop]
+    assert before, 'no state of the ramp before the stall'
+    lo = max(t_start + 1.0, min(t_stop - 5.0, max(before) - 0.5))
+    hi = min(t_start + 79.0, t_cont + 20.0)
     msgs = sorted((m for m in true.messages if lo < t_of(m) < hi), key=t_of)
     ts = np.array([t_of(m) for m in msgs])
     j1 = np.array([m.position[0] for m in msgs])

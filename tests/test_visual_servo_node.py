@@ -66,6 +66,17 @@ def wait_tcp_poses(graph, node='/sem_camera_node'):
     status = graph.probe.subscribe(f'{ns}/sem/status', DiagnosticStatus, latched=True)
     status.wait(lambda m: m.name == node and int(values(m).get('tcp_poses', '0')) > 0,
                 timeout=60, what=f'{node} taking /sim/tcp_pose')
+    # The status counts the poses taken when the frame is published; that frame, and the one
+    # rendered beside it, can still be drawn without them, and a loaded servo works a few
+    # frames behind. A CI run's reference of the cube came from such a frame: the servo
+    # converged (0.004 px by its own error) with the cube 1.44 px off (truth), the 0.044-rad
+    # tilt of the true robot's TCP over the 200 µm from the top face to the TCP. So wait
+    # until the servo has taken ten frames more.
+    servo = graph.probe.subscribe('/visual_servo/status', DiagnosticStatus, latched=True)
+    first = servo.wait(lambda m: 'frames' in values(m), timeout=60, what='the servo status')
+    n0 = int(values(first)['frames'])
+    servo.wait(lambda m: int(values(m).get('frames', '0')) >= n0 + 10, timeout=60,
+               what='ten frames more at the servo')
 
 
 def settle(truth_inbox, ref_uv, status, timeout=60.0, tol=1.0, frames=5):
