@@ -32,8 +32,9 @@ def test_a_silent_topic_stops_holding_after_max_hold():
     c.mark('/visual_servo/object', 0, 0)
     assert c.now(S) == 2 * S
     assert c.now(int(1.9 * S)) == 2 * S              # still within max_hold
+    assert c.live(int(1.9 * S)) == ['/visual_servo/object']
     t = c.now(int(2.1 * S))                          # silent for 2.1 s: released
-    assert t > 2 * S and c.holder == ''
+    assert t > 2 * S and c.holder == '' and c.live(int(2.1 * S)) == []
     assert c.now(int(2.6 * S)) - t == pytest.approx(2 * S, rel=1e-6)   # at 4× again
 
 

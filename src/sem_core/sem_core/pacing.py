@@ -75,6 +75,11 @@ class PacedClock:
         self.last_ns = t
         return t
 
+    def live(self, wall_ns: int) -> list[str]:
+        """The marks that can hold the clock now (renewed within ``max_hold``), by name."""
+        return sorted(name for name, (_, seen, _) in self.marks.items()
+                      if wall_ns - seen <= self.max_hold_ns)
+
     def held(self, wall_ns: int) -> float:
         """Wall seconds spent held so far (the current hold included)."""
         extra = 0 if self._held_since is None else int(wall_ns) - self._held_since

@@ -9,7 +9,8 @@ default the camera's frames, the tracked object and the robot's joint states: th
 column, the loop and the simulated robot) hold simulated time back while they are
 more than ``max_lag`` behind it, so that a machine that cannot keep up slows the simulation
 down instead of starving its control loops; a topic silent for ``max_hold`` wall seconds
-holds nothing. ``clock/status`` reports the wall time held and the real-time factor reached.
+holds nothing. ``clock/status`` reports the wall time held, the real-time factor reached and
+the pace topics that hold it now (``pacing_on``: those heard from within ``max_hold``).
 """
 
 from __future__ import annotations
@@ -122,7 +123,8 @@ class SimClock(Node):
         self._status.publish('held' if self.paced.holder else 'running',
                              real_time_factor=self.rtf, reached_rtf=round(reached, 3),
                              held_s=round(self.paced.held(wall), 3),
-                             held_by=self.paced.holder, sim_time=sim * 1e-9)
+                             held_by=self.paced.holder, sim_time=sim * 1e-9,
+                             pacing_on=','.join(self.paced.live(wall)))
 
 
 def main() -> int:
