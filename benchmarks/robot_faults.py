@@ -13,7 +13,10 @@ from the simulator's truth (/sim/joint_states, /sim/tcp_pose, stamped in system 
   travelled meanwhile (the coast); quiet, and with two CPU-burning processes beside it;
 - /joint_states gaps while 1 000 valid velocity commands a second arrive (3 s), and while
   trajectories of 10 000 points arrive back to back (the largest accepted);
-- how long /robot/stop takes to answer, quiet and during both floods.
+- how long /robot/stop takes to answer, quiet and during both floods;
+- the control loop's own pace during each flood: the largest wall gap between two control
+  ticks (``loop_gap`` of /robot/status) and the states the writer process could not take
+  (``states_dropped``).
 
 Each figure is printed with the quiet run of the same process as its baseline.
 
@@ -37,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -93,10 +97,22 @@ def gaps(joints, n0: int, stamps: str = 'received_ns') -> float:
     """The largest gap between /joint_states receptions by the middleware (their header
     stamps never show a stall: the driver catches up on every missed period, each with its
     own stamp; the probe's callback times would add the measuring process' own pauses).
-    ``stamps='source_ns'``: between the driver's writes (its control loop's publish calls;
-    with Fast DDS's asynchronous publication the sending comes after, in Fast DDS' thread)."""
+    ``stamps='source_ns'``: between the writes of the driver's writer process (its publish
+    calls; with Fast DDS's asynchronous publication the sending comes after, in Fast DDS'
+    thread)."""
     t = np.asarray(getattr(joints, stamps)[n0:]) * 1e-9
     return float(max(np.diff(t))) if len(t) > 1 else float('nan')
+
+
+def loop_pace(status, n0: int) -> tuple[float, int]:
+    """The largest ``loop_gap`` [s] of the /robot/status messages from index ``n0`` on, and
+    how many states the writer could not take meanwhile (``states_dropped`` is a total)."""
+    values = [{kv.key: kv.value for kv in m.values} for m in status.messages[n0:]]
+    values = [v for v in values if 'loop_gap' in v]
+    if not values:
+        return float('nan'), -1
+    dropped = [int(v.get('states_dropped', 0)) for v in values]
+    return max(float(v['loop_gap']) for v in values), dropped[-1] - dropped[0]
 
 
 def flood(kind: str, seconds: float) -> None:
@@ -219,6 +235,7 @@ def main() -> None:
         joints = graph.probe.subscribe('/joint_states', JointState)
         true = graph.probe.subscribe('/sim/joint_states', JointState)
         tcp = graph.probe.subscribe('/sim/tcp_pose', PoseStamped)
+        status = graph.probe.subscribe('/robot/status', DiagnosticStatus)
         graph.probe.publisher(VEL, Float64MultiArray)
         graph.probe.publisher(TRAJ, JointTrajectory)
         env = {} if args.driver_transport == 'default' else {
@@ -267,16 +284,17 @@ def main() -> None:
                                                       '22', str(heard)])
         time.sleep(3.0)                      # the listener matched
         windows = []
-        n0 = len(joints)
+        n0, s0 = len(joints), len(status)
         time.sleep(3.0)
         quiet_gap = gaps(joints, n0)
         quiet_written = gaps(joints, n0, 'source_ns')
         windows.append((joints.source_ns[n0], joints.source_ns[-1]))
         rows = []
         quiet_lat = results['quiet'][1]
-        rows.append(('none, 3 s', '0', quiet_gap, quiet_written, quiet_lat))
+        rows.append(('none, 3 s', '0', quiet_gap, quiet_written, quiet_lat,
+                     loop_pace(status, s0)))
         for kind, seconds in (('velocity', 3.0), ('trajectory', 3.0)):
-            n0 = len(joints)
+            n0, s0 = len(joints), len(status)
             proc = graph.processes.start(f'flood_{kind}', [sys.executable, __file__, '--flood',
                                                            kind, str(seconds)])
             time.sleep(1.0)
@@ -288,19 +306,23 @@ def main() -> None:
             sent = proc.log_text().strip().splitlines()[-1]
             what = ('1 kHz valid velocity commands, 3 s' if kind == 'velocity'
                     else 'trajectories of 10 000 points, 5/s for 3 s')
-            rows.append((what, sent, gaps(joints, n0), gaps(joints, n0, 'source_ns'), lat))
+            rows.append((what, sent, gaps(joints, n0), gaps(joints, n0, 'source_ns'), lat,
+                         loop_pace(status, s0)))
             windows.append((joints.source_ns[n0], joints.source_ns[-1]))
         listener.wait(40)
         received_by = json.loads(heard.read_text()) if heard.exists() else []
         print('| flood | sent | largest /joint_states gap (reception) | the same between the '
-              'driver\'s writes | at a second reader | /robot/stop answered (median / max) |')
-        print('|---|---|---|---|---|---|')
-        for (what, sent, received, written, lat), window in zip(rows, windows, strict=True):
+              'writer\'s writes | at a second reader | /robot/stop answered (median / max) '
+              '| control loop: largest gap between ticks | states dropped |')
+        print('|---|---|---|---|---|---|---|---|')
+        for (what, sent, received, written, lat, (tick, dropped)), window in zip(
+                rows, windows, strict=True):
             other = listener_gap(received_by, window) if received_by else float('nan')
             print(f'| {what} | {sent} | {received * 1e3:.1f} ms '
                   f'({received / quiet_gap:.1f}× quiet) | {written * 1e3:.1f} ms | '
                   f'{other * 1e3:.1f} ms | '
-                  f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms |')
+                  f'{statistics.median(lat) * 1e3:.1f} / {max(lat) * 1e3:.1f} ms | '
+                  f'{tick * 1e3:.1f} ms | {dropped} |')
 
 
 if __name__ == '__main__':

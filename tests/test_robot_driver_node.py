@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import Log
 from sensor_msgs.msg import JointState
@@ -126,6 +129,93 @@ def test_a_flood_of_bad_commands_is_logged_once_a_second_and_a_huge_trajectory_r
     gap = max(np.diff(t))
     print(f'largest /joint_states gap meanwhile {gap * 1e3:.0f} ms')
     assert gap < 0.5
+    assert proc.running()
+
+
+def writer_pid(proc) -> int:
+    """The driver's writer process: in the driver's process group, started with
+    ``-m robot_driver_node.writer``."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+            if b'robot_driver_node.writer' in argv and os.getpgid(int(entry.name)) == proc.pid:
+                return int(entry.name)
+        except (OSError, ProcessLookupError):
+            continue
+    raise AssertionError('no writer process in the driver\'s group')
+
+
+def status_values(msg) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def test_a_held_writer_holds_neither_the_watchdog_nor_the_stop(robot):
+    """Every topic write of the driver is made by its writer process: one held still (as a
+    write that waits in the middleware holds it, here SIGSTOP for 2 s) must not hold the
+    control loop. Under velocity commands, the writer stopped, the commands end: the true
+    axes stop by the watchdog within 0.2 s of the last command, /robot/stop answers while the
+    writer is held, and once it runs again every state of the pause comes, in order."""
+    graph, proc, joints, true, _, _ = robot
+    status = graph.probe.subscribe('/robot/status', DiagnosticStatus)
+    pid = writer_pid(proc)
+    pub = graph.probe.publisher(VEL, Float64MultiArray)
+    cmd = Float64MultiArray(data=[0.8e-3, 0.0, 0.0, 0.0, 0.0, 0.1])
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        pub.publish(cmd)
+        time.sleep(0.02)
+    joints.wait(lambda m: m.velocity[0] > 0.5e-3, timeout=5)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:
+            pub.publish(cmd)
+            t_last = now_s(graph)
+            time.sleep(0.02)
+        n_true = len(true)
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        answer = graph.probe.call('/robot/stop', Trigger, timeout=5)
+        answered = time.monotonic() - t0
+        assert answer.success, answer.message
+        time.sleep(max(0.0, 2.0 - (time.monotonic() - t0) - 0.8))
+        assert len(true) == n_true, 'the held writer published'
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    true.wait(lambda m: t_of(m) > t_last + 1.5, timeout=10)
+    window = [m for m in true.messages if t_last - 0.3 < t_of(m) < t_last + 1.5]
+    stamps = np.array([t_of(m) for m in window])
+    q = np.array([m.position[0] for m in window])
+    moving = np.nonzero(np.abs(np.diff(q)) > 1e-12)[0]
+    still = stamps[moving[-1] + 1]
+    print(f'writer held 2 s: true j1 still {1e3 * (still - t_last):.1f} ms after the last '
+          f'command; /robot/stop answered in {answered * 1e3:.1f} ms; largest stamp gap '
+          f'{1e3 * max(np.diff(stamps)):.1f} ms over {len(window)} states')
+    assert still - t_last <= 0.2
+    assert answered < 1.0
+    assert np.all(np.diff(stamps) > 0) and max(np.diff(stamps)) < 0.02   # none lost, in order
+    n = len(status)
+    status.wait(lambda m: 'loop_gap' in status_values(m), since=n, timeout=10)
+    values = status_values(status.last)
+    print('status after:', values)
+    assert values['states_dropped'] == '0' and values['writer_restarts'] == '0'
+    assert proc.running()
+
+
+def test_a_killed_writer_is_started_again(robot):
+    graph, proc, joints, _, _, rosout = robot
+    status = graph.probe.subscribe('/robot/status', DiagnosticStatus)
+    first = writer_pid(proc)
+    n = len(rosout)
+    os.kill(first, signal.SIGKILL)
+    line = rosout.wait(lambda m: 'writer process exited' in m.msg, since=n, timeout=10)
+    assert line.level == Log.ERROR and line.name == 'robot_driver_node'
+    n_js = len(joints)
+    joints.wait_count(n_js + 20, timeout=20)
+    status.wait(lambda m: status_values(m).get('writer_restarts') == '1', timeout=10)
+    assert writer_pid(proc) != first
     assert proc.running()
 
 
@@ -427,10 +517,10 @@ def test_a_stalled_driver_holds_the_simulation_clock(graph):
     proc = graph.start_node('robot_driver_node', '-p', 'use_sim_time:=true',
                             '-p', 'publish_rate:=20.0')
     joints.wait(lambda m: t_of(m) > 1e9, timeout=30, what='/joint_states in simulated time')
-    t_end = time.monotonic() + 30.0
-    while 'pacing on /joint_states' not in graph.logs().get('sem_clock.log', ''):
-        assert time.monotonic() < t_end, graph.logs().get('sem_clock')
-        time.sleep(0.2)
+    # the clock paces on the states once it has heard them, not when it has subscribed: a
+    # stall just after "pacing on" (40 ms, before the subscription matched) held nothing
+    status.wait(lambda m: {kv.key: kv.value for kv in m.values}.get('pacing_on')
+                == '/joint_states', timeout=30, what='the clock pacing on /joint_states')
 
     def sim() -> float:
         return stamp_ns(clock.last.clock) * 1e-9

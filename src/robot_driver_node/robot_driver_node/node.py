@@ -7,12 +7,18 @@ simulator, the true joint positions (``sim/joint_states``) and the true TCP pose
 (``sim/tcp_pose``). The last command kind received wins; a velocity command older than
 ``command_timeout`` stops the robot. Bad commands are refused as a whole with one error line.
 
-The control loop (watchdog, trajectory sampling, the backend's update, ``joint_states``) and
+The control loop (watchdog, trajectory sampling, the backend's update, the states) and
 ``robot/stop`` run in a thread of their own (``sem_ros.runner.SideExecutor``, node
 ``<name>_control``): commands are checked in the main executor, off the control path, and
 taken under a lock only once they are whole, so no input can stall the loop or the stop. A
 command that arrived before the last stop (or enable/disable) but was still being converted or
 checked when it came is dropped.
+
+The topics it publishes are written by a process of its own (``robot_driver_node.writer``,
+node ``<name>_writer``, fed through a pipe by ``state_pipe``): rclpy writes with the
+interpreter lock held, so a write waiting in the middleware would hold the control loop too.
+What this process still writes — log lines, service and parameter answers — comes after the
+axes were halted or changed (a refusal, a stop, the watchdog) or while nothing moves.
 """
 
 from __future__ import annotations
@@ -25,10 +31,8 @@ import threading
 import time
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -45,15 +49,14 @@ from robot_driver_node.commands import (
     check_velocities,
     play_step,
 )
+from robot_driver_node.state_pipe import StateWriterProcess, pack_state
 from robot_driver_node.trajectory_cdr import MalformedTrajectory, parse_joint_trajectory
 from sem_core.kinematics import KinematicModel, ModelError
 from sem_core.paths import shipped
 from sem_core.transforms import quat_from_matrix
-from sem_ros.conversions import to_stamp
 from sem_ros.log import RateLimitedLog
 from sem_ros.params import Parameters
 from sem_ros.runner import SideExecutor, StartupError, run_node
-from sem_ros.status import StatusPublisher
 
 _NUMBER = re.compile(r'[-+]?(\d[\d.]*(e[-+]?\d+)?|nan|inf)')   # a refusal's kind: its text
 
@@ -147,12 +150,22 @@ class RobotDriverNode(Node):
         self.caps = self.backend.capabilities()
         self.names = list(self.caps.joints)      # the model's (the backend's) joint names
 
-        self.pub_joints = self.create_publisher(JointState, 'joint_states', 50)
-        self.pub_true = self.create_publisher(JointState, 'sim/joint_states', 50) \
-            if self.caps.truth else None
-        self.pub_tcp = self.create_publisher(PoseStamped, 'sim/tcp_pose', 50) \
-            if self.caps.truth else None
-        self.status = StatusPublisher(self, 'robot/status', hardware_id=self.caps.name)
+        # every topic write in a process of its own (state_pipe): a write that waits in the
+        # middleware holds the interpreter, and with it the control loop, here
+        writer = ['--status-name', self.get_fully_qualified_name(),
+                  '--hardware-id', self.caps.name, '--joints', ','.join(self.names),
+                  '--joint-states', self.resolve_topic_name('joint_states'),
+                  '--status', self.resolve_topic_name('robot/status'),
+                  '--frame', self.base_frame]
+        if self.caps.truth:
+            writer += ['--true-joint-states', self.resolve_topic_name('sim/joint_states'),
+                       '--tcp-pose', self.resolve_topic_name('sim/tcp_pose')]
+        writer += ['--ros-args', '-r', f'__node:={self.get_name()}_writer',
+                   '-r', f'__ns:={self.get_namespace()}']
+        self.writer = StateWriterProcess(writer, self.get_logger().error)
+        self._drop_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
+        self.get_logger().info(f'writer process {self.writer.pid} publishes joint_states and '
+                               'robot/status')
         self.create_subscription(Float64MultiArray, 'velocity_controller/commands',
                                  self._on_velocity, 10)
         self.create_subscription(Float64MultiArray, 'position_controller/commands',
@@ -176,6 +189,8 @@ class RobotDriverNode(Node):
         self.refused = 0
         self._refusal_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
         self.watchdog_stops = 0
+        self._wall_tick: float | None = None
+        self._loop_gap = 0.0                 # the largest wall time between control ticks [s]
         self._told_disabled = False
         self._ticks = 0
         # commands change the backend and the mode under this lock; a command received (by the
@@ -183,7 +198,7 @@ class RobotDriverNode(Node):
         # after it (a large trajectory takes ~0.2 s to convert and check)
         self._lock = threading.Lock()
         self._halted_ns = 0
-        self.status.publish('idle', backend=self.caps.name, enabled=True)
+        self._status('idle', backend=self.caps.name, enabled=True)
         control = Node(f'{self.get_name()}_control', namespace=self.get_namespace(),
                        context=self.context, start_parameter_services=False)
         control.create_service(Trigger, 'robot/stop', self._on_stop)
@@ -196,6 +211,11 @@ class RobotDriverNode(Node):
                                f'{1.0 / self.control_period:g} Hz')
 
     # -- commands ------------------------------------------------------------------------
+
+    def _status(self, message: str | None = None, **values) -> None:
+        if not self.writer.status(message, **values):
+            self._drop_log('status', 'the writer process is behind or gone: a status was '
+                           'not published')
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -210,7 +230,7 @@ class RobotDriverNode(Node):
         # one line per kind of refusal a second (a flood of NaN commands at 1 kHz logged
         # 1 000 lines/s); the count of those not logged goes with the next line
         self._refusal_log(_NUMBER.sub('#', text), f'refused: {text}; the robot holds still')
-        self.status.publish(refused=self.refused)
+        self._status(refused=self.refused)
 
     def _accepting(self) -> bool:
         if self.backend.enabled():
@@ -340,6 +360,9 @@ class RobotDriverNode(Node):
     def _tick_locked(self) -> None:
         now, wall = self._now(), time.monotonic()
         self._gaps.tick(wall)
+        if self._wall_tick is not None:
+            self._loop_gap = max(self._loop_gap, wall - self._wall_tick)
+        self._wall_tick = wall
         if self.t_next is None or self._clock_jumped(now, wall):
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
         # the wall time of the last tick at which ROS time had moved on: a stall's gap is
@@ -366,9 +389,13 @@ class RobotDriverNode(Node):
         self._ticks += 1
         if self._ticks % 20 == 0:
             q = self.backend.read()[0]
-            self.status.publish(self.mode if self.backend.enabled() else 'disabled',
+            self._status(self.mode if self.backend.enabled() else 'disabled',
                                 enabled=self.backend.enabled(), positions=list(q),
-                                refused=self.refused, watchdog_stops=self.watchdog_stops)
+                                refused=self.refused, watchdog_stops=self.watchdog_stops,
+                                loop_gap=round(self._loop_gap, 6),
+                                states_dropped=self.writer.dropped,
+                                writer_restarts=self.writer.restarts)
+            self._loop_gap = 0.0
 
     def _clock_jumped(self, now: float, wall: float) -> bool:
         gap = now - self.t_next
@@ -384,27 +411,15 @@ class RobotDriverNode(Node):
         return jumped
 
     def _publish(self, t: float) -> None:
-        stamp = to_stamp(int(round(t * 1e9)))
         q, v = self.backend.read()
-        msg = JointState(name=self.names, position=list(q), velocity=list(v))
-        msg.header.stamp = stamp
-        self.pub_joints.publish(msg)
-        if self.pub_true is None:
-            return
-        qt = self.backend.true_positions()
-        true = JointState(name=self.names, position=list(qt))
-        true.header.stamp = stamp
-        self.pub_true.publish(true)
-        pose = self.model.tcp_pose(qt)
-        out = PoseStamped()
-        out.header.stamp = stamp
-        out.header.frame_id = self.base_frame
-        p = pose.translation
-        out.pose.position.x, out.pose.position.y, out.pose.position.z = map(float, p)
-        qx, qy, qz, qw = quat_from_matrix(pose.rotation)
-        o = out.pose.orientation
-        o.x, o.y, o.z, o.w = float(qx), float(qy), float(qz), float(qw)
-        self.pub_tcp.publish(out)
+        qt = pose = None
+        if self.caps.truth:
+            qt = self.backend.true_positions()
+            tcp = self.model.tcp_pose(qt)
+            pose = [*map(float, tcp.translation), *map(float, quat_from_matrix(tcp.rotation))]
+        if not self.writer.send(pack_state(int(round(t * 1e9)), q, v, qt, pose)):
+            self._drop_log('state', f'the writer process is behind or gone: '
+                           f'{self.writer.dropped} states not published so far')
 
     def shutdown(self) -> None:
         with self._lock:
@@ -412,6 +427,7 @@ class RobotDriverNode(Node):
         self._control_loop.close()
         self.backend.update(self._now() + 0.1)
         self.backend.close()
+        self.writer.close()
 
 
 def main() -> int:

@@ -18,13 +18,15 @@ LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
 class StatusPublisher:
     """Publishes the node's state (``message``) and key figures (``values``)."""
 
-    def __init__(self, node: Node, topic: str, hardware_id: str = ''):
+    def __init__(self, node: Node, topic: str, hardware_id: str = '', name: str | None = None):
         # Transient local, depth 1: a late subscriber (a client, a test, a recorder) gets the
         # last status at once, and nodes keep a job's outcome as the message until the next
         # job, so the last status says how the last job ended.
         qos = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self._pub = node.create_publisher(DiagnosticStatus, topic, qos)
-        self._name = node.get_fully_qualified_name()
+        # ``name``: the node the status is of, when another node publishes it for that one
+        # (the robot driver's writer process)
+        self._name = name or node.get_fully_qualified_name()
         self._hardware_id = hardware_id
         self.message = 'idle'
         self.level = 'ok'
