@@ -204,6 +204,46 @@ def test_a_held_writer_holds_neither_the_watchdog_nor_the_stop(robot):
     assert proc.running()
 
 
+def test_commands_are_dated_by_their_reception_not_by_when_they_are_taken():
+    """A command can wait in the middleware's queue while the driver's process is held (beside
+    a busy loop a held driver took a velocity command 0.7 s after it was sent, just after a
+    /robot/stop sent later, and the robot moved again for 0.1 s). The driver judges a command
+    by when the middleware received it (its MessageInfo): one received before a stop is
+    dropped however late it is taken, and a velocity command taken more than command_timeout
+    after it was received is dropped. In-process, the callbacks called with the reception
+    times such a hold gives (a hold cannot be made on purpose from outside the process)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from robot_driver_node.node import RobotDriverNode
+
+    context = Context()
+    rclpy.init(context=context)
+    node = RobotDriverNode(context=context)
+    try:
+        v = Float64MultiArray(data=[0.5e-3, 0.0, 0.0, 0.0, 0.0, 0.0])
+        p = Float64MultiArray(data=[0.1e-3, 0.0, 0.0, 0.0, 0.0, 0.0])
+        late = time.time_ns() - int((node.timeout + 0.4) * 1e9)
+        node._on_velocity(v, {'received_timestamp': late})
+        assert node.mode == 'idle'                          # taken 0.4 s past its timeout
+        node._on_position(p, {'received_timestamp': late})
+        assert node.mode == 'position'                      # a set-point has no timeout
+        node._on_velocity(v, {'received_timestamp': time.time_ns()})
+        assert node.mode == 'velocity'                      # a fresh command runs
+        before = time.time_ns()
+        node._on_stop(Trigger.Request(), Trigger.Response())
+        node._on_velocity(v, {'received_timestamp': before})
+        assert node.mode == 'stopped'                       # received before the stop
+        node._on_position(p, {'received_timestamp': before})
+        assert node.mode == 'stopped'                       # a set-point too
+        node._on_velocity(v, None)                          # no MessageInfo: dated now
+        assert node.mode == 'velocity'
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
 def test_a_killed_writer_is_started_again(robot):
     graph, proc, joints, _, _, rosout = robot
     status = graph.probe.subscribe('/robot/status', DiagnosticStatus)
@@ -490,10 +530,14 @@ def test_a_stalled_driver_catches_up_its_trajectory_in_simulated_time(graph):
           f'{err.max() * 1e6:.2f} µm over {len(ts)} states')
     assert stall > 5.0, stall                # 1.5 wall s at factor 10, however starved
     assert t_cont + 2.0 < t_start + 79.0, 'the stall came after the ramp'
-    # the stall less the second published; at least what /clock showed between the signals
-    # (the driver resumes later, never earlier), less a 20 Hz period and the probe's delay
-    assert stall - 1.3 < gap < stall + 15.0, (gap, stall)
     assert ts[i] < t_cont and ts[i + 1] > t_stop, 'the largest gap is not the stall'
+    # the stall less the second published; at least what /clock showed between the signals
+    # (the driver resumes later, never earlier), less a 20 Hz period and the probe's delay.
+    # The stall starts at the driver's last state before it if that is later than the
+    # probe's /clock at the SIGSTOP: a probe starved beside a busy loop read a clock 1.5 s
+    # of ROS time old, and the stall looked 15.05 s long where the driver's was 14.5 s
+    seen = t_cont - max(t_stop, ts[i])
+    assert seen - 1.3 < gap < stall + 15.0, (gap, seen, stall)
     assert err.max() < 5e-6, err.max()      # the play (2 µm) and the start's estimate
     assert proc.running()
 

@@ -11,8 +11,11 @@ The control loop (watchdog, trajectory sampling, the backend's update, the state
 ``robot/stop`` run in a thread of their own (``sem_ros.runner.SideExecutor``, node
 ``<name>_control``): commands are checked in the main executor, off the control path, and
 taken under a lock only once they are whole, so no input can stall the loop or the stop. A
-command that arrived before the last stop (or enable/disable) but was still being converted or
-checked when it came is dropped.
+command that the middleware received before the last stop (or enable/disable) is dropped,
+however late it is taken: one still being converted or checked when the stop came, or one
+that waited in the middleware's queue while the node was held or starved; a velocity command
+taken more than ``command_timeout`` (wall time) after the middleware received it is dropped
+too.
 
 The topics it publishes are written by a process of its own (``robot_driver_node.writer``,
 node ``<name>_writer``, fed through a pipe by ``state_pipe``): rclpy writes with the
@@ -86,9 +89,16 @@ def _six(positive: bool = False):
     return check
 
 
+def received_ns(info) -> int:
+    """When the middleware received a message (its ``MessageInfo``, system time [ns]); now,
+    where it does not say."""
+    t = int(info.get('received_timestamp', 0)) if info else 0
+    return t if t > 0 else time.time_ns()
+
+
 class RobotDriverNode(Node):
-    def __init__(self):
-        super().__init__('robot_driver_node')
+    def __init__(self, **node_options):
+        super().__init__('robot_driver_node', **node_options)   # e.g. context (a test's)
         self.params = p = Parameters(self)
         backend = p.declare('backend', 'sim', 'robot backend', choices=backend_names(),
                             read_only=True)
@@ -164,6 +174,7 @@ class RobotDriverNode(Node):
                    '-r', f'__ns:={self.get_namespace()}']
         self.writer = StateWriterProcess(writer, self.get_logger().error)
         self._drop_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
+        self._late_log = RateLimitedLog(self.get_logger().warning, 1.0, count_quiet=True)
         self.get_logger().info(f'writer process {self.writer.pid} publishes joint_states and '
                                'robot/status')
         self.create_subscription(Float64MultiArray, 'velocity_controller/commands',
@@ -195,7 +206,10 @@ class RobotDriverNode(Node):
         self._ticks = 0
         # commands change the backend and the mode under this lock; a command received (by the
         # middleware, system time) before the last stop or enable is dropped, not applied
-        # after it (a large trajectory takes ~0.2 s to convert and check)
+        # after it (a large trajectory takes ~0.2 s to convert and check; a command can wait
+        # in the middleware's queue while the node is held or starved, and be taken after a
+        # stop that came later: the held-writer test beside a busy loop saw one move the robot
+        # again 0.7 s after it was sent, just after /robot/stop)
         self._lock = threading.Lock()
         self._halted_ns = 0
         self._status('idle', backend=self.caps.name, enabled=True)
@@ -241,9 +255,11 @@ class RobotDriverNode(Node):
             self._told_disabled = True
         return False
 
-    def _apply(self, received: int, check, apply, what: str) -> None:
+    def _apply(self, received: int, check, apply, what: str,
+               max_age: float | None = None) -> None:
         """Run ``check()`` off the lock, then ``apply(result)`` under it, unless a stop or
-        an enable came after the command was received; a failed check is a refusal."""
+        an enable came after the command was received, or (``max_age`` [s of wall time]) it
+        is taken that long after it was received; a failed check is a refusal."""
         try:
             result = check()
         except CommandError as exc:
@@ -256,10 +272,16 @@ class RobotDriverNode(Node):
                 self.get_logger().warning(f'{what} dropped: robot/stop or robot/enable came '
                                           'after it was received')
                 return
+            age = (time.time_ns() - received) * 1e-9
+            if max_age is not None and age > max_age:
+                # it waited while this process was held: the watchdog has had its time
+                self._late_log(what, f'{what} dropped: taken {age:.3f} s after it was '
+                               f'received, more than command_timeout ({max_age:g} s)')
+                return
             apply(result)
 
-    def _on_velocity(self, msg: Float64MultiArray) -> None:
-        received = time.time_ns()
+    def _on_velocity(self, msg: Float64MultiArray, info=None) -> None:
+        received = received_ns(info)
         if not self._accepting():
             return
 
@@ -267,10 +289,10 @@ class RobotDriverNode(Node):
             self.backend.set_velocity(v)
             self.mode, self.traj, self.t_velocity = 'velocity', None, self._now()
         self._apply(received, lambda: check_velocities(msg.data, self.names, self.limits), apply,
-                    'a velocity command')
+                    'a velocity command', max_age=self.timeout)
 
-    def _on_position(self, msg: Float64MultiArray) -> None:
-        received = time.time_ns()
+    def _on_position(self, msg: Float64MultiArray, info=None) -> None:
+        received = received_ns(info)
         if not self._accepting():
             return
 
@@ -280,12 +302,12 @@ class RobotDriverNode(Node):
         self._apply(received, lambda: check_positions(msg.data, self.names, self.limits), apply,
                     'a position command')
 
-    def _on_trajectory(self, raw: bytes) -> None:
+    def _on_trajectory(self, raw: bytes, info=None) -> None:
         """Taken as CDR bytes: the time it came is known before it is read, one too large for
         MAX_TRAJECTORY_POINTS is refused unread, and the rest is read into arrays by
         ``trajectory_cdr`` (rclpy's conversion of 10 000 points took ~0.2 s of the process'
         interpreter, which the control loop shares)."""
-        received = time.time_ns()
+        received = received_ns(info)
         if not self._accepting():
             return
         if len(raw) > MAX_TRAJECTORY_BYTES:
