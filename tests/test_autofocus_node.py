@@ -418,7 +418,8 @@ def test_the_jobs_as_actions_with_semros(graph):
     # leaves it ignored, and so it is in the children)
     proc = subprocess.Popen([semros, 'action', 'send_goal', '/autofocus/run',
                              'sem_interfaces/action/Autofocus', '{method: search}', '-f'],
-                            env=graph.env, stdout=subprocess.PIPE, text=True,
+                            env=graph.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         lines = []
@@ -434,7 +435,8 @@ def test_the_jobs_as_actions_with_semros(graph):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert 'Goal canceled.' in out and 'Goal finished with status: CANCELED' in out, out
+    assert 'Goal canceled.' in out and 'Goal finished with status: CANCELED' in out, \
+        (proc.returncode, out)
     assert result_of(out)['outcome'] == 'cancelled', out
     n = len(state)
     back = truth(truth_at_wd(state, tr, start_wd, since=n - 1, timeout=20))

@@ -384,6 +384,18 @@ def action_send_goal(s: Session, a) -> int:
     def feedback(msg):
         print('Feedback:')
         sys.stdout.write(_indent(to_yaml(to_data(msg.feedback))))
+
+    # Ctrl-C and SIGTERM (`timeout 60 semros action send_goal …`) cancel the goal. They are
+    # noted, not raised: a KeyboardInterrupt raised inside rclpy's wait could leave the
+    # executor unusable for the cancel (a suite run's send_goal ended after Ctrl-C without
+    # "Canceling goal..." or a result). A second Ctrl-C while cancelling quits at once.
+    interrupted: list[int] = []
+
+    def stop(signum, frame):
+        interrupted.append(signum)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     sent = client.send_goal_async(goal, feedback_callback=feedback if a.feedback else None)
     if not s.spin_until(sent.done, a.timeout):
         print(f'semros: {a.action} did not answer the goal within {a.timeout:g} s',
@@ -395,13 +407,8 @@ def action_send_goal(s: Session, a) -> int:
         return 1
     print(f'\nGoal accepted with ID: {bytes(handle.goal_id.uuid).hex()}\n')
     result = handle.get_result_async()
-
-    def stop(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, stop)     # `timeout 60 semros action send_goal …` cancels too
-    try:
-        s.spin_until(result.done, None)
-    except KeyboardInterrupt:
+    s.spin_until(lambda: result.done() or bool(interrupted), None)
+    if not result.done():
         print('Canceling goal...')
         cancel = handle.cancel_goal_async()
         s.spin_until(cancel.done, 10.0)
@@ -693,6 +700,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    if hasattr(sys.stdout, 'reconfigure'):
+        sys.stdout.reconfigure(line_buffering=True)   # feedback as it comes, in a pipe too
     args, rest = parser().parse_known_args(argv)
     if args.command == 'bag':
         return bag(args, rest)
