@@ -47,6 +47,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from sem_experiments.steps import values
 from sem_ros.conversions import stamp_ns, to_stamp
 from sem_ros.graph import Graph
 
@@ -107,12 +108,11 @@ def gaps(joints, n0: int, stamps: str = 'received_ns') -> float:
 def loop_pace(status, n0: int) -> tuple[float, int]:
     """The largest ``loop_gap`` [s] of the /robot/status messages from index ``n0`` on, and
     how many states the writer could not take meanwhile (``states_dropped`` is a total)."""
-    values = [{kv.key: kv.value for kv in m.values} for m in status.messages[n0:]]
-    values = [v for v in values if 'loop_gap' in v]
-    if not values:
+    paced = [v for v in map(values, status.messages[n0:]) if 'loop_gap' in v]
+    if not paced:
         return float('nan'), -1
-    dropped = [int(v.get('states_dropped', 0)) for v in values]
-    return max(float(v['loop_gap']) for v in values), dropped[-1] - dropped[0]
+    dropped = [int(v.get('states_dropped', 0)) for v in paced]
+    return max(float(v['loop_gap']) for v in paced), dropped[-1] - dropped[0]
 
 
 def flood(kind: str, seconds: float) -> None:

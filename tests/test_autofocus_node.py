@@ -20,7 +20,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_experiments.run_report import named
-from sem_experiments.steps import autofocus_job, job_number, truth_at_wd
+from sem_experiments.steps import autofocus_job, job_number, truth_at_wd, values
 from sem_interfaces.action import Autofocus, Stigmate
 from sem_ros.conversions import image_msg
 
@@ -28,9 +28,6 @@ pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 TEST_SCENES = ROOT / 'tests' / 'data' / 'scenes'
 
-
-def values(msg: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
 
 
 def truth(msg: JointState) -> dict[str, float]:

@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from sem_experiments.steps import job_number
+from sem_experiments.steps import job_number, values
 from sem_ros.conversions import to_stamp
 
 pytestmark = pytest.mark.graph
@@ -49,9 +49,6 @@ class TrueDepth:
         self._stop.set()
         self._thread.join(2)
 
-
-def values(msg: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
 
 
 def ended(status, before: int, timeout: float) -> DiagnosticStatus:

@@ -23,6 +23,7 @@ from calibration_node.point_link import open_loop_error
 from sem_core.bag import BagReader, deserialize
 from sem_core.kinematics import KinematicModel
 from sem_core.optics import depth_of_field_of_pixel
+from sem_experiments.steps import values
 
 pytestmark = pytest.mark.graph          # the player and the node under test are processes
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,9 +48,6 @@ def named(msg, key: str) -> float:
 def key(stamp) -> int:
     return stamp.sec * 10 ** 9 + stamp.nanosec
 
-
-def values(msg) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
 
 
 def replay(graph, name: str, *args: str):

@@ -20,6 +20,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from sem_core.kinematics import KinematicModel
+from sem_experiments.steps import values
 from sem_ros.conversions import stamp_ns, to_stamp
 
 pytestmark = pytest.mark.graph
@@ -147,10 +148,6 @@ def writer_pid(proc) -> int:
     raise AssertionError('no writer process in the driver\'s group')
 
 
-def status_values(msg) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
-
-
 def test_a_held_writer_holds_neither_the_watchdog_nor_the_stop(robot):
     """Every topic write of the driver is made by its writer process: one held still (as a
     write that waits in the middleware holds it, here SIGSTOP for 2 s) must not hold the
@@ -197,10 +194,10 @@ def test_a_held_writer_holds_neither_the_watchdog_nor_the_stop(robot):
     assert answered < 1.0
     assert np.all(np.diff(stamps) > 0) and max(np.diff(stamps)) < 0.02   # none lost, in order
     n = len(status)
-    status.wait(lambda m: 'loop_gap' in status_values(m), since=n, timeout=10)
-    values = status_values(status.last)
-    print('status after:', values)
-    assert values['states_dropped'] == '0' and values['writer_restarts'] == '0'
+    status.wait(lambda m: 'loop_gap' in values(m), since=n, timeout=10)
+    last = values(status.last)
+    print('status after:', last)
+    assert last['states_dropped'] == '0' and last['writer_restarts'] == '0'
     assert proc.running()
 
 
@@ -254,7 +251,7 @@ def test_a_killed_writer_is_started_again(robot):
     assert line.level == Log.ERROR and line.name == 'robot_driver_node'
     n_js = len(joints)
     joints.wait_count(n_js + 20, timeout=20)
-    status.wait(lambda m: status_values(m).get('writer_restarts') == '1', timeout=10)
+    status.wait(lambda m: values(m).get('writer_restarts') == '1', timeout=10)
     assert writer_pid(proc) != first
     assert proc.running()
 
@@ -563,8 +560,8 @@ def test_a_stalled_driver_holds_the_simulation_clock(graph):
     joints.wait(lambda m: t_of(m) > 1e9, timeout=30, what='/joint_states in simulated time')
     # the clock paces on the states once it has heard them, not when it has subscribed: a
     # stall just after "pacing on" (40 ms, before the subscription matched) held nothing
-    status.wait(lambda m: {kv.key: kv.value for kv in m.values}.get('pacing_on')
-                == '/joint_states', timeout=30, what='the clock pacing on /joint_states')
+    status.wait(lambda m: values(m).get('pacing_on') == '/joint_states', timeout=30,
+                what='the clock pacing on /joint_states')
 
     def sim() -> float:
         return stamp_ns(clock.last.clock) * 1e-9
@@ -577,10 +574,10 @@ def test_a_stalled_driver_holds_the_simulation_clock(graph):
         held = sim()
     finally:
         proc.signal(signal.SIGCONT)
-    held_by = status.wait(lambda m: m.message == 'held', since=n, timeout=5,
-                          what='the clock held').values
+    status_held = values(status.wait(lambda m: m.message == 'held', since=n, timeout=5,
+                                     what='the clock held'))
     print(f'1.5 wall s stopped: the clock at {held - last:.3f} s past the last joint state')
     assert held - last < 3.0, held - last            # max_lag 2 s, the probe's delays
-    assert {kv.key: kv.value for kv in held_by}['held_by'] == '/joint_states'
+    assert status_held['held_by'] == '/joint_states'
     joints.wait(lambda m: t_of(m) > held + 5.0, timeout=10, what='time running on')
     assert proc.running()

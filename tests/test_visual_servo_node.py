@@ -19,16 +19,13 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from sem_experiments.steps import call as steps_call
-from sem_experiments.steps import ramp_joints
+from sem_experiments.steps import ramp_joints, values
 from sem_interfaces.action import CameraCalibration
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 OPTICAL_IBVS = str(ROOT / 'config' / 'optical' / 'ibvs_camera.yaml')
 
-
-def values(msg: DiagnosticStatus) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.values}
 
 
 def truth(msg: JointState) -> dict[str, float]:

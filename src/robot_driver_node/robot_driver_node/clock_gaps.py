@@ -22,11 +22,13 @@ class ClockGaps:
         self.wall_tick: float | None = None    # the last tick
         self.paused: tuple[float, float] | None = None   # (wall start, end) of the last pause
 
-    def tick(self, wall: float) -> None:
-        """Every tick, first."""
-        if self.wall_tick is not None and wall - self.wall_tick > self.pause:
-            self.paused = (self.wall_tick, wall)
+    def tick(self, wall: float) -> float:
+        """Every tick, first; the wall time since the tick before (0 at the first)."""
+        since = 0.0 if self.wall_tick is None else wall - self.wall_tick
+        if since > self.pause:
+            self.paused = (wall - since, wall)
         self.wall_tick = wall
+        return since
 
     def moved(self, wall: float) -> None:
         """A tick at which ROS time had moved on (a control step is due)."""

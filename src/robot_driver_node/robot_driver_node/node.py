@@ -200,7 +200,6 @@ class RobotDriverNode(Node):
         self.refused = 0
         self._refusal_log = RateLimitedLog(self.get_logger().error, 1.0, count_quiet=True)
         self.watchdog_stops = 0
-        self._wall_tick: float | None = None
         self._loop_gap = 0.0                 # the largest wall time between control ticks [s]
         self._told_disabled = False
         self._ticks = 0
@@ -381,10 +380,7 @@ class RobotDriverNode(Node):
 
     def _tick_locked(self) -> None:
         now, wall = self._now(), time.monotonic()
-        self._gaps.tick(wall)
-        if self._wall_tick is not None:
-            self._loop_gap = max(self._loop_gap, wall - self._wall_tick)
-        self._wall_tick = wall
+        self._loop_gap = max(self._loop_gap, self._gaps.tick(wall))
         if self.t_next is None or self._clock_jumped(now, wall):
             self.t_next = self.t_publish = now   # start, or a jump of the clock: no backlog
         # the wall time of the last tick at which ROS time had moved on: a stall's gap is
@@ -412,11 +408,10 @@ class RobotDriverNode(Node):
         if self._ticks % 20 == 0:
             q = self.backend.read()[0]
             self._status(self.mode if self.backend.enabled() else 'disabled',
-                                enabled=self.backend.enabled(), positions=list(q),
-                                refused=self.refused, watchdog_stops=self.watchdog_stops,
-                                loop_gap=round(self._loop_gap, 6),
-                                states_dropped=self.writer.dropped,
-                                writer_restarts=self.writer.restarts)
+                         enabled=self.backend.enabled(), positions=list(q),
+                         refused=self.refused, watchdog_stops=self.watchdog_stops,
+                         loop_gap=round(self._loop_gap, 6), states_dropped=self.writer.dropped,
+                         writer_restarts=self.writer.restarts)
             self._loop_gap = 0.0
 
     def _clock_jumped(self, now: float, wall: float) -> bool:

@@ -165,7 +165,7 @@ class StateWriterProcess:
 
     def send(self, record: bytes) -> bool:
         """Hand one record to the writer; False when it was dropped (no room, no writer)."""
-        if self._fd is None or (self._proc is not None and self._proc.poll() is not None):
+        if self._fd is None:                 # gone before: start it again when it is time
             self._writer_gone()
             if self._fd is None:
                 self.dropped += 1
@@ -185,9 +185,11 @@ class StateWriterProcess:
 
     def _writer_gone(self) -> None:
         if self._fd is not None:
+            # its pipe broke: it is exiting (reaped by the next start, if not yet here)
             code = self._proc.poll() if self._proc is not None else None
-            self._log(f'the writer process exited (code {code}): joint states and status are '
-                      'not published; starting it again')
+            how = '' if code is None else f' (code {code})'
+            self._log(f'the writer process exited{how}: joint states and status are not '
+                      'published; starting it again')
             os.close(self._fd)
             self._fd = None
         if time.monotonic() - self._t_start < RESTART_AFTER:

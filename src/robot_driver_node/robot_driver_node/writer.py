@@ -11,7 +11,6 @@ what the pipe still held (the driver stopped, or died).
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 
@@ -50,11 +49,10 @@ class Writer:
         self.names = args.joints.split(',')
         self.frame = args.frame
         self.joints = node.create_publisher(JointState, args.joint_states, HISTORY)
-        truth = args.true_joint_states and args.tcp_pose
-        self.true = node.create_publisher(JointState, args.true_joint_states,
-                                          HISTORY) \
-            if truth else None
-        self.tcp = node.create_publisher(PoseStamped, args.tcp_pose, HISTORY) if truth else None
+        self.true = self.tcp = None
+        if args.true_joint_states and args.tcp_pose:
+            self.true = node.create_publisher(JointState, args.true_joint_states, HISTORY)
+            self.tcp = node.create_publisher(PoseStamped, args.tcp_pose, HISTORY)
         self.status = StatusPublisher(node, args.status, hardware_id=args.hardware_id,
                                       name=args.status_name)
 
@@ -110,5 +108,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
-    sys.exit(main())
+    sys.exit(main())   # RMW_FASTRTPS_PUBLICATION_MODE: the driver's (ASYNCHRONOUS), inherited
