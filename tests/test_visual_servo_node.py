@@ -559,21 +559,25 @@ def test_a_camera_killed_while_centring_stops_the_robot_and_the_servo_says_so(gr
     camera.signal(signal.SIGKILL)
     t_kill = time.time_ns()
     camera.wait(10)
-    # Judged by when the driver wrote each state (its source stamp), not by when this probe
-    # got it: a loaded probe lags by seconds (a CI run's "held" window began before the kill).
+    # Judged by the driver's own stamp of each state (its control loop's time, system time
+    # here), not by when this probe got it: a loaded probe lags by seconds (a CI run's "held"
+    # window began before the kill). Nor by when it was written: the driver's writer process
+    # may wait ~2 s writing to the dead camera's shared-memory port (docs/GUARANTEES.md).
+    from sem_ros.conversions import stamp_ns
     since, until = t_kill + 1_000_000_000, t_kill + 1_500_000_000
     k0 = len(true_q)
-    while len(true_q) == k0 or true_q.source_ns[-1] < until:
+    while len(true_q) == k0 or stamp_ns(true_q.last.header.stamp) < until:
         true_q.wait(since=len(true_q), timeout=10, what='joint states 1.5 s after the kill')
-    held = [m.position[0] for m, s in zip(true_q.messages[k0:], true_q.source_ns[k0:], strict=True)
+    stamps = [stamp_ns(m.header.stamp) for m in true_q.messages[k0:]]
+    held = [m.position[0] for m, s in zip(true_q.messages[k0:], stamps, strict=True)
             if since <= s]
-    gap = np.max(np.diff(np.array(true_q.source_ns[k0:]))) * 1e-9
-    assert len(held) >= 10, (f'{len(held)} joint states written from 1.0 to 1.5 s after the '
+    gap = np.max(np.diff(np.array(stamps))) * 1e-9
+    assert len(held) >= 10, (f'{len(held)} joint states stamped from 1.0 to 1.5 s after the '
                              f'kill (largest gap {gap:.3f} s)')
     said = [m.msg for m in rosout.messages[n:] if m.name == 'visual_servo_node']
     spread = (max(held) - min(held)) * 1e9
     print(f'after the kill: {said[:3]} (rate-limited); j1 moved {spread:.1f} nm over '
-          f'{len(held)} states written from 1.0 s after the kill on')
+          f'{len(held)} states stamped from 1.0 s after the kill on')
     last = status.last
     print(f'status after the kill: {last.message}, level {last.level[0]}, frame_input '
           f'{values(last)["frame_input"]}')
