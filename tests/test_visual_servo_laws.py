@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 from robot_driver_node.backends.base import JointLimits
 from robot_driver_node.backends.sim import SimRobot, SimRobotConfig
 from sem_core.kinematics import KinematicModel
+from visual_servo_node import tracking
 from visual_servo_node.acquisition import StageWalk
 from visual_servo_node.calibration_jobs import stereo_path
 from visual_servo_node.camera_calibration import StereoCalibration, _transform
@@ -75,6 +76,58 @@ def test_a_keyframe_registered_a_pixel_off_does_not_move_the_tracked_point():
     print(f'{(~new).sum()} exact and {new.sum()} keyframe features; the point '
           f'{np.hypot(*(np.array(res.centre) - want)):.3f} px from the truth')
     assert np.hypot(*(np.array(res.centre) - want)) < 0.1
+
+
+@pytest.mark.parametrize('rules', ['shipped', 'before'])
+def test_features_lost_are_renewed_so_a_second_loss_keeps_the_object(rules, monkeypatch):
+    """Features that drop out never come back by themselves: the main job's tracker held 12
+    of its 17 features for 31 configurations, then lost 5 in one leg and the object with them
+    (min_inliers 8). Here a frame flat on one half (a charging flash) takes the features
+    there; the tracker takes new ones (a keyframe below 85 % of its keyframe's count, a top-up
+    at rest below 90 % of the reference's), so a later flash on the other half leaves it
+    enough. With the rules before (a keyframe below 60 %, no top-up) it loses the object."""
+    if rules == 'before':
+        monkeypatch.setattr(tracking, 'KEY_FRACTION', 0.6)
+        monkeypatch.setattr(tracking, 'TOP_UP', 0.0)
+    img = texture((3.0, 0.0))
+    tr = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    left, right = img.copy(), img.copy()
+    left[:, :128], right[:, 128:] = 90, 90
+    for f in [img] * 4 + [left] + [img] * 6:
+        res = tr.update(f)
+        assert res.ok, res.reason
+    err = math.hypot(res.centre[0] - 130.5, res.centre[1] - 127.5)
+    print(f'{rules}: {res.inliers} of {tr.ref_count} features after the rest, '
+          f'{tr.redetections} keyframes ({tr.top_ups} top-ups), {err:.3f} px from the truth')
+    assert err < 0.1
+    res = tr.update(right)
+    if rules == 'before':
+        assert not res.ok
+        return
+    assert res.ok, res.reason
+    for f in [img] * 3:
+        assert tr.update(f).ok
+
+
+def test_features_are_topped_up_at_rest_and_not_at_every_frame():
+    """At rest, a tracker below 90 % of its reference's features takes a keyframe on a frame
+    not sheared by motion (after REST_FRAMES frames at rest); one that lost none takes none."""
+    img = texture((2.0, 1.0))
+    tr = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    assert tr.update(img).ok
+    n = len(tr.key_pts)
+    drop = slice(0, int(0.88 * n))         # 12 % lost: above the keyframe rule's 85 %
+    tr.key_pts, tr.ref_pts, tr.cur_pts, tr.gen = (tr.key_pts[drop], tr.ref_pts[drop],
+                                                  tr.cur_pts[drop], tr.gen[drop])
+    for k in range(tracking.REST_FRAMES + 1):
+        res = tr.update(img)
+        assert res.ok and tr.top_ups == (1 if k >= tracking.REST_FRAMES - 1 else 0), k
+    print(f'{res.inliers} of {tr.ref_count} features after the top-up')
+    assert res.inliers >= tracking.TOP_UP * tr.ref_count
+    tr2 = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    for _ in range(4 * tracking.REST_FRAMES):
+        assert tr2.update(img).ok
+    assert tr2.top_ups == 0                               # nothing lost: nothing to top up
 
 
 def test_tracker_reports_lost_when_the_texture_goes():

@@ -39,6 +39,14 @@ What keeps the tracked point on the object:
   calibration's turns, a loaded test machine lost the object for 3 and 15 configurations,
   against none with every inlier. (A servo whose tracker had made one keyframe held the
   object 1.41 px from its target by the simulator's truth while the tracker said 0.03 px.)
+- **Features topped up at rest**: features drop out one by one as the object turns, and a
+  keyframe is forced only below ``max(1.5 min_inliers, 0.6 × its count)``: the calibration's
+  tracker held 12 of its 17 reference features from configuration 7 to 38, then lost 5 in
+  the first frames of the next leg (7 inliers with ``min_inliers`` 8: the main job failed).
+  So every ``REST_FRAMES`` frames at rest (a frame not sheared by the scan of a moving
+  object, whose features register well), a tracker that holds fewer than ``TOP_UP`` of the
+  reference's count, and fewer than its keyframe had, makes that frame a keyframe: each leg
+  then starts with the features the object's region gives.
 """
 
 from __future__ import annotations
@@ -52,6 +60,9 @@ import numpy as np
 __all__ = ['HomographyTracker', 'TrackResult', 'object_mask']
 
 STILL_PX = 0.3        # a centre that moved less than this since the last frame: at rest [px]
+REST_FRAMES = 3       # at rest, features are topped up at most once in this many frames
+KEY_FRACTION = 0.85   # fewer inliers than this fraction of the keyframe's features: a new one
+TOP_UP = 0.9          # at rest, fewer inliers than this fraction of the reference's: top up
 
 KLT_WINDOW = (21, 21)
 
@@ -199,6 +210,9 @@ class HomographyTracker:
         self.H = np.eye(3)
         self.centre = tuple(self.centre_ref)
         self.key_count = len(pts)            # features the keyframe started with
+        self.ref_count = len(pts)            # … and the reference
+        self.still_frames = 0                # consecutive frames at rest
+        self.top_ups = 0                     # keyframes taken at rest to top up features
         self.redetections = 0                # keyframes after the reference
         self.registered = 0                  # of their features, placed on the reference
 
@@ -224,9 +238,9 @@ class HomographyTracker:
                                       ransacReprojThreshold=self.ransac_px)
         if A is None or not np.all(np.isfinite(A)):
             return TrackResult(False, self.centre, 0, None, 'no homography')
-        H = np.vstack([A, [0.0, 0.0, 1.0]])
         keep = np.zeros(len(nxt), bool)
         keep[np.flatnonzero(good)[inl.reshape(-1).astype(bool)]] = True
+        H = np.vstack([A, [0.0, 0.0, 1.0]])
         n_in = int(keep.sum())
         c = H @ np.array([*self.centre_ref, 1.0])
         centre = (float(c[0] / c[2]), float(c[1] / c[2]))
@@ -238,6 +252,7 @@ class HomographyTracker:
         still = self._centre_all is not None and \
             math.hypot(centre[0] - self._centre_all[0], centre[1] - self._centre_all[1]) < STILL_PX
         self._centre_all = centre
+        self.still_frames = self.still_frames + 1 if still else 0
         self.H, self.centre = H, centre
         exact = self._oldest(keep) if still else None
         if exact is not None:
@@ -250,8 +265,13 @@ class HomographyTracker:
         self.key_pts, self.ref_pts, self.cur_pts = (self.key_pts[keep], self.ref_pts[keep],
                                                     nxt[keep])
         self.gen = self.gen[keep]
-        if n_in < max(1.5 * self.min_inliers, 0.6 * self.key_count):
+        if n_in < max(1.5 * self.min_inliers, KEY_FRACTION * self.key_count):
             self._new_keyframe(img, H)
+        elif (self.still_frames and self.still_frames % REST_FRAMES == 0
+              and n_in < self.key_count
+              and n_in < TOP_UP * self.ref_count):
+            self._new_keyframe(img, H)
+            self.top_ups += 1
         return TrackResult(True, self.centre, n_in, H)
 
     def _oldest(self, keep: np.ndarray) -> np.ndarray | None:
