@@ -9,9 +9,9 @@ its reference (the last frame before the first ``/visual_servo/status`` with inl
 prints, per run, the fewest inliers between two recorded configurations and where: the margin
 above ``min_inliers`` that a leg left. The same frames go through the tracker twice in one
 process: the shipped rules and the rules before stop 41 (a keyframe below 60 % of the
-keyframe's features, no top-up at rest; the baseline). Open loop: the frames are those the
-run saw, so a rule that would have changed the servo's commands is judged on the motion that
-the run's own tracker caused.
+keyframe's features only: no sudden-loss keyframe, no top-up at rest; the baseline). Open
+loop: the frames are those the run saw, so a rule that would have changed the servo's
+commands is judged on the motion that the run's own tracker caused.
 
   .venv/bin/python benchmarks/tracker_replay.py runs/*-calibration
 """
@@ -33,7 +33,8 @@ from visual_servo_node import tracking
 from visual_servo_node.tracking import HomographyTracker
 
 ROOT = Path(__file__).resolve().parents[1]
-RULES = {'shipped': (tracking.KEY_FRACTION, tracking.TOP_UP), 'before': (0.6, 0.0)}
+RULES = {'shipped': (tracking.KEY_FRACTION, tracking.SUDDEN_LOSS, tracking.TOP_UP),
+         'before': (0.6, 0.0, 0.0)}
 
 
 def parameters() -> dict:
@@ -66,8 +67,8 @@ def recorded(run: Path):
     return frames, conf_t, max(i for i, (t, _) in enumerate(frames) if t < ref_t)
 
 
-def replay(frames, conf_t, i0, p, key_fraction: float, top_up: float) -> dict:
-    tracking.KEY_FRACTION, tracking.TOP_UP = key_fraction, top_up
+def replay(frames, conf_t, i0, p, rules: tuple[float, float, float]) -> dict:
+    tracking.KEY_FRACTION, tracking.SUDDEN_LOSS, tracking.TOP_UP = rules
     cv2.setRNGSeed(0)
     h, w = frames[i0][1].shape
     tr = HomographyTracker(frames[i0][1], ((w - 1) / 2, (h - 1) / 2), p['feature_radius'],
@@ -94,7 +95,7 @@ def main() -> int:
     p = parameters()
     print(f"feature_radius {p['feature_radius']} px, min_inliers {p['min_inliers']}, "
           f"rules: shipped {RULES['shipped']}, before {RULES['before']} "
-          '(KEY_FRACTION, TOP_UP)')
+          '(KEY_FRACTION, SUDDEN_LOSS, TOP_UP)')
     worst = {k: [] for k in RULES}
     for run in args.runs:
         try:
@@ -103,8 +104,8 @@ def main() -> int:
             print(f'{run.name}: skipped ({exc})')
             continue
         line = [f'{run.name}: {len(frames) - i0 - 1} frames, {len(conf_t)} configurations;']
-        for name, (kf, tu) in RULES.items():
-            r = replay(frames, conf_t, i0, p, kf, tu)
+        for name, rules in RULES.items():
+            r = replay(frames, conf_t, i0, p, rules)
             worst[name].append(r['fewest'])
             lost = f"; {r['lost']}" if r['lost'] else ''
             line.append(f"{name}: fewest {r['fewest']} inliers (after configuration "

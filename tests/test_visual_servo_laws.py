@@ -83,11 +83,12 @@ def test_features_lost_are_renewed_so_a_second_loss_keeps_the_object(rules, monk
     """Features that drop out never come back by themselves: the main job's tracker held 12
     of its 17 features for 31 configurations, then lost 5 in one leg and the object with them
     (min_inliers 8). Here a frame flat on one half (a charging flash) takes the features
-    there; the tracker takes new ones (a keyframe below 85 % of its keyframe's count, a top-up
-    at rest below 90 % of the reference's), so a later flash on the other half leaves it
-    enough. With the rules before (a keyframe below 60 %, no top-up) it loses the object."""
+    there; the tracker takes new ones (a keyframe when a frame loses 20 % of the features, a
+    top-up at rest below 90 % of the reference's), so a later flash on the other half leaves
+    it enough. With the rules before (a keyframe below 60 % of the keyframe's count only) it
+    loses the object."""
     if rules == 'before':
-        monkeypatch.setattr(tracking, 'KEY_FRACTION', 0.6)
+        monkeypatch.setattr(tracking, 'SUDDEN_LOSS', 0.0)
         monkeypatch.setattr(tracking, 'TOP_UP', 0.0)
     img = texture((3.0, 0.0))
     tr = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
@@ -110,13 +111,15 @@ def test_features_lost_are_renewed_so_a_second_loss_keeps_the_object(rules, monk
 
 
 def test_features_are_topped_up_at_rest_and_not_at_every_frame():
-    """At rest, a tracker below 90 % of its reference's features takes a keyframe on a frame
-    not sheared by motion (after REST_FRAMES frames at rest); one that lost none takes none."""
+    """At rest, a tracker near its floor (fewer than FEW × min_inliers features) and below
+    90 % of its reference's takes a keyframe on a frame not sheared by motion (after
+    REST_FRAMES frames at rest); one that lost none takes none, and one with plenty of
+    features (min_inliers 8 here: 34 ≥ 24) is left as it is."""
     img = texture((2.0, 1.0))
-    tr = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    tr = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=12)
     assert tr.update(img).ok
     n = len(tr.key_pts)
-    drop = slice(0, int(0.88 * n))         # 12 % lost: above the keyframe rule's 85 %
+    drop = slice(0, int(0.88 * n))         # 12 % lost: no keyframe (60 % or a 20 % loss)
     tr.key_pts, tr.ref_pts, tr.cur_pts, tr.gen = (tr.key_pts[drop], tr.ref_pts[drop],
                                                   tr.cur_pts[drop], tr.gen[drop])
     for k in range(tracking.REST_FRAMES + 1):
@@ -124,7 +127,15 @@ def test_features_are_topped_up_at_rest_and_not_at_every_frame():
         assert res.ok and tr.top_ups == (1 if k >= tracking.REST_FRAMES - 1 else 0), k
     print(f'{res.inliers} of {tr.ref_count} features after the top-up')
     assert res.inliers >= tracking.TOP_UP * tr.ref_count
-    tr2 = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    plenty = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
+    assert plenty.update(img).ok
+    keep = slice(0, int(0.88 * len(plenty.key_pts)))
+    plenty.key_pts, plenty.ref_pts, plenty.cur_pts, plenty.gen = (
+        plenty.key_pts[keep], plenty.ref_pts[keep], plenty.cur_pts[keep], plenty.gen[keep])
+    for _ in range(2 * tracking.REST_FRAMES):
+        assert plenty.update(img).ok
+    assert plenty.top_ups == 0 and plenty.redetections == 0
+    tr2 = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=12)
     for _ in range(4 * tracking.REST_FRAMES):
         assert tr2.update(img).ok
     assert tr2.top_ups == 0                               # nothing lost: nothing to top up

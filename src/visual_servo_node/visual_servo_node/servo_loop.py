@@ -145,7 +145,7 @@ class ServoLoop:
             self.detail['inliers'] = res.inliers
             if cam == 0:
                 self.detail['keyframes'] = tracker.redetections
-                self.detail['on_reference'] = tracker.key is tracker.reference
+                self.detail['on_reference'] = tracker.on_reference
             if not res.ok:
                 self.lose(f'camera {cam + 1}: {res.reason}' if len(self.trackers) > 1
                           else res.reason)

@@ -39,14 +39,20 @@ What keeps the tracked point on the object:
   calibration's turns, a loaded test machine lost the object for 3 and 15 configurations,
   against none with every inlier. (A servo whose tracker had made one keyframe held the
   object 1.41 px from its target by the simulator's truth while the tracker said 0.03 px.)
-- **Features topped up at rest**: features drop out one by one as the object turns, and a
-  keyframe is forced only below ``max(1.5 min_inliers, 0.6 × its count)``: the calibration's
-  tracker held 12 of its 17 reference features from configuration 7 to 38, then lost 5 in
-  the first frames of the next leg (7 inliers with ``min_inliers`` 8: the main job failed).
-  So every ``REST_FRAMES`` frames at rest (a frame not sheared by the scan of a moving
-  object, whose features register well), a tracker that holds fewer than ``TOP_UP`` of the
-  reference's count, and fewer than its keyframe had, makes that frame a keyframe: each leg
-  then starts with the features the object's region gives.
+- **Features renewed near the floor**: features drop out one by one as the object turns and
+  never come back by themselves; with the keyframe rule alone (below 60 % of its count) the
+  calibration's tracker held 12 of its 17 reference features from configuration 7 to 38, then
+  lost 5 in the first frames of the next leg, where a stage taking up its play moved the
+  sphere 6–7 px in a frame (7 inliers with ``min_inliers`` 8: the main job failed). So a
+  tracker holding fewer than ``FEW`` × ``min_inliers`` features also takes a keyframe when one
+  frame loses ``1 − SUDDEN_LOSS`` of them, and every ``REST_FRAMES`` frames at rest (a frame
+  not sheared by the scan of a moving object, whose features register well) tops up with a
+  keyframe while it holds fewer than ``TOP_UP`` of the reference's count and fewer than its
+  keyframe had. A tracker with plenty of features is left as it was: each keyframe carries
+  every feature's last position, with its noise, into a new window (a small random walk
+  where there is nothing to gain). Leaving the kept features on their own keyframes in a
+  top-up lost the calibration's object in 3 of 11 replays: across a turn, the current frame
+  is the better window for the old features too.
 """
 
 from __future__ import annotations
@@ -61,8 +67,10 @@ __all__ = ['HomographyTracker', 'TrackResult', 'object_mask']
 
 STILL_PX = 0.3        # a centre that moved less than this since the last frame: at rest [px]
 REST_FRAMES = 3       # at rest, features are topped up at most once in this many frames
-KEY_FRACTION = 0.85   # fewer inliers than this fraction of the keyframe's features: a new one
+KEY_FRACTION = 0.6    # fewer inliers than this fraction of the keyframe's features: a new one
+SUDDEN_LOSS = 0.8     # … or than this fraction of the last frame's (a sudden loss): a new one
 TOP_UP = 0.9          # at rest, fewer inliers than this fraction of the reference's: top up
+FEW = 3.0             # the sudden-loss and top-up rules hold below FEW × min_inliers features
 
 KLT_WINDOW = (21, 21)
 
@@ -216,6 +224,11 @@ class HomographyTracker:
         self.redetections = 0                # keyframes after the reference
         self.registered = 0                  # of their features, placed on the reference
 
+    @property
+    def on_reference(self) -> bool:
+        """Whether the features are still tracked from the reference frame itself."""
+        return self.key is self.reference
+
     def _detect(self, img: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
         pts = cv2.goodFeaturesToTrack(img, self.max_features, self.quality, self.min_distance,
                                       mask=mask.astype(np.uint8) * 255, blockSize=7)
@@ -262,16 +275,19 @@ class HomographyTracker:
                 c = A2 @ np.array([*self.centre_ref, 1.0])
                 if 0 <= c[0] < w and 0 <= c[1] < h:
                     self.centre = (float(c[0]), float(c[1]))
+        had = len(self.key_pts)
         self.key_pts, self.ref_pts, self.cur_pts = (self.key_pts[keep], self.ref_pts[keep],
                                                     nxt[keep])
         self.gen = self.gen[keep]
-        if n_in < max(1.5 * self.min_inliers, KEY_FRACTION * self.key_count):
+        few = n_in < FEW * self.min_inliers
+        if n_in < max(1.5 * self.min_inliers, KEY_FRACTION * self.key_count,
+                      SUDDEN_LOSS * had if few else 0.0):
             self._new_keyframe(img, H)
-        elif (self.still_frames and self.still_frames % REST_FRAMES == 0
-              and n_in < self.key_count
-              and n_in < TOP_UP * self.ref_count):
+        elif (few and self.still_frames and self.still_frames % REST_FRAMES == 0
+              and n_in < self.key_count and n_in < TOP_UP * self.ref_count):
+            before = self.redetections
             self._new_keyframe(img, H)
-            self.top_ups += 1
+            self.top_ups += self.redetections - before
         return TrackResult(True, self.centre, n_in, H)
 
     def _oldest(self, keep: np.ndarray) -> np.ndarray | None:
