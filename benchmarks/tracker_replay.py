@@ -29,6 +29,7 @@ import yaml
 
 from sem_core.bag import BagReader, deserialize
 from sem_core.image import image_to_array
+from sem_experiments.steps import values
 from visual_servo_node import tracking
 from visual_servo_node.tracking import HomographyTracker
 
@@ -49,19 +50,18 @@ def parameters() -> dict:
 def recorded(run: Path):
     """(frames [(t, image)], configuration times, index of the reference frame)."""
     frames, conf_t, ref_t = [], [], None
-    bag = BagReader(run / 'bag')
-    for m in bag.messages(['/sem/image', '/visual_servo/status', '/calibration/configuration']):
-        t = m.stamp_ns * 1e-9
-        if m.topic == '/calibration/configuration':
-            conf_t.append(t)
-            continue
-        msg = deserialize(m.data, m.msgtype)
-        if m.topic == '/sem/image':
-            frames.append((t, image_to_array(msg)))
-        elif ref_t is None and int({kv.key: kv.value for kv in msg.values}
-                                   .get('inliers', 0)) > 0:
-            ref_t = t
-    bag.close()
+    with BagReader(run / 'bag') as bag:
+        for m in bag.messages(['/sem/image', '/visual_servo/status',
+                               '/calibration/configuration']):
+            t = m.stamp_ns * 1e-9
+            if m.topic == '/calibration/configuration':
+                conf_t.append(t)
+                continue
+            msg = deserialize(m.data, m.msgtype)
+            if m.topic == '/sem/image':
+                frames.append((t, image_to_array(msg)))
+            elif ref_t is None and int(values(msg).get('inliers', 0)) > 0:
+                ref_t = t
     if ref_t is None or not frames or frames[0][0] >= ref_t:
         raise ValueError(f'{run}: no reference taken in the bag')
     return frames, conf_t, max(i for i, (t, _) in enumerate(frames) if t < ref_t)

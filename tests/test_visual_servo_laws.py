@@ -35,6 +35,12 @@ def texture(shift=(0.0, 0.0), angle=0.0, n=256, seed=3):
     return np.clip(img * 200 + 20, 0, 255).astype(np.uint8)
 
 
+def lose_features(tr: HomographyTracker, keep: slice) -> None:
+    """Only the features ``keep`` left in the tracker (the others lost, as RANSAC drops them)."""
+    tr.key_pts, tr.ref_pts, tr.cur_pts, tr.gen = (tr.key_pts[keep], tr.ref_pts[keep],
+                                                  tr.cur_pts[keep], tr.gen[keep])
+
+
 def test_tracker_follows_shift_and_rotation_to_sub_pixel():
     tr = HomographyTracker(texture(), (127.5, 127.5), 80.0)
     for k in range(1, 21):
@@ -60,8 +66,7 @@ def test_a_keyframe_registered_a_pixel_off_does_not_move_the_tracked_point():
     res = tr.update(texture((4.0, 0.0)))
     assert res.ok, res.reason
     kept = slice(0, 20)                                         # most features lost, then
-    tr.key_pts, tr.ref_pts, tr.cur_pts, tr.gen = (tr.key_pts[kept], tr.ref_pts[kept],
-                                                  tr.cur_pts[kept], tr.gen[kept])
+    lose_features(tr, kept)
     tr._new_keyframe(texture((4.0, 0.0)), res.homography)      # a keyframe, as the tracker
     new = tr.gen == 1
     assert tr.redetections == 1 and new.sum() > (~new).sum() >= tr.min_inliers
@@ -120,8 +125,7 @@ def test_features_are_topped_up_at_rest_and_not_at_every_frame():
     assert tr.update(img).ok
     n = len(tr.key_pts)
     drop = slice(0, int(0.88 * n))         # 12 % lost: no keyframe (60 % or a 20 % loss)
-    tr.key_pts, tr.ref_pts, tr.cur_pts, tr.gen = (tr.key_pts[drop], tr.ref_pts[drop],
-                                                  tr.cur_pts[drop], tr.gen[drop])
+    lose_features(tr, drop)
     for k in range(tracking.REST_FRAMES + 1):
         res = tr.update(img)
         assert res.ok and tr.top_ups == (1 if k >= tracking.REST_FRAMES - 1 else 0), k
@@ -129,9 +133,7 @@ def test_features_are_topped_up_at_rest_and_not_at_every_frame():
     assert res.inliers >= tracking.TOP_UP * tr.ref_count
     plenty = HomographyTracker(texture(), (127.5, 127.5), 40.0, min_inliers=8)
     assert plenty.update(img).ok
-    keep = slice(0, int(0.88 * len(plenty.key_pts)))
-    plenty.key_pts, plenty.ref_pts, plenty.cur_pts, plenty.gen = (
-        plenty.key_pts[keep], plenty.ref_pts[keep], plenty.cur_pts[keep], plenty.gen[keep])
+    lose_features(plenty, slice(0, int(0.88 * len(plenty.key_pts))))
     for _ in range(2 * tracking.REST_FRAMES):
         assert plenty.update(img).ok
     assert plenty.top_ups == 0 and plenty.redetections == 0

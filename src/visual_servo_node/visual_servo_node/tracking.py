@@ -251,9 +251,9 @@ class HomographyTracker:
                                       ransacReprojThreshold=self.ransac_px)
         if A is None or not np.all(np.isfinite(A)):
             return TrackResult(False, self.centre, 0, None, 'no homography')
+        H = np.vstack([A, [0.0, 0.0, 1.0]])
         keep = np.zeros(len(nxt), bool)
         keep[np.flatnonzero(good)[inl.reshape(-1).astype(bool)]] = True
-        H = np.vstack([A, [0.0, 0.0, 1.0]])
         n_in = int(keep.sum())
         c = H @ np.array([*self.centre_ref, 1.0])
         centre = (float(c[0] / c[2]), float(c[1] / c[2]))
@@ -285,9 +285,7 @@ class HomographyTracker:
             self._new_keyframe(img, H)
         elif (few and self.still_frames and self.still_frames % REST_FRAMES == 0
               and n_in < self.key_count and n_in < TOP_UP * self.ref_count):
-            before = self.redetections
-            self._new_keyframe(img, H)
-            self.top_ups += self.redetections - before
+            self.top_ups += int(self._new_keyframe(img, H))
         return TrackResult(True, self.centre, n_in, H)
 
     def _oldest(self, keep: np.ndarray) -> np.ndarray | None:
@@ -300,10 +298,11 @@ class HomographyTracker:
                 return chosen if chosen.sum() < keep.sum() else None
         return None
 
-    def _new_keyframe(self, img: np.ndarray, H: np.ndarray) -> None:
+    def _new_keyframe(self, img: np.ndarray, H: np.ndarray) -> bool:
         """The current frame becomes the keyframe: new features on the object's region as it
         is now (the reference mask through H), placed on the reference frame by KLT where
-        that holds (forward and back within 0.5 px), else through the inverse homography."""
+        that holds (forward and back within 0.5 px), else through the inverse homography.
+        False (nothing changed) when the region gives no new features."""
         h, w = img.shape
         region = cv2.warpPerspective(self.mask.astype(np.uint8), H, (w, h),
                                      flags=cv2.INTER_NEAREST) > 0
@@ -312,7 +311,7 @@ class HomographyTracker:
                        int(self.min_distance), 0, -1)
         new = self._detect(img, region)
         if new is None:
-            return
+            return False
         guess = cv2.perspectiveTransform(new.reshape(-1, 1, 2).astype(np.float64),
                                          np.linalg.inv(H)).reshape(-1, 2).astype(np.float32)
         back, st, _ = cv2.calcOpticalFlowPyrLK(
@@ -338,3 +337,4 @@ class HomographyTracker:
         self.key_count = len(self.key_pts)
         self.redetections += 1
         self.gen = np.concatenate([self.gen, np.full(len(new), self.redetections)])
+        return True
